@@ -1,0 +1,329 @@
+"""Scenario files: the world a closed-loop run happens in.
+
+A scenario is a TOML file (see ``config/scenarios/``) naming the robot's start, the goal's
+and each obstacle's motion, the planner and its parameters, and the capture criterion.
+The same file drives the offline runner (``apf-mav scenario run``), the SITL world
+simulator and the benchmarks, so all three see the same world.
+
+File layout (2-D vectors are ``[x, y]``, 3-D ``[x, y, z]``; local NED metres)::
+
+    name = "yin2009_fig12"
+    description = "..."
+    ndim = 2                 # 2 or 3
+    duration_s = 12.0
+    dt_s = 0.3               # the planner's moving interval
+    capture_radius_m = 0.5
+    capture_speed_m_s = 0.5
+
+    [robot]
+    position = [2.5, 25.0]
+    velocity = [0.0, 0.0]
+    radius_m = 0.7
+
+    [planner]                # passed to apf_mav.core (validated there); ``name`` selects
+    name = "yin2009"         # yin2009 | ge_cui2002 | khatib1986
+
+    [goal]
+    motion = "constant_acceleration"   # or "waypoints", "circle"
+    position = [10.0, 27.5]
+    velocity = [0.4, -0.4]
+    acceleration = [0.4, -0.2]
+
+    [[obstacles]]
+    id = "obs1"
+    motion = "constant_acceleration"
+    position = [8.0, 17.0]
+    velocity = [2.5, -2.0]
+    acceleration = [-0.1, 0.15]
+    shape = { type = "sphere", radius = 1.0 }   # or { type = "polygon", vertices = [[x, y], ...] }
+
+Motions, each giving position, velocity and acceleration at time t (seconds from start):
+
+- ``constant_acceleration``: ``position``, ``velocity``, ``acceleration``;
+  q(t) = q0 + v0 t + a t^2 / 2.
+- ``waypoints``: ``waypoints`` (list of points), ``speed_m_s``, ``loop`` (bool, default
+  false): constant speed along straight legs; holds the last point when not looping.
+  Acceleration is zero on legs (the corners are velocity steps).
+- ``circle``: ``center``, ``radius_m``, ``angular_rate_rad_s``, ``phase_rad``: circular
+  motion in the x-y plane at the centre's height.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from apf_mav.paths import scenarios_dir
+
+Vector = list[float]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class SphereShape(_Strict):
+    type: Literal["sphere"]
+    radius: Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+
+
+class PolygonShape(_Strict):
+    type: Literal["polygon"]
+    vertices: Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]],
+                        Field(min_length=3)]
+
+
+class ConstantAcceleration(_Strict):
+    motion: Literal["constant_acceleration"]
+    position: Vector
+    velocity: Vector | None = None
+    acceleration: Vector | None = None
+
+
+class Waypoints(_Strict):
+    motion: Literal["waypoints"]
+    waypoints: Annotated[list[Vector], Field(min_length=1)]
+    speed_m_s: Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+    loop: bool = False
+
+
+class Circle(_Strict):
+    motion: Literal["circle"]
+    center: Vector
+    radius_m: Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+    angular_rate_rad_s: Annotated[float, Field(allow_inf_nan=False)]
+    phase_rad: float = 0.0
+
+
+MotionSpec = Annotated[ConstantAcceleration | Waypoints | Circle, Field(discriminator="motion")]
+
+
+class GoalSpec(_Strict):
+    motion: MotionSpec
+
+    @model_validator(mode="before")
+    @classmethod
+    def _wrap(cls, data: Any) -> Any:
+        return {"motion": data} if isinstance(data, dict) and "motion" in data and not isinstance(
+            data["motion"], dict) else data
+
+
+class ObstacleSpec(_Strict):
+    id: Annotated[str, Field(min_length=1, max_length=64)]
+    motion: MotionSpec
+    shape: Annotated[SphereShape | PolygonShape, Field(discriminator="type")] = SphereShape(
+        type="sphere", radius=0.0)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _wrap(cls, data: Any) -> Any:
+        if isinstance(data, dict) and isinstance(data.get("motion"), str):
+            data = dict(data)
+            ident = data.pop("id", None)
+            shape = data.pop("shape", None)
+            out: dict[str, Any] = {"id": ident, "motion": data}
+            if shape is not None:
+                out["shape"] = shape
+            return out
+        return data
+
+
+class RobotSpec(_Strict):
+    position: Vector
+    velocity: Vector | None = None
+    radius_m: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 0.5
+
+
+class ScenarioFile(_Strict):
+    name: Annotated[str, Field(min_length=1)]
+    description: str = ""
+    ndim: Literal[2, 3] = 2
+    duration_s: Annotated[float, Field(gt=0.0, le=3600.0)]
+    dt_s: Annotated[float, Field(gt=0.0, le=10.0)]
+    capture_radius_m: Annotated[float, Field(gt=0.0)] = 0.5
+    capture_speed_m_s: Annotated[float, Field(gt=0.0)] = 0.5
+    robot: RobotSpec
+    planner: dict[str, Any] = Field(default_factory=lambda: {"name": "yin2009"})
+    goal: GoalSpec
+    obstacles: list[ObstacleSpec] = Field(default_factory=list)
+    sitl: dict[str, Any] = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _dims(self) -> ScenarioFile:
+        n = self.ndim
+
+        def check(where: str, vec: Vector | None) -> None:
+            if vec is not None and len(vec) != n:
+                raise ValueError(f"{where} has {len(vec)} components, ndim = {n} needs {n}")
+            if vec is not None and not all(math.isfinite(x) for x in vec):
+                raise ValueError(f"{where} must be finite")
+
+        check("robot.position", self.robot.position)
+        check("robot.velocity", self.robot.velocity)
+        for label, m in [("goal", self.goal.motion)] + [
+                (f"obstacles[{i}] ({o.id})", o.motion) for i, o in enumerate(self.obstacles)]:
+            if isinstance(m, ConstantAcceleration):
+                check(f"{label}.position", m.position)
+                check(f"{label}.velocity", m.velocity)
+                check(f"{label}.acceleration", m.acceleration)
+            elif isinstance(m, Waypoints):
+                for k, w in enumerate(m.waypoints):
+                    check(f"{label}.waypoints[{k}]", w)
+            else:
+                check(f"{label}.center", m.center)
+        ids = [o.id for o in self.obstacles]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"obstacle ids must be unique, got {ids}")
+        return self
+
+
+class ScenarioError(ValueError):
+    """A scenario file that cannot be used; the message says where and why."""
+
+
+@dataclass(frozen=True, slots=True)
+class Kinematics:
+    """Position, velocity and acceleration at one time, each of shape (ndim,)."""
+
+    pos: np.ndarray
+    vel: np.ndarray
+    acc: np.ndarray
+
+
+class Motion:
+    """A deterministic trajectory: ``at(t)`` gives the kinematics t seconds from start."""
+
+    def __init__(self, spec: ConstantAcceleration | Waypoints | Circle, ndim: int) -> None:
+        self.spec = spec
+        self.ndim = ndim
+        z = np.zeros(ndim)
+        if isinstance(spec, ConstantAcceleration):
+            self._q0 = np.asarray(spec.position, float)
+            self._v0 = np.asarray(spec.velocity, float) if spec.velocity is not None else z
+            self._a = np.asarray(spec.acceleration, float) if spec.acceleration is not None else z
+        elif isinstance(spec, Waypoints):
+            self._pts = np.asarray(spec.waypoints, float)
+            if spec.loop and len(self._pts) > 1:
+                self._pts = np.vstack([self._pts, self._pts[:1]])
+            seg = np.diff(self._pts, axis=0)
+            self._len = np.linalg.norm(seg, axis=1)
+            self._cum = np.concatenate([[0.0], np.cumsum(self._len)])
+        else:
+            self._c = np.asarray(spec.center, float)
+
+    def at(self, t: float) -> Kinematics:
+        s = self.spec
+        if isinstance(s, ConstantAcceleration):
+            return Kinematics(self._q0 + self._v0 * t + 0.5 * self._a * t * t,
+                              self._v0 + self._a * t, self._a.copy())
+        if isinstance(s, Waypoints):
+            total = float(self._cum[-1])
+            zero = np.zeros(self.ndim)
+            if total == 0.0:
+                return Kinematics(self._pts[0].copy(), zero, zero.copy())
+            d = s.speed_m_s * max(t, 0.0)
+            if s.loop:
+                d = d % total
+            elif d >= total:
+                return Kinematics(self._pts[-1].copy(), zero, zero.copy())
+            k = int(np.searchsorted(self._cum, d, side="right") - 1)
+            k = min(max(k, 0), len(self._len) - 1)
+            while self._len[k] == 0.0 and k < len(self._len) - 1:
+                k += 1
+            u = (self._pts[k + 1] - self._pts[k]) / self._len[k]
+            return Kinematics(self._pts[k] + u * (d - self._cum[k]), u * s.speed_m_s, zero)
+        w, r = s.angular_rate_rad_s, s.radius_m
+        th = s.phase_rad + w * t
+        pos = self._c.copy()
+        vel = np.zeros(self.ndim)
+        acc = np.zeros(self.ndim)
+        pos[0] += r * math.cos(th)
+        pos[1] += r * math.sin(th)
+        vel[0], vel[1] = -r * w * math.sin(th), r * w * math.cos(th)
+        acc[0], acc[1] = -r * w * w * math.cos(th), -r * w * w * math.sin(th)
+        return Kinematics(pos, vel, acc)
+
+
+@dataclass(frozen=True, slots=True)
+class ObstacleWorld:
+    id: str
+    motion: Motion
+    shape: SphereShape | PolygonShape
+
+    @property
+    def radius_m(self) -> float:
+        """Bounding radius (sphere radius; polygon circumradius about its position)."""
+        if isinstance(self.shape, SphereShape):
+            return self.shape.radius
+        return float(np.max(np.linalg.norm(np.asarray(self.shape.vertices), axis=1)))
+
+
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    """A loaded scenario: the validated file plus ready-to-evaluate motions."""
+
+    spec: ScenarioFile
+    goal: Motion
+    obstacles: tuple[ObstacleWorld, ...]
+    source: Path | None = None
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    @property
+    def ndim(self) -> int:
+        return self.spec.ndim
+
+    @classmethod
+    def from_spec(cls, spec: ScenarioFile, source: Path | None = None) -> Scenario:
+        n = spec.ndim
+        return cls(spec=spec, goal=Motion(spec.goal.motion, n),
+                   obstacles=tuple(ObstacleWorld(o.id, Motion(o.motion, n), o.shape)
+                                   for o in spec.obstacles),
+                   source=source)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], source: Path | None = None) -> Scenario:
+        try:
+            spec = ScenarioFile.model_validate(data)
+        except ValidationError as exc:
+            where = f"{source}: " if source else ""
+            raise ScenarioError(f"{where}invalid scenario:\n{_explain(exc)}") from None
+        return cls.from_spec(spec, source)
+
+
+def _explain(exc: ValidationError) -> str:
+    lines = []
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in err["loc"]) or "(top level)"
+        lines.append(f"  {loc}: {err['msg']}")
+    return "\n".join(lines)
+
+
+def resolve_scenario(name_or_path: str | Path) -> Path:
+    """A path as given if it exists, else ``config/scenarios/<name>.toml``."""
+    p = Path(name_or_path)
+    if p.exists():
+        return p
+    for cand in (scenarios_dir() / f"{name_or_path}.toml", scenarios_dir() / str(name_or_path)):
+        if cand.exists():
+            return cand
+    known = ", ".join(sorted(q.stem for q in scenarios_dir().glob("*.toml")))
+    raise ScenarioError(f"no scenario file or name {str(name_or_path)!r}; known names: {known}")
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load and validate a scenario by path or by name (``yin2009_fig12``)."""
+    path = resolve_scenario(name_or_path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    return Scenario.from_dict(data, source=path)

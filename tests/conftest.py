@@ -1,0 +1,39 @@
+"""Shared fixtures: free loopback ports and isolated Zenoh configurations.
+
+Every network test binds to 127.0.0.1 on ports chosen free at run time, with Zenoh's
+multicast scouting off, so tests never see each other or anything else on the machine.
+"""
+
+from __future__ import annotations
+
+import socket
+from collections.abc import Iterator
+
+import pytest
+
+
+def free_port(kind: int = socket.SOCK_STREAM) -> int:
+    """A port that is free on 127.0.0.1 right now (TCP by default, UDP with SOCK_DGRAM)."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def free_udp_port() -> int:
+    return free_port(socket.SOCK_DGRAM)
+
+
+@pytest.fixture
+def tcp_port() -> int:
+    return free_port()
+
+
+@pytest.fixture
+def udp_port() -> int:
+    return free_udp_port()
+
+
+@pytest.fixture
+def zenoh_endpoint(tcp_port: int) -> Iterator[str]:
+    """A ``tcp/127.0.0.1:<port>`` endpoint for one test's peers to meet on."""
+    yield f"tcp/127.0.0.1:{tcp_port}"
