@@ -1,0 +1,495 @@
+"""The engagement state machine: when the companion may fly the vehicle, and how it lets go.
+
+Pure: :func:`transition` maps (state, observation) to (state, decision) and does no I/O.
+The loop (:mod:`apf_mav.companion.service`) builds one :class:`Observation` per tick from
+telemetry, the track table and the planner, calls :func:`transition`, then carries out the
+:class:`Decision`: the MAVLink commands to send (non-blocking) and which setpoint to stream.
+
+States (the ``state`` field of the status message)::
+
+    WAIT_AUTOPILOT  no fresh telemetry from the pinned autopilot (or the wrong dialect/type)
+    READY           autopilot seen; waiting for an engage (config ``auto`` or an operator)
+    MODE_SWITCH     asking for OFFBOARD (PX4) / GUIDED (ArduPilot), waiting to see it
+    ARMING          arm command sent, waiting for the armed flag
+    TAKEOFF         take-off command sent, waiting for the take-off altitude (multicopter)
+    STREAMING       zero setpoints streamed before asking for OFFBOARD (PX4 needs > 2 Hz
+                    for about 1 s before it accepts the switch)
+    ENGAGED         the planner's setpoints stream every tick
+    BRAKE           zero velocity setpoints for ``brake_s`` (a failsafe or a disengage)
+    HANDOVER        hold (or land) mode requested; zero setpoints until it is confirmed
+    HOLD            the vehicle holds in the autopilot's hold mode; no setpoints
+    LANDING         land mode confirmed; no setpoints
+    PREEMPTED       someone else (pilot, ground station, autopilot failsafe) changed the
+                    mode or disarmed: no setpoints, the mode is never taken back until an
+                    operator sends ``engage`` again
+    STOPPED         shutdown finished; the process exits
+
+Engage sequences (skipping steps already satisfied, e.g. armed and airborne)::
+
+    PX4 multicopter        ARMING -> TAKEOFF -> STREAMING -> MODE_SWITCH -> ENGAGED
+    ArduPilot multicopter  MODE_SWITCH (GUIDED) -> ARMING -> TAKEOFF -> ENGAGED
+    rover (both)           ARMING -> STREAMING -> MODE_SWITCH -> ENGAGED
+
+Safety contracts: the setpoint is ``NONE`` in every state where the companion does not own
+the vehicle, so a stale setpoint is never sent; an external mode change is acted on in the
+tick it is observed; a shutdown brakes and hands over a hold mode within
+``shutdown_brake_s + shutdown_hold_timeout_s``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+from apf_mav.io.modes import HOLD_MODE, LAND_MODE, OFFBOARD_MODE
+
+
+class State(enum.StrEnum):
+    WAIT_AUTOPILOT = "WAIT_AUTOPILOT"
+    READY = "READY"
+    MODE_SWITCH = "MODE_SWITCH"
+    ARMING = "ARMING"
+    TAKEOFF = "TAKEOFF"
+    STREAMING = "STREAMING"
+    ENGAGED = "ENGAGED"
+    BRAKE = "BRAKE"
+    HANDOVER = "HANDOVER"
+    HOLD = "HOLD"
+    LANDING = "LANDING"
+    PREEMPTED = "PREEMPTED"
+    STOPPED = "STOPPED"
+
+
+class Setpoint(enum.StrEnum):
+    """What the loop streams this tick."""
+
+    NONE = "none"  # nothing: the companion does not own the vehicle
+    ZERO = "zero"  # zero velocity (brake, or the pre-switch stream)
+    FIELD = "field"  # the planner's velocity (and acceleration feed-forward)
+
+
+ENGAGE_STEPS = (State.MODE_SWITCH, State.ARMING, State.TAKEOFF, State.STREAMING)
+_OWNING = (State.ENGAGED, State.BRAKE, State.HANDOVER)
+
+Command = Literal["engage", "disengage", "hold", "land"]
+COMMANDS: tuple[str, ...] = ("engage", "disengage", "hold", "land")
+
+
+@dataclass(frozen=True, slots=True)
+class Action:
+    """A MAVLink command for the link to send (non-blocking).
+
+    ``kind`` is ``arm``, ``set_mode`` (with ``mode``), ``takeoff`` (with ``altitude_m``,
+    metres above home) or ``land``.
+    """
+
+    kind: Literal["arm", "set_mode", "takeoff", "land"]
+    mode: str | None = None
+    altitude_m: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class EngageParams:
+    """Everything the machine needs from the config (seconds and metres).
+
+    ``offboard_mode``, ``hold_mode`` and ``land_mode`` are mode names as
+    :mod:`apf_mav.io.modes` spells them; :meth:`for_vehicle` fills them in.
+    """
+
+    dialect: Literal["px4", "ardupilot"]
+    vehicle_type: Literal["multicopter", "rover"]
+    auto_engage: bool = True
+    takeoff_altitude_m: float = 5.0
+    takeoff_tolerance_m: float = 0.5
+    stream_before_mode_s: float = 1.0
+    step_timeout_s: float = 10.0
+    command_retry_s: float = 1.0
+    goal_stale_s: float = 1.0
+    telemetry_stale_s: float = 0.5
+    brake_s: float = 1.0
+    hold_confirm_timeout_s: float = 3.0
+    after_brake: Literal["hold", "land"] = "hold"
+    shutdown_brake_s: float = 0.3
+    shutdown_hold_timeout_s: float = 1.0
+    offboard_mode: str = "OFFBOARD"
+    hold_mode: str = "LOITER"
+    land_mode: str = "LAND"
+
+    @classmethod
+    def for_vehicle(cls, dialect: Literal["px4", "ardupilot"],
+                    vehicle_type: Literal["multicopter", "rover"],
+                    auto_engage: bool = True) -> EngageParams:
+        """Default timings with the dialect's offboard, hold and land mode names filled in
+        (change timings with ``dataclasses.replace``)."""
+        return cls(dialect=dialect, vehicle_type=vehicle_type, auto_engage=auto_engage,
+                   offboard_mode=OFFBOARD_MODE[dialect],
+                   hold_mode=HOLD_MODE[(dialect, vehicle_type)],
+                   land_mode=LAND_MODE[dialect])
+
+    def engage_sequence(self) -> tuple[State, ...]:
+        if self.vehicle_type == "rover":
+            return (State.ARMING, State.STREAMING, State.MODE_SWITCH)
+        if self.dialect == "px4":
+            return (State.ARMING, State.TAKEOFF, State.STREAMING, State.MODE_SWITCH)
+        return (State.MODE_SWITCH, State.ARMING, State.TAKEOFF)
+
+
+@dataclass(frozen=True, slots=True)
+class Observation:
+    """What the loop knows at one tick.
+
+    Attributes
+    ----------
+    now_s : float
+        Monotonic time of the tick, seconds.
+    telemetry_age_s : float or None
+        Age of the newest telemetry from the pinned autopilot; ``None`` if never seen.
+    dialect, vehicle_type : str or None
+        As the autopilot's HEARTBEAT says; must match the config to leave WAIT_AUTOPILOT.
+    armed : bool
+    mode : str or None
+        Current mode name (``apf_mav.io.modes`` spelling).
+    landed : bool or None
+    altitude_m : float or None
+        Height above home, metres (minus the NED down coordinate).
+    goal_age_s : float or None
+        Time since the last accepted goal measurement; ``None`` if there is none.
+    planner_error : str or None
+        Set when this tick's planner step raised or gave a non-finite value.
+    command : str or None
+        An operator command received this tick (``engage|disengage|hold|land``).
+    shutdown : bool
+        SIGTERM/SIGINT seen.
+    """
+
+    now_s: float
+    telemetry_age_s: float | None = None
+    dialect: str | None = None
+    vehicle_type: str | None = None
+    armed: bool = False
+    mode: str | None = None
+    landed: bool | None = None
+    altitude_m: float | None = None
+    goal_age_s: float | None = None
+    planner_error: str | None = None
+    command: str | None = None
+    shutdown: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class MachineState:
+    """The machine's memory between ticks (immutable; each tick returns a new one)."""
+
+    state: State = State.WAIT_AUTOPILOT
+    since_s: float = 0.0
+    steps: tuple[State, ...] = ()  # engage steps still to do after the current one
+    last_command_s: float | None = None
+    streaming: bool = False  # the pre-switch stream has started (engage sequence)
+    reason: str | None = None  # failsafe / refusal reason shown in the status
+    auto_pending: bool = True  # config ``auto``: engage once, at the first chance
+    shutting_down: bool = False
+    handover_mode: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Decision:
+    """What the loop does this tick."""
+
+    state: State
+    setpoint: Setpoint
+    actions: tuple[Action, ...] = ()
+    reason: str | None = None
+    done: bool = False
+
+
+def _enter(ms: MachineState, state: State, now_s: float,
+           **changes: object) -> MachineState:
+    return dataclasses.replace(ms, state=state, since_s=now_s, last_command_s=None,
+                               **changes)  # type: ignore[arg-type]
+
+
+def _fresh(age_s: float | None, limit_s: float) -> bool:
+    return age_s is not None and math.isfinite(age_s) and age_s <= limit_s
+
+
+def _telemetry_ok(obs: Observation, p: EngageParams) -> bool:
+    return _fresh(obs.telemetry_age_s, p.telemetry_stale_s)
+
+
+def _airborne(obs: Observation, p: EngageParams) -> bool:
+    if p.vehicle_type == "rover":
+        return obs.armed
+    if obs.landed is not None:
+        return obs.armed and not obs.landed
+    return obs.armed and (obs.altitude_m or 0.0) > p.takeoff_tolerance_m
+
+
+def _step_done(step: State, obs: Observation, p: EngageParams, ms: MachineState) -> bool:
+    if step == State.MODE_SWITCH:
+        return obs.mode == p.offboard_mode
+    if step == State.ARMING:
+        return obs.armed
+    if step == State.TAKEOFF:
+        return (obs.altitude_m is not None
+                and obs.altitude_m >= p.takeoff_altitude_m - p.takeoff_tolerance_m)
+    return obs.now_s - ms.since_s >= p.stream_before_mode_s  # STREAMING
+
+
+def _step_action(step: State, p: EngageParams) -> Action | None:
+    if step == State.MODE_SWITCH:
+        return Action("set_mode", mode=p.offboard_mode)
+    if step == State.ARMING:
+        return Action("arm")
+    if step == State.TAKEOFF:
+        return Action("takeoff", altitude_m=p.takeoff_altitude_m)
+    return None
+
+
+def _setpoint(ms: MachineState) -> Setpoint:
+    if ms.state == State.ENGAGED:
+        return Setpoint.FIELD
+    if ms.state in (State.BRAKE, State.HANDOVER):
+        return Setpoint.ZERO
+    if ms.state in ENGAGE_STEPS and ms.streaming:
+        return Setpoint.ZERO
+    return Setpoint.NONE
+
+
+def _can_engage(obs: Observation, p: EngageParams) -> str | None:
+    """None when an engage may start, else the reason it may not."""
+    if not _telemetry_ok(obs, p):
+        return "telemetry_stale"
+    if not _fresh(obs.goal_age_s, p.goal_stale_s):
+        return "no_goal"
+    return None
+
+
+def _start_engage(ms: MachineState, obs: Observation,
+                  p: EngageParams) -> tuple[MachineState, list[Action]]:
+    ms = dataclasses.replace(ms, steps=p.engage_sequence(), streaming=False, reason=None,
+                             auto_pending=False, handover_mode=None)
+    return _advance(ms, obs, p)
+
+
+def _advance(ms: MachineState, obs: Observation,
+             p: EngageParams) -> tuple[MachineState, list[Action]]:
+    """Move through the remaining engage steps that are already satisfied."""
+    while ms.steps:
+        step, rest = ms.steps[0], ms.steps[1:]
+        ms = _enter(ms, step, obs.now_s, steps=rest,
+                    streaming=ms.streaming or step == State.STREAMING)
+        if step == State.STREAMING or not _step_done(step, obs, p, ms):
+            action = _step_action(step, p)
+            if action is None:
+                return ms, []
+            return dataclasses.replace(ms, last_command_s=obs.now_s), [action]
+    return _enter(ms, State.ENGAGED, obs.now_s), []
+
+
+def _begin_brake(ms: MachineState, obs: Observation, p: EngageParams,
+                 reason: str) -> tuple[MachineState, list[Action]]:
+    if not ms.streaming and ms.state in ENGAGE_STEPS and not _airborne(obs, p):
+        return _enter(ms, State.READY, obs.now_s, steps=(), reason=reason), []
+    return _enter(ms, State.BRAKE, obs.now_s, steps=(), reason=reason), []
+
+
+def _begin_handover(ms: MachineState, obs: Observation,
+                    p: EngageParams) -> tuple[MachineState, list[Action]]:
+    mode = p.land_mode if p.after_brake == "land" and not ms.shutting_down else p.hold_mode
+    ms = _enter(ms, State.HANDOVER, obs.now_s, handover_mode=mode)
+    return dataclasses.replace(ms, last_command_s=obs.now_s), [Action("set_mode", mode=mode)]
+
+
+def _begin_shutdown(ms: MachineState, obs: Observation,
+                    p: EngageParams) -> tuple[MachineState, list[Action]]:
+    ms = dataclasses.replace(ms, shutting_down=True)
+    owning = ms.state in _OWNING or (ms.state in ENGAGE_STEPS and ms.streaming)
+    if owning and ms.state != State.HANDOVER:
+        return _enter(ms, State.BRAKE, obs.now_s, steps=(), reason="shutdown"), []
+    if ms.state == State.HANDOVER:
+        return ms, []
+    if ms.state in ENGAGE_STEPS and obs.armed and obs.mode != p.hold_mode:
+        return _begin_handover(dataclasses.replace(ms, reason="shutdown"), obs, p)
+    return _enter(ms, State.STOPPED, obs.now_s, reason=ms.reason or "shutdown"), []
+
+
+def _external_change(ms: MachineState, obs: Observation, p: EngageParams) -> str | None:
+    """The reason when someone else took the vehicle, else None."""
+    if not obs.armed:
+        return "disarmed"
+    allowed = {p.offboard_mode}
+    if ms.state == State.HANDOVER and ms.handover_mode:
+        allowed.add(ms.handover_mode)
+    if obs.mode is not None and obs.mode not in allowed:
+        return f"mode_changed:{obs.mode}"
+    return None
+
+
+# --- per-state handlers: (ms, obs, p) -> (ms, actions) ---------------------------------
+
+def _on_wait(ms: MachineState, obs: Observation,
+             p: EngageParams) -> tuple[MachineState, list[Action]]:
+    if not _telemetry_ok(obs, p):
+        return ms, []
+    if obs.dialect is not None and obs.dialect != p.dialect:
+        return dataclasses.replace(
+            ms, reason=f"dialect_mismatch: expected {p.dialect}, autopilot is {obs.dialect}"), []
+    if obs.vehicle_type is not None and obs.vehicle_type != p.vehicle_type:
+        return dataclasses.replace(
+            ms, reason=f"vehicle_mismatch: expected {p.vehicle_type}, autopilot is "
+                       f"{obs.vehicle_type}"), []
+    return _enter(ms, State.READY, obs.now_s, reason=None), []
+
+
+def _on_idle(ms: MachineState, obs: Observation,
+             p: EngageParams) -> tuple[MachineState, list[Action]]:
+    """READY, HOLD, LANDING, PREEMPTED: nothing streams; wait for an engage."""
+    if ms.state == State.READY and not _telemetry_ok(obs, p):
+        return _enter(ms, State.WAIT_AUTOPILOT, obs.now_s, reason="telemetry_stale"), []
+    wants = obs.command == "engage" or (
+        ms.state == State.READY and p.auto_engage and ms.auto_pending)
+    if obs.command == "land" and obs.armed and ms.state != State.LANDING:
+        ms = _enter(ms, State.LANDING, obs.now_s, reason="operator")
+        return ms, [Action("set_mode", mode=p.land_mode)]
+    if not wants:
+        return ms, []
+    refusal = _can_engage(obs, p)
+    if refusal is not None:
+        if obs.command == "engage":
+            return dataclasses.replace(ms, reason=f"engage_refused:{refusal}"), []
+        return ms, []
+    return _start_engage(ms, obs, p)
+
+
+def _on_engage_step(ms: MachineState, obs: Observation,
+                    p: EngageParams) -> tuple[MachineState, list[Action]]:
+    if obs.command in ("disengage", "hold", "land"):
+        return _begin_brake(ms, obs, p, "operator")
+    for bad in (None if _telemetry_ok(obs, p) else "telemetry_stale",
+                None if _fresh(obs.goal_age_s, p.goal_stale_s) else "goal_stale"):
+        if bad is not None:
+            return _begin_brake(ms, obs, p, bad)
+    if _step_done(ms.state, obs, p, ms):
+        return _advance(ms, obs, p)
+    if obs.now_s - ms.since_s > p.step_timeout_s:
+        return _begin_brake(ms, obs, p, f"engage_failed:{ms.state.value.lower()}")
+    action = _step_action(ms.state, p)
+    if action is not None and (ms.last_command_s is None
+                               or obs.now_s - ms.last_command_s >= p.command_retry_s):
+        return dataclasses.replace(ms, last_command_s=obs.now_s), [action]
+    return ms, []
+
+
+def _on_engaged(ms: MachineState, obs: Observation,
+                p: EngageParams) -> tuple[MachineState, list[Action]]:
+    if not _telemetry_ok(obs, p):
+        return _begin_brake(ms, obs, p, "telemetry_stale")
+    external = _external_change(ms, obs, p)
+    if external is not None:
+        return _enter(ms, State.PREEMPTED, obs.now_s, reason=external), []
+    if obs.command in ("disengage", "hold"):
+        return _begin_brake(ms, obs, p, "operator")
+    if obs.command == "land":
+        ms = _enter(ms, State.HANDOVER, obs.now_s, reason="operator",
+                    handover_mode=p.land_mode)
+        return dataclasses.replace(ms, last_command_s=obs.now_s), [
+            Action("set_mode", mode=p.land_mode)]
+    if obs.planner_error is not None:
+        return _begin_brake(ms, obs, p, f"planner_error:{obs.planner_error}")
+    if not _fresh(obs.goal_age_s, p.goal_stale_s):
+        return _begin_brake(ms, obs, p, "goal_stale")
+    return ms, []
+
+
+def _on_brake(ms: MachineState, obs: Observation,
+              p: EngageParams) -> tuple[MachineState, list[Action]]:
+    if _telemetry_ok(obs, p):
+        external = _external_change(ms, obs, p)
+        if external is not None:
+            return _enter(ms, State.PREEMPTED, obs.now_s, reason=external), []
+    limit = min(p.brake_s, p.shutdown_brake_s) if ms.shutting_down else p.brake_s
+    if obs.now_s - ms.since_s >= limit:
+        return _begin_handover(ms, obs, p)
+    return ms, []
+
+
+def _on_handover(ms: MachineState, obs: Observation,
+                 p: EngageParams) -> tuple[MachineState, list[Action]]:
+    target = ms.handover_mode or p.hold_mode
+    done_state = State.LANDING if target == p.land_mode else State.HOLD
+    if ms.shutting_down:
+        done_state = State.STOPPED
+    if _telemetry_ok(obs, p):
+        if obs.mode == target:
+            return _enter(ms, done_state, obs.now_s), []
+        external = _external_change(ms, obs, p)
+        if external is not None:
+            return _enter(ms, State.PREEMPTED if not ms.shutting_down else State.STOPPED,
+                          obs.now_s, reason=external), []
+    limit = p.shutdown_hold_timeout_s if ms.shutting_down else p.hold_confirm_timeout_s
+    if obs.now_s - ms.since_s >= limit:
+        reason = f"{ms.reason or 'handover'}; {target} not confirmed"
+        return _enter(ms, done_state, obs.now_s, reason=reason), []
+    if ms.last_command_s is None or obs.now_s - ms.last_command_s >= min(
+            p.command_retry_s, 0.5):
+        return dataclasses.replace(ms, last_command_s=obs.now_s), [
+            Action("set_mode", mode=target)]
+    return ms, []
+
+
+_HANDLERS = {
+    State.WAIT_AUTOPILOT: _on_wait,
+    State.READY: _on_idle,
+    State.HOLD: _on_idle,
+    State.LANDING: _on_idle,
+    State.PREEMPTED: _on_idle,
+    State.MODE_SWITCH: _on_engage_step,
+    State.ARMING: _on_engage_step,
+    State.TAKEOFF: _on_engage_step,
+    State.STREAMING: _on_engage_step,
+    State.ENGAGED: _on_engaged,
+    State.BRAKE: _on_brake,
+    State.HANDOVER: _on_handover,
+}
+
+
+def transition(ms: MachineState, obs: Observation,
+               p: EngageParams) -> tuple[MachineState, Decision]:
+    """One tick of the machine: the new state and what to do now.
+
+    Pure and deterministic. A shutdown (``obs.shutdown``) brakes and hands over the hold
+    mode when the companion owns the vehicle, else stops at once; once ``STOPPED`` the
+    decision has ``done=True``.
+    """
+    actions: list[Action] = []
+    if ms.state == State.STOPPED:
+        return ms, Decision(ms.state, Setpoint.NONE, (), ms.reason, done=True)
+    if obs.shutdown and not ms.shutting_down:
+        ms, actions = _begin_shutdown(ms, obs, p)
+        if ms.state == State.STOPPED:
+            return ms, Decision(ms.state, Setpoint.NONE, tuple(actions), ms.reason, True)
+        if actions:
+            return ms, Decision(ms.state, _setpoint(ms), tuple(actions), ms.reason)
+    if ms.shutting_down and ms.state not in (State.BRAKE, State.HANDOVER):
+        ms = _enter(ms, State.STOPPED, obs.now_s)
+        return ms, Decision(ms.state, Setpoint.NONE, (), ms.reason, done=True)
+    ms, more = _HANDLERS[ms.state](ms, obs, p)
+    actions.extend(more)
+    done = ms.state == State.STOPPED
+    return ms, Decision(ms.state, Setpoint.NONE if done else _setpoint(ms), tuple(actions),
+                        ms.reason, done)
+
+
+class EngagementMachine:
+    """A thin holder of the current :class:`MachineState` around :func:`transition`."""
+
+    def __init__(self, params: EngageParams, now_s: float = 0.0) -> None:
+        self.params = params
+        self.state = MachineState(since_s=now_s, auto_pending=params.auto_engage)
+
+    def step(self, obs: Observation) -> Decision:
+        self.state, decision = transition(self.state, obs, self.params)
+        return decision
