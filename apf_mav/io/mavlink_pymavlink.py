@@ -1,0 +1,527 @@
+"""The pymavlink backend of :class:`apf_mav.io.mavlink_link.VehicleLink`.
+
+- Transport from pymavlink's ``mavutil`` (udpin/udpout/tcp/tcpin/serial), but the codec
+  is our own :class:`apf_mav.io.signing.SecureMAVLink` (MAVLink 2 forced whatever the
+  ``MAVLINK20`` environment says, signature checked before timestamps).
+- One receive thread: reads the transport, decodes, keeps the pinned autopilot's
+  telemetry, matches COMMAND_ACKs and drives command retries (every 50 ms at most).
+- mavutil's own bookkeeping (``post_message``, which locks onto the first heartbeat it
+  sees) is not used: only traffic from (target_sysid, target_compid) counts.
+- Sends (setpoints, heartbeats, commands) go through one lock, so the packet sequence
+  and the signing timestamp stay consistent across threads.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import select
+import threading
+import time
+from concurrent.futures import Future
+from dataclasses import dataclass
+from typing import Any, Self
+
+import numpy as np
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from apf_mav.io import modes
+from apf_mav.io.mavlink_link import (
+    ARM_FORCE_MAGIC,
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MODE,
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_RESULT_IN_PROGRESS,
+    CommandResult,
+    ConnectionSpec,
+    LinkError,
+    LinkSettings,
+    LinkStats,
+    Telemetry,
+    accel_allowed,
+    check_vector,
+    dialect_of,
+    resolved_future,
+    vehicle_of,
+)
+from apf_mav.io.signing import (
+    SecureMAVLink,
+    SigningKeyError,
+    advance_clock,
+    enable_signing,
+    load_key,
+)
+
+log = logging.getLogger(__name__)
+
+POLL_S = 0.05  # receive thread wake-up: bounds command-retry timing jitter
+_MAX_READS_PER_WAKE = 256
+
+
+def open_transport(spec: ConnectionSpec, sysid: int, compid: int) -> Any:
+    """A mavutil transport for ``spec``; LinkError with the reason on failure."""
+    try:
+        if spec.scheme == "serial":
+            return mavutil.mavlink_connection(spec.mavutil_device(), baud=spec.port,
+                                              source_system=sysid, source_component=compid)
+        return mavutil.mavlink_connection(spec.mavutil_device(), source_system=sysid,
+                                          source_component=compid, retries=0)
+    except ImportError as e:
+        raise LinkError(f"cannot open {spec.mavsdk_url()}: serial links need pyserial "
+                        f"(pip install pyserial): {e}") from e
+    except OSError as e:
+        raise LinkError(f"cannot open {spec.mavsdk_url()}: {e.strerror or e}") from e
+
+
+# --------------------------------------------------------------------------------------
+# Commands: COMMAND_LONG with retries, ACK matched on command id from the pinned sender
+# --------------------------------------------------------------------------------------
+
+@dataclass(slots=True)
+class _Pending:
+    command: int
+    params: tuple[float, ...]
+    future: Future[CommandResult]
+    started_s: float
+    deadline_s: float
+    attempts: int = 1
+    in_progress: bool = False
+
+
+class CommandTracker:
+    """Outstanding commands, one per command id (a resend of the same id supersedes).
+
+    ``send(command, confirmation, params)`` transmits one COMMAND_LONG. Futures are
+    resolved outside the lock, so a done-callback may issue a new command.
+    """
+
+    def __init__(self, send: Any, timeout_s: float, retries: int,
+                 in_progress_timeout_s: float) -> None:
+        self._send = send
+        self._timeout_s = timeout_s
+        self._retries = retries
+        self._in_progress_timeout_s = in_progress_timeout_s
+        self._lock = threading.Lock()
+        self._pending: dict[int, _Pending] = {}
+        self.timeouts = 0
+        self.sent = 0
+
+    def submit(self, command: int, params: tuple[float, ...]) -> Future[CommandResult]:
+        now = time.monotonic()
+        fut: Future[CommandResult] = Future()
+        with self._lock:
+            old = self._pending.pop(command, None)
+            self._pending[command] = _Pending(command, params, fut, now, now + self._timeout_s)
+            self._send(command, 0, params)
+            self.sent += 1
+        if old is not None:
+            _resolve(old, None, "superseded by the same command sent again")
+        return fut
+
+    def on_ack(self, command: int, result: int) -> None:
+        with self._lock:
+            p = self._pending.get(command)
+            if p is None:
+                return
+            if result == MAV_RESULT_IN_PROGRESS:
+                p.in_progress = True
+                p.deadline_s = time.monotonic() + self._in_progress_timeout_s
+                return
+            del self._pending[command]
+        _resolve(p, result, "")
+
+    def poll(self) -> None:
+        """Resend what timed out, give up after the retries (call often)."""
+        now = time.monotonic()
+        done: list[_Pending] = []
+        with self._lock:
+            for cmd, p in list(self._pending.items()):
+                if now < p.deadline_s:
+                    continue
+                if p.in_progress or p.attempts > self._retries:
+                    del self._pending[cmd]
+                    done.append(p)
+                    continue
+                self._send(cmd, p.attempts, p.params)  # confirmation = resend count
+                self.sent += 1
+                p.attempts += 1
+                p.deadline_s = now + self._timeout_s
+        for p in done:
+            self.timeouts += 1
+            what = "no final ACK after IN_PROGRESS" if p.in_progress else "no ACK"
+            _resolve(p, None, f"{what} within {now - p.started_s:.2f} s "
+                              f"({p.attempts} attempt(s))")
+
+    def close(self) -> None:
+        with self._lock:
+            pending = list(self._pending.values())
+            self._pending.clear()
+        for p in pending:
+            _resolve(p, None, "link closed")
+
+
+def _resolve(p: _Pending, result: int | None, detail: str) -> None:
+    if not p.future.done():
+        p.future.set_result(CommandResult(p.command, result, p.attempts,
+                                          time.monotonic() - p.started_s, detail))
+
+
+# --------------------------------------------------------------------------------------
+# Telemetry state (mutated by the receive thread under a lock)
+# --------------------------------------------------------------------------------------
+
+@dataclass(slots=True)
+class _State:
+    hb_time_s: float | None = None
+    custom_mode: int = 0
+    base_mode: int = 0
+    autopilot: int = 0
+    mav_type: int = 0
+    pos_time_s: float | None = None
+    pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    vel: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    landed: bool | None = None
+
+
+_LANDED = {1: True, 2: False, 3: False, 4: False}  # MAV_LANDED_STATE (0 = unknown)
+
+
+class PymavlinkLink:
+    """VehicleLink over pymavlink (see the module docstring).
+
+    Parameters
+    ----------
+    settings : LinkSettings
+        ``backend`` must be ``pymavlink``.
+    """
+
+    def __init__(self, settings: LinkSettings) -> None:
+        self.settings = settings
+        try:
+            key = load_key(settings.signing_key_file, settings.signing_key_env)
+        except SigningKeyError as e:
+            raise LinkError(str(e)) from e
+        self._signing = key is not None
+        self._conn = open_transport(settings.connection, settings.own_sysid,
+                                    settings.resolved_own_compid)
+        mav = SecureMAVLink(self._conn, srcSystem=settings.own_sysid,
+                            srcComponent=settings.resolved_own_compid)
+        mav.robust_parsing = True
+        self._conn.mav = mav  # replace mavutil's codec: MAVLink 2, our check_signature
+        self._conn.first_byte = False  # and never let mavutil swap it back
+        self._conn.WIRE_PROTOCOL_VERSION = "2.0"
+        if key is not None:
+            enable_signing(mav, key, settings.link_id, settings.accept_unsigned)
+        self._mav: SecureMAVLink = mav
+        self._t0 = time.monotonic()
+        self._send_lock = threading.Lock()
+        self._cond = threading.Condition()
+        self._state = _State()
+        self._counts = dict.fromkeys(("sent", "received", "setpoints_sent", "heartbeats_sent",
+                                      "foreign", "bad_data", "unsigned_rejected",
+                                      "signed_bad"), 0)
+        self._commands = CommandTracker(self._send_command_long, settings.command_timeout_s,
+                                        settings.command_retries,
+                                        settings.in_progress_timeout_s)
+        self._stop = threading.Event()
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="mavlink-rx", daemon=True)
+        self._thread.start()
+        log.info("pymavlink link on %s as %d/%d, autopilot pinned to %d/%d, signing %s",
+                 settings.url, settings.own_sysid, settings.resolved_own_compid,
+                 settings.target_sysid, settings.target_compid,
+                 "on" if self._signing else "off")
+
+    # ---------------------------------------------------------------- sending
+    def _send(self, msg: Any, kind: str | None = None) -> None:
+        if self._closed:
+            raise LinkError("the MAVLink link is closed")
+        with self._send_lock:
+            advance_clock(self._mav)
+            self._mav.send(msg)
+            self._counts["sent"] += 1
+            if kind is not None:
+                self._counts[kind] += 1
+
+    def _send_command_long(self, command: int, confirmation: int,
+                           params: tuple[float, ...]) -> None:
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        msg = self._mav.command_long_encode(self.settings.target_sysid,
+                                            self.settings.target_compid, command,
+                                            confirmation, *p)
+        try:
+            self._send(msg)
+        except LinkError:
+            log.debug("command %d not sent: link closed", command)
+
+    def _time_boot_ms(self) -> int:
+        return int((time.monotonic() - self._t0) * 1000) & 0xFFFFFFFF
+
+    def send_velocity(self, vel_ned_m_s: np.ndarray, acc_ned_m_s2: np.ndarray | None = None,
+                      ) -> None:
+        """One SET_POSITION_TARGET_LOCAL_NED, frame LOCAL_NED; see VehicleLink."""
+        vel = check_vector("vel_ned_m_s", vel_ned_m_s)
+        acc = None if acc_ned_m_s2 is None else check_vector("acc_ned_m_s2", acc_ned_m_s2)
+        with self._cond:
+            dialect = dialect_of(self._state.autopilot)
+            vehicle = vehicle_of(self._state.mav_type)
+        if acc is not None and accel_allowed(dialect, vehicle):
+            mask, a = modes.MASK_VELOCITY_ACCEL, acc
+        else:
+            mask, a = modes.MASK_VELOCITY, np.zeros(3)
+        msg = self._mav.set_position_target_local_ned_encode(
+            self._time_boot_ms(), self.settings.target_sysid, self.settings.target_compid,
+            modes.MAV_FRAME_LOCAL_NED, mask, 0.0, 0.0, 0.0,
+            float(vel[0]), float(vel[1]), float(vel[2]),
+            float(a[0]), float(a[1]), float(a[2]), 0.0, 0.0)
+        self._send(msg, "setpoints_sent")
+
+    def send_heartbeat(self, state_ok: bool) -> None:
+        status = mavlink2.MAV_STATE_ACTIVE if state_ok else mavlink2.MAV_STATE_CRITICAL
+        self._send(self._mav.heartbeat_encode(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
+                                              mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, status),
+                   "heartbeats_sent")
+
+    # ---------------------------------------------------------------- commands
+    def send_command_async(self, command: int, params: tuple[float, ...] = (),
+                           ) -> Future[CommandResult]:
+        if len(params) > 7 or not all(isinstance(x, int | float) for x in params):
+            raise ValueError(f"COMMAND_LONG takes up to 7 numeric params, got {params!r}")
+        if self._closed:
+            return resolved_future(CommandResult(command, None, 0, 0.0, "link closed"))
+        return self._commands.submit(command, tuple(float(x) for x in params))
+
+    def command(self, command: int, params: tuple[float, ...] = ()) -> CommandResult:
+        return self.send_command_async(command, params).result()
+
+    def _dialect_vehicle(self) -> tuple[str, str] | None:
+        with self._cond:
+            if self._state.hb_time_s is None:
+                return None
+            return dialect_of(self._state.autopilot), vehicle_of(self._state.mav_type)
+
+    def set_mode_async(self, name: str) -> Future[CommandResult]:
+        """DO_SET_MODE for ``name`` (a mode of :mod:`apf_mav.io.modes` for the autopilot's
+        dialect and vehicle). ValueError for a name the dialect has not; a result with
+        ``result=None`` if no heartbeat was heard yet (dialect unknown)."""
+        dv = self._dialect_vehicle()
+        if dv is None or dv[0] == "unknown":
+            return resolved_future(CommandResult(MAV_CMD_DO_SET_MODE, None, 0, 0.0,
+                                                 "autopilot dialect not known yet"))
+        return self.send_command_async(MAV_CMD_DO_SET_MODE, mode_params(dv[0], dv[1], name))
+
+    def arm_async(self, force: bool = False) -> Future[CommandResult]:
+        return self.send_command_async(MAV_CMD_COMPONENT_ARM_DISARM,
+                                       (1.0, ARM_FORCE_MAGIC if force else 0.0))
+
+    def disarm_async(self, force: bool = False) -> Future[CommandResult]:
+        return self.send_command_async(MAV_CMD_COMPONENT_ARM_DISARM,
+                                       (0.0, ARM_FORCE_MAGIC if force else 0.0))
+
+    def takeoff_async(self, alt_m: float) -> Future[CommandResult]:
+        """MAV_CMD_NAV_TAKEOFF, param7 = ``alt_m``. ArduPilot reads it as metres above
+        home; real PX4 reads it as AMSL (climb with an offboard velocity there instead)."""
+        if not (math.isfinite(alt_m) and alt_m > 0.0):
+            raise ValueError(f"takeoff altitude must be finite and > 0 m, got {alt_m}")
+        nan = float("nan")
+        dv = self._dialect_vehicle()
+        pad = nan if dv is not None and dv[0] == "px4" else 0.0
+        return self.send_command_async(MAV_CMD_NAV_TAKEOFF,
+                                       (0.0, 0.0, 0.0, pad, pad, pad, float(alt_m)))
+
+    def land_async(self) -> Future[CommandResult]:
+        """The LAND mode (PX4 AUTO_LAND, ArduPilot LAND); a rover holds instead."""
+        dv = self._dialect_vehicle()
+        if dv is not None and dv[1] == "rover":
+            return self.set_mode_async(modes.HOLD_MODE.get((dv[0], "rover"), "HOLD"))
+        return self.set_mode_async(modes.LAND_MODE.get(dv[0] if dv else "px4", "LAND"))
+
+    def offboard_start_async(self) -> Future[CommandResult]:
+        """OFFBOARD (PX4) or GUIDED (ArduPilot). PX4 needs setpoints streaming first."""
+        dv = self._dialect_vehicle()
+        if dv is None or dv[0] == "unknown":
+            return resolved_future(CommandResult(MAV_CMD_DO_SET_MODE, None, 0, 0.0,
+                                                 "autopilot dialect not known yet"))
+        return self.set_mode_async(modes.OFFBOARD_MODE[dv[0]])
+
+    def offboard_stop_async(self) -> Future[CommandResult]:
+        """Hand over to the hold mode (PX4 LOITER, Copter BRAKE, Rover HOLD)."""
+        dv = self._dialect_vehicle()
+        if dv is None or dv[0] == "unknown":
+            return resolved_future(CommandResult(MAV_CMD_DO_SET_MODE, None, 0, 0.0,
+                                                 "autopilot dialect not known yet"))
+        return self.set_mode_async(modes.HOLD_MODE[(dv[0], _hold_kind(dv[1]))])
+
+    def arm(self, force: bool = False) -> CommandResult:
+        return self.arm_async(force).result()
+
+    def disarm(self, force: bool = False) -> CommandResult:
+        return self.disarm_async(force).result()
+
+    def set_mode(self, name: str) -> CommandResult:
+        return self.set_mode_async(name).result()
+
+    def takeoff(self, alt_m: float) -> CommandResult:
+        return self.takeoff_async(alt_m).result()
+
+    def land(self) -> CommandResult:
+        return self.land_async().result()
+
+    def offboard_start(self) -> CommandResult:
+        return self.offboard_start_async().result()
+
+    def offboard_stop(self) -> CommandResult:
+        return self.offboard_stop_async().result()
+
+    # ---------------------------------------------------------------- receiving
+    def _run(self) -> None:
+        fd = self._conn.fd
+        while not self._stop.is_set():
+            try:
+                readable = fd is None or bool(select.select([fd], [], [], POLL_S)[0])
+                if readable:
+                    self._drain()
+                self._commands.poll()
+            except (OSError, ValueError) as e:
+                if self._stop.is_set():
+                    break
+                log.warning("MAVLink receive error: %s", e)
+                self._stop.wait(POLL_S)
+
+    def _drain(self) -> None:
+        for _ in range(_MAX_READS_PER_WAKE):
+            data = self._conn.recv(4096) if self.settings.connection.scheme in (
+                "tcpout", "tcpin", "serial") else self._conn.recv()
+            if not data:
+                return
+            for msg in self._mav.parse_buffer(bytearray(data)) or ():
+                self._handle(msg)
+
+    def _handle(self, msg: Any) -> None:
+        mtype = msg.get_type()
+        if mtype == "BAD_DATA":
+            self._count_bad(msg)
+            return
+        self._counts["received"] += 1
+        if (msg.get_srcSystem(), msg.get_srcComponent()) != (self.settings.target_sysid,
+                                                              self.settings.target_compid):
+            self._counts["foreign"] += 1
+            return
+        if self._signing and not msg.get_signed():
+            return  # accepted unsigned by policy: logged only, never state or liveness
+        now = time.monotonic()
+        if mtype == "HEARTBEAT":
+            self._on_heartbeat(msg, now)
+        elif mtype == "LOCAL_POSITION_NED":
+            with self._cond:
+                self._state.pos = (msg.x, msg.y, msg.z)
+                self._state.vel = (msg.vx, msg.vy, msg.vz)
+                self._state.pos_time_s = now
+                self._cond.notify_all()
+        elif mtype == "EXTENDED_SYS_STATE":
+            with self._cond:
+                self._state.landed = _LANDED.get(msg.landed_state)
+        elif mtype == "COMMAND_ACK":
+            self._commands.on_ack(msg.command, msg.result)
+        elif mtype == "STATUSTEXT":
+            log.info("autopilot says: %s", msg.text)
+
+    def _on_heartbeat(self, msg: Any, now: float) -> None:
+        with self._cond:
+            s = self._state
+            s.hb_time_s = now
+            s.custom_mode = msg.custom_mode
+            s.base_mode = msg.base_mode
+            s.autopilot = msg.autopilot
+            s.mav_type = msg.type
+            self._cond.notify_all()
+
+    def _count_bad(self, msg: Any) -> None:
+        if msg.reason == "Invalid signature":
+            data = bytes(msg.data)
+            signed = len(data) > 2 and data[0] == 0xFD and bool(data[2] & 0x01)
+            self._counts["signed_bad" if signed else "unsigned_rejected"] += 1
+        else:
+            self._counts["bad_data"] += 1
+
+    # ---------------------------------------------------------------- state
+    def telemetry(self) -> Telemetry | None:
+        now = time.monotonic()
+        with self._cond:
+            s = self._state
+            if s.hb_time_s is None or s.pos_time_s is None:
+                return None
+            dialect = dialect_of(s.autopilot)
+            vehicle = vehicle_of(s.mav_type)
+            mode = (modes.mode_name(dialect, _hold_kind(vehicle), s.custom_mode)
+                    if dialect != "unknown" else f"UNKNOWN({s.custom_mode})")
+            return Telemetry(
+                time_s=s.pos_time_s, pos_ned_m=np.array(s.pos, dtype=float),
+                vel_ned_m_s=np.array(s.vel, dtype=float),
+                armed=bool(s.base_mode & modes.MAV_MODE_FLAG_SAFETY_ARMED), mode=mode,
+                custom_mode=s.custom_mode, landed=s.landed, dialect=dialect, vehicle=vehicle,
+                mav_type=s.mav_type, sysid=self.settings.target_sysid,
+                compid=self.settings.target_compid, heartbeat_age_s=now - s.hb_time_s,
+                position_age_s=now - s.pos_time_s)
+
+    def wait_autopilot(self, timeout_s: float) -> bool:
+        with self._cond:
+            return self._cond.wait_for(
+                lambda: self._state.hb_time_s is not None and self._state.pos_time_s is not None,
+                timeout=timeout_s)
+
+    def autopilot_alive(self) -> bool:
+        with self._cond:
+            hb = self._state.hb_time_s
+        return hb is not None and time.monotonic() - hb < self.settings.heartbeat_timeout_s
+
+    @property
+    def stats(self) -> LinkStats:
+        c = dict(self._counts)
+        sig = self._mav.signing
+        return LinkStats(
+            sent=c["sent"], received=c["received"], setpoints_sent=c["setpoints_sent"],
+            heartbeats_sent=c["heartbeats_sent"], commands_sent=self._commands.sent,
+            command_timeouts=self._commands.timeouts, foreign=c["foreign"],
+            bad_data=c["bad_data"], signed_ok=sig.goodsig_count,
+            signed_bad=c["signed_bad"], unsigned_rejected=c["unsigned_rejected"],
+            unsigned_accepted=sig.unsigned_count)
+
+    # ---------------------------------------------------------------- lifecycle
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self._commands.close()
+        try:
+            self._conn.close()
+        except OSError as e:
+            log.debug("closing transport: %s", e)
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _hold_kind(vehicle: str) -> str:
+    """Mode tables know multicopter and rover; anything else uses the multicopter table."""
+    return "rover" if vehicle == "rover" else "multicopter"
+
+
+def mode_params(dialect: str, vehicle: str, name: str) -> tuple[float, ...]:
+    """DO_SET_MODE params for ``name``: PX4 (1, main, sub), ArduPilot (1, mode number)."""
+    table = modes.mode_table(dialect, _hold_kind(vehicle))
+    if name not in table:
+        raise ValueError(f"mode {name!r} is not a {dialect} {vehicle} mode; "
+                         f"known: {', '.join(sorted(table))}")
+    custom = table[name]
+    flag = float(modes.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+    if dialect == "px4":
+        main, sub = modes.px4_decode(custom)
+        return (flag, float(main), float(sub))
+    return (flag, float(custom))
