@@ -1,0 +1,196 @@
+"""Local minimum: detect a trap, wait, escape by following the obstacle's wall, return.
+
+Yin et al. 2009, section 2.4: when robot, obstacle and goal move along one line with the
+obstacle between (Fig. 5), attraction and repulsion balance and the robot is trapped. The
+paper's policy, implemented here as a small state machine driven once per planner tick:
+
+``field``
+    The plain field. A *trap* is declared when, over the last ``lm_window_s`` seconds,
+    the distance to the goal fell by less than ``lm_progress_m`` while the robot is farther
+    than ``lm_goal_radius_m`` from the goal **and** an obstacle within the influence range
+    rho_0 blocks the straight line to the goal (its disc, grown by the robot radius and
+    half the standoff, meets the segment robot-goal). Lag behind a moving goal with a clear
+    line of sight is not a trap: the attractive field alone has no local minimum.
+``waiting``
+    "Keep the robot moving according to the total virtual force as usual and wait for the
+    goal or obstacles to change their motion": the field is followed unchanged for
+    ``lm_wait_s`` seconds. If the trap dissolves (progress resumes or the line clears) the
+    monitor returns to ``field``; if not, the configuration is taken as quasi-static and
+``escape``
+    wall following around the blocking obstacle (the paper's suggested static recovery):
+    the goal of the attraction is replaced by a carrot on the circle of radius
+    ``R_obs + R_rob + lm_standoff_m`` about the obstacle's centre, 45 degrees ahead of the
+    robot's bearing, on the side that turns the robot toward the goal by the shorter way
+    (counter-clockwise on a tie). The carrot moves with the obstacle (its velocity and
+    acceleration), so the attraction also matches the obstacle's motion. The repulsion
+    stays on. The escape ends, back to ``field``, when the line of sight to the goal is
+    clear of the obstacle, or after ``lm_escape_timeout_s``.
+
+Circling is done in the x-y plane (north-east); in 3-D the carrot keeps the robot's height
+relative to the obstacle. Times are the planner's ``t`` in seconds; the monitor is
+deterministic and holds only the recent goal distances and its mode.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from apf_mav.core.params import PlannerConfig
+
+if TYPE_CHECKING:
+    from apf_mav.core.planner import TargetState
+
+FIELD, WAITING, ESCAPE = "field", "waiting", "escape"
+CARROT_LEAD_RAD = math.pi / 4.0
+
+
+@dataclass(frozen=True, slots=True)
+class ObstacleView:
+    """What the monitor needs of m obstacles: centres (m, n) m, velocities (m, n) m/s,
+    accelerations (m, n) m/s^2, bounding radii (m,) m and surface clearances (m,) m."""
+
+    pos: np.ndarray
+    vel: np.ndarray
+    acc: np.ndarray
+    radius_m: np.ndarray
+    clearance_m: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class Guidance:
+    """The monitor's answer: the mode and the target the attraction should use."""
+
+    mode: str
+    target: TargetState
+
+
+def segment_distance(a: np.ndarray, b: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Distance (m,) from each of ``points`` (m, n) to the segment from ``a`` to ``b``."""
+    ab = b - a
+    denom = float(ab @ ab)
+    if denom == 0.0:
+        return np.linalg.norm(points - a, axis=1)
+    s = np.clip((points - a) @ ab / denom, 0.0, 1.0)
+    return np.linalg.norm(points - (a + s[:, None] * ab), axis=1)
+
+
+class LocalMinimumMonitor:
+    """Section 2.4 trap detection, waiting and wall-following escape (see module doc).
+
+    Parameters
+    ----------
+    config : PlannerConfig
+        ``lm_*`` settings and ``robot_radius_m``.
+    ndim : int
+        2 or 3.
+    influence_range_m : float
+        rho_0 of the field in use: only obstacles this close (surface to surface) can trap.
+    """
+
+    def __init__(self, config: PlannerConfig, ndim: int, influence_range_m: float) -> None:
+        self.config = config
+        self.ndim = ndim
+        self.influence_range_m = influence_range_m
+        self.mode = FIELD
+        self._history: deque[tuple[float, float]] = deque()
+        self._since = 0.0
+        self._blocker = -1
+        self._side = 1.0
+
+    def reset(self) -> None:
+        self.mode = FIELD
+        self._history.clear()
+        self._blocker = -1
+
+    def update(self, t: float, q: np.ndarray, goal: TargetState,
+               obstacles: ObstacleView) -> Guidance:
+        """Advance the state machine at time ``t`` (s); return the mode and the target."""
+        c = self.config
+        if not c.lm_enabled:
+            return Guidance(FIELD, goal)
+        dist = float(np.linalg.norm(goal.pos - q))
+        self._remember(t, dist)
+        if self.mode == ESCAPE:
+            if (self._blocker >= len(obstacles.radius_m)
+                    or not self._blocks(q, goal.pos, obstacles, self._blocker, in_range=False)
+                    or t - self._since >= c.lm_escape_timeout_s):
+                self._enter(FIELD, t)
+                return Guidance(FIELD, goal)
+            return Guidance(ESCAPE, self._carrot(q, goal, obstacles))
+        blocker = self._trap(q, goal, obstacles, dist)
+        if self.mode == FIELD and blocker >= 0:
+            self._enter(WAITING, t)
+        elif self.mode == WAITING and blocker < 0:
+            self._enter(FIELD, t)
+        elif self.mode == WAITING and t - self._since >= c.lm_wait_s:
+            self._blocker = blocker
+            self._side = self._choose_side(q, goal.pos, obstacles.pos[blocker])
+            self._enter(ESCAPE, t)
+            return Guidance(ESCAPE, self._carrot(q, goal, obstacles))
+        return Guidance(self.mode, goal)
+
+    # -- internals -----------------------------------------------------------------------
+
+    def _enter(self, mode: str, t: float) -> None:
+        if mode == FIELD and self.mode == ESCAPE:
+            self._history.clear()  # a fresh window before the next trap
+        self.mode = mode
+        self._since = t
+
+    def _remember(self, t: float, dist: float) -> None:
+        self._history.append((t, dist))
+        while len(self._history) > 2 and t - self._history[1][0] >= self.config.lm_window_s:
+            self._history.popleft()
+
+    def _trap(self, q: np.ndarray, goal: TargetState, obs: ObstacleView, dist: float) -> int:
+        """Index of the obstacle trapping the robot, or -1 when not trapped."""
+        c = self.config
+        if dist <= c.lm_goal_radius_m or len(obs.radius_m) == 0 or not self._history:
+            return -1
+        t0, d0 = self._history[0]
+        t_now = self._history[-1][0]
+        if t_now - t0 < c.lm_window_s - 1e-9 or d0 - dist >= c.lm_progress_m:
+            return -1
+        blocking = [idx for idx in range(len(obs.radius_m))
+                    if self._blocks(q, goal.pos, obs, idx, in_range=True)]
+        if not blocking:
+            return -1
+        return min(blocking, key=lambda idx: float(obs.clearance_m[idx]))
+
+    def _blocks(self, q: np.ndarray, g: np.ndarray, obs: ObstacleView, idx: int,
+                in_range: bool) -> bool:
+        c = self.config
+        if in_range and obs.clearance_m[idx] > self.influence_range_m:
+            return False
+        grown = obs.radius_m[idx] + c.robot_radius_m + 0.5 * c.lm_standoff_m
+        return bool(segment_distance(q, g, obs.pos[idx:idx + 1])[0] < grown)
+
+    @staticmethod
+    def _choose_side(q: np.ndarray, g: np.ndarray, center: np.ndarray) -> float:
+        """+1 counter-clockwise (x toward y), -1 clockwise: the shorter way round to g."""
+        r, w = q[:2] - center[:2], g[:2] - center[:2]
+        cross = float(r[0] * w[1] - r[1] * w[0])
+        if abs(cross) <= 1e-9 * (float(np.linalg.norm(r)) * float(np.linalg.norm(w)) + 1e-12):
+            return 1.0
+        return 1.0 if cross > 0.0 else -1.0
+
+    def _carrot(self, q: np.ndarray, goal: TargetState, obs: ObstacleView) -> TargetState:
+        from apf_mav.core.planner import TargetState
+
+        idx, c = self._blocker, self.config
+        center = obs.pos[idx]
+        radius = obs.radius_m[idx] + c.robot_radius_m + c.lm_standoff_m
+        rel = q[:2] - center[:2]
+        bearing = math.atan2(float(rel[1]), float(rel[0])) if np.any(rel) else 0.0
+        ang = bearing + self._side * CARROT_LEAD_RAD
+        pos = center.copy()
+        pos[0] += radius * math.cos(ang)
+        pos[1] += radius * math.sin(ang)
+        if self.ndim == 3:
+            pos[2] = q[2]
+        return TargetState(pos, obs.vel[idx].copy(), obs.acc[idx].copy())
