@@ -1,0 +1,334 @@
+"""The companion's configuration: ``config/companion.toml``, typed, frozen and validated.
+
+Every table refuses unknown keys by name (pydantic ``extra='forbid'``) and every number is
+range checked; :func:`load_config` reports *all* problems at once, each with its dotted key
+path and the allowed range (``planner.alpha_q: alpha_q = -1.0 is out of range: allowed
+0 < value (finite)``). The file is documented field by field in ``config/companion.toml``.
+
+Secrets never need to sit in the file. Any string value may reference the environment:
+``"${NAME}"`` is replaced by ``$NAME`` (an error naming the key if it is unset) and
+``"${NAME:-fallback}"`` by ``$NAME`` or the fallback; a value that comes out empty is
+treated as absent (the key takes its default). So the shipped config says
+``signing_key_file = "${APF_MAV_SIGNING_KEY_FILE:-}"``: unsigned unless the environment
+(e.g. the systemd unit's ``EnvironmentFile``) names a key file.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from apf_mav.core.params import PlannerConfig
+from apf_mav.estimation.config import EstimationConfig
+from apf_mav.io.mavlink_link import LinkSettings
+from apf_mav.io.zenoh_io import ZenohSettings
+
+PosFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+NonNegFloat = Annotated[float, Field(ge=0.0, allow_inf_nan=False)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class VehicleSection(_Strict):
+    """``[vehicle]``: who we are and what we expect to fly.
+
+    ``name`` appears in the Zenoh keys (``apf/<name>/goal``, ``apf/fleet/<name>/state``),
+    so it is limited to letters, digits, ``_`` and ``-``. ``dialect`` and ``type`` are
+    expectations: the companion stays in WAIT_AUTOPILOT if the autopilot's HEARTBEAT says
+    otherwise. ``ndim``: 2 plans in the (north, east) plane (a multicopter holds
+    ``engage.takeoff_altitude_m``); 3 plans in NED (multicopter only).
+    """
+
+    name: Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]
+    dialect: Literal["px4", "ardupilot"] = "px4"
+    type: Literal["multicopter", "rover"] = "multicopter"
+    ndim: Literal[2, 3] = 2
+
+    @model_validator(mode="after")
+    def _rover_is_2d(self) -> VehicleSection:
+        if self.type == "rover" and self.ndim != 2:
+            raise ValueError("ndim must be 2 for type = 'rover' (a rover plans in 2-D)")
+        return self
+
+
+class LoopSection(_Strict):
+    """``[loop]``: the fixed-rate control loop.
+
+    ``rate_hz`` 1..100 (deadline scheduled). ``accel_feedforward``: send the planner's
+    acceleration with the velocity (PX4 and ArduPilot copters; never to an ArduPilot
+    rover, whatever this says). In 2-D a multicopter's vertical velocity holds the
+    take-off altitude: ``vz = altitude_gain_1_s * (z_ref - z)``, clipped to
+    ``max_climb_m_s``.
+    """
+
+    rate_hz: Annotated[float, Field(ge=1.0, le=100.0)] = 20.0
+    accel_feedforward: bool = True
+    altitude_gain_1_s: Annotated[float, Field(gt=0.0, le=10.0)] = 1.0
+    max_climb_m_s: Annotated[float, Field(gt=0.0, le=10.0)] = 1.0
+    heartbeat_hz: Annotated[float, Field(ge=1.0, le=10.0)] = 1.0
+
+
+class EngageSection(_Strict):
+    """``[engage]``: how the companion takes the vehicle.
+
+    ``mode``: ``auto`` engages once, as soon as the autopilot and a goal are seen;
+    ``operator`` waits for ``{"command": "engage"}`` on ``apf/<vehicle>/command``.
+    """
+
+    mode: Literal["auto", "operator"] = "operator"
+    takeoff_altitude_m: Annotated[float, Field(ge=0.5, le=120.0)] = 5.0
+    takeoff_tolerance_m: Annotated[float, Field(gt=0.0, le=10.0)] = 0.5
+    stream_before_mode_s: Annotated[float, Field(ge=0.0, le=10.0)] = 1.0
+    step_timeout_s: Annotated[float, Field(gt=0.0, le=120.0)] = 15.0
+    command_retry_s: Annotated[float, Field(ge=0.1, le=10.0)] = 1.0
+
+
+class FailsafeSection(_Strict):
+    """``[failsafe]``: what makes the companion let go, and how.
+
+    ``goal_stale_s``: no accepted goal measurement for this long -> brake.
+    ``telemetry_stale_s``: no position telemetry for this long -> brake.
+    ``brake_s``: zero velocity setpoints this long, then the hold mode (or land, with
+    ``after_brake = "land"``) is requested; ``hold_confirm_timeout_s`` bounds the wait for
+    the autopilot to show it. ``on_mode_change = "release"``: a mode changed by someone
+    else stops the setpoints within one tick and the mode is never taken back until an
+    operator engages again (the only policy: a companion must not fight the pilot).
+    ``shutdown_brake_s`` + ``shutdown_hold_timeout_s`` (at most 1.5 s) bound the exit on
+    SIGTERM/SIGINT, which must finish within 2 s.
+    """
+
+    goal_stale_s: Annotated[float, Field(ge=0.05, le=60.0)] = 1.0
+    telemetry_stale_s: Annotated[float, Field(ge=0.05, le=10.0)] = 0.5
+    brake_s: Annotated[float, Field(ge=0.0, le=30.0)] = 1.0
+    hold_confirm_timeout_s: Annotated[float, Field(gt=0.0, le=30.0)] = 3.0
+    after_brake: Literal["hold", "land"] = "hold"
+    on_mode_change: Literal["release"] = "release"
+    shutdown_brake_s: Annotated[float, Field(ge=0.0, le=1.0)] = 0.3
+    shutdown_hold_timeout_s: Annotated[float, Field(gt=0.0, le=1.5)] = 1.0
+
+    @model_validator(mode="after")
+    def _bounded_exit(self) -> FailsafeSection:
+        total = self.shutdown_brake_s + self.shutdown_hold_timeout_s
+        if total > 1.5:
+            raise ValueError(f"shutdown_brake_s + shutdown_hold_timeout_s = {total:g} s; "
+                             "allowed at most 1.5 s (the process must exit within 2 s)")
+        return self
+
+
+class StatusSection(_Strict):
+    """``[status]``: the status message on ``apf/<vehicle>/status`` and the fleet track.
+
+    ``rate_hz`` of the status JSON (0.1..10). ``fleet_publish``: publish our own state as
+    a track on ``apf/fleet/<vehicle>/state`` at ``fleet_rate_hz``; ``fleet_subscribe``:
+    avoid the other vehicles' published states as obstacles.
+    """
+
+    rate_hz: Annotated[float, Field(ge=0.1, le=10.0)] = 1.0
+    fleet_publish: bool = True
+    fleet_subscribe: bool = True
+    fleet_rate_hz: Annotated[float, Field(ge=1.0, le=100.0)] = 10.0
+    subscriber_capacity: Annotated[int, Field(ge=8, le=100_000)] = 1024
+
+
+class CompanionConfig(_Strict):
+    """The whole ``companion.toml``. ``planner`` is validated by the core's
+    :meth:`PlannerConfig.from_mapping` (errors carry the ``planner.<key>`` path) and kept
+    as the validated :class:`PlannerConfig` in :attr:`planner_config`."""
+
+    vehicle: VehicleSection
+    mavlink: LinkSettings = Field(default_factory=lambda: LinkSettings())
+    zenoh: ZenohSettings = Field(default_factory=ZenohSettings)
+    planner: dict[str, Any] = Field(default_factory=dict)
+    estimation: EstimationConfig = Field(default_factory=EstimationConfig)
+    loop: LoopSection = Field(default_factory=LoopSection)
+    engage: EngageSection = Field(default_factory=EngageSection)
+    failsafe: FailsafeSection = Field(default_factory=FailsafeSection)
+    status: StatusSection = Field(default_factory=StatusSection)
+
+    @field_validator("planner")
+    @classmethod
+    def _check_planner(cls, v: dict[str, Any]) -> dict[str, Any]:
+        PlannerConfig.from_mapping(v)  # raises ValueError naming the key
+        return v
+
+    @model_validator(mode="after")
+    def _check_relations(self) -> CompanionConfig:
+        if self.estimation.ndim < self.vehicle.ndim:
+            raise ValueError(f"estimation.ndim ({self.estimation.ndim}) must be at least "
+                             f"vehicle.ndim ({self.vehicle.ndim})")
+        period = 1.0 / self.loop.rate_hz
+        if self.failsafe.goal_stale_s < period:
+            raise ValueError(f"failsafe.goal_stale_s ({self.failsafe.goal_stale_s:g} s) must "
+                             f"be at least one loop period ({period:g} s)")
+        return self
+
+    @property
+    def planner_config(self) -> PlannerConfig:
+        return PlannerConfig.from_mapping(self.planner)
+
+
+class ConfigError(ValueError):
+    """A config that cannot be used. ``problems`` lists ``(key.path, message)``."""
+
+    def __init__(self, source: str, problems: list[tuple[str, str]]) -> None:
+        self.source = source
+        self.problems = problems
+        lines = "\n".join(f"  {loc}: {msg}" for loc, msg in problems)
+        super().__init__(f"{source}: invalid companion config:\n{lines}")
+
+
+_ENV_RE = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)(:-([^}]*))?\}")
+
+
+def interpolate_env(data: Any, env: dict[str, str] | None = None,
+                    path: str = "") -> tuple[Any, list[tuple[str, str]]]:
+    """Replace ``${NAME}`` / ``${NAME:-fallback}`` in every string value.
+
+    Returns the new data and the problems (key path, message) for unset variables. String
+    values that come out empty are dropped from their table so the key takes its default.
+    """
+    env = dict(os.environ) if env is None else env
+    problems: list[tuple[str, str]] = []
+    if isinstance(data, dict):
+        out: dict[str, Any] = {}
+        for key, value in data.items():
+            sub = f"{path}.{key}" if path else str(key)
+            new, errs = interpolate_env(value, env, sub)
+            problems += errs
+            if not (isinstance(value, str) and isinstance(new, str) and new == ""
+                    and _ENV_RE.search(value)):
+                out[key] = new
+        return out, problems
+    if isinstance(data, list):
+        items = []
+        for i, value in enumerate(data):
+            new, errs = interpolate_env(value, env, f"{path}[{i}]")
+            problems += errs
+            items.append(new)
+        return items, problems
+    if isinstance(data, str):
+        def repl(m: re.Match[str]) -> str:
+            name, has_default, fallback = m.group(1), m.group(2), m.group(3)
+            if name in env:
+                return env[name]
+            if has_default is not None:
+                return fallback or ""
+            problems.append((path, f"environment variable {name} is not set (write "
+                                   f"${{{name}:-}} to make it optional)"))
+            return ""
+        return _ENV_RE.sub(repl, data), problems
+    return data, problems
+
+
+_SECTIONS: dict[str, type[BaseModel]] = {
+    "vehicle": VehicleSection, "loop": LoopSection, "engage": EngageSection,
+    "failsafe": FailsafeSection, "status": StatusSection, "mavlink": LinkSettings,
+    "zenoh": ZenohSettings, "estimation": EstimationConfig,
+}
+
+
+def _problems(exc: ValidationError) -> list[tuple[str, str]]:
+    out = []
+    for err in exc.errors():
+        loc = [str(p) for p in err["loc"]]
+        msg = err["msg"].removeprefix("Value error, ")
+        if loc == ["planner"]:
+            key = re.match(r"([a-z_0-9]+)\b", msg)
+            if key and key.group(1) in PlannerConfig.__dataclass_fields__:
+                loc.append(key.group(1))
+            else:
+                unknown = re.match(r"unknown planner key\(s\): ([a-z_0-9, ]+);", msg)
+                if unknown:
+                    loc.append(unknown.group(1).split(",")[0].strip())
+        elif len(loc) == 1 and loc[0] in _SECTIONS:
+            first = re.match(r"([a-z_0-9]+)\b", msg)
+            if first and first.group(1) in _SECTIONS[loc[0]].model_fields:
+                loc.append(first.group(1))
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key (not allowed here; check the spelling)"
+        elif "input" in err and err["type"] not in ("missing",) and not isinstance(
+                err["input"], dict | list) and repr(err["input"]) not in msg:
+            msg = f"{msg}, got {err['input']!r}"
+        out.append((".".join(loc) or "(top level)", msg))
+    return out
+
+
+def config_from_dict(data: dict[str, Any], source: str = "<config>",
+                     env: dict[str, str] | None = None) -> CompanionConfig:
+    """Validate a parsed config (environment interpolation first).
+
+    Raises
+    ------
+    ConfigError
+        Listing every problem with its key path.
+    """
+    data, problems = interpolate_env(data, env)
+    try:
+        cfg = CompanionConfig.model_validate(data)
+    except ValidationError as exc:
+        problems += _problems(exc)
+        raise ConfigError(source, problems) from None
+    if problems:
+        raise ConfigError(source, problems)
+    return cfg
+
+
+def load_config(path: str | Path, env: dict[str, str] | None = None) -> CompanionConfig:
+    """Read and validate a companion TOML file (see :func:`config_from_dict`)."""
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(str(p), [("(file)", "no such config file")]) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(str(p), [("(file)", f"not valid TOML: {exc}")]) from None
+    return config_from_dict(data, str(p), env)
+
+
+def loop_period_s(cfg: CompanionConfig) -> float:
+    return 1.0 / cfg.loop.rate_hz
+
+
+def summary_lines(cfg: CompanionConfig) -> list[str]:
+    """A short human summary (``apf-mav config check`` prints it)."""
+    pc = cfg.planner_config
+    signing = "signed" if cfg.mavlink.signing_configured else "unsigned"
+    return [
+        f"vehicle   {cfg.vehicle.name}: {cfg.vehicle.dialect} {cfg.vehicle.type}, "
+        f"plans in {cfg.vehicle.ndim}-D",
+        f"mavlink   {cfg.mavlink.backend} {cfg.mavlink.url} -> autopilot "
+        f"{cfg.mavlink.target_sysid}/{cfg.mavlink.target_compid} ({signing})",
+        f"zenoh     {_zenoh_summary(cfg.zenoh)}",
+        f"planner   {pc.name}, max speed {pc.max_speed_m_s:g} m/s, robot radius "
+        f"{pc.robot_radius_m:g} m",
+        f"loop      {cfg.loop.rate_hz:g} Hz (period {1000 * loop_period_s(cfg):.1f} ms), "
+        f"accel feed-forward {'on' if cfg.loop.accel_feedforward else 'off'}",
+        f"engage    {cfg.engage.mode}, take-off altitude {cfg.engage.takeoff_altitude_m:g} m",
+        f"failsafe  goal stale {cfg.failsafe.goal_stale_s:g} s, telemetry stale "
+        f"{cfg.failsafe.telemetry_stale_s:g} s, brake {cfg.failsafe.brake_s:g} s then "
+        f"{cfg.failsafe.after_brake}",
+    ]
+
+
+def _zenoh_summary(z: ZenohSettings) -> str:
+    parts = []
+    for attr in ("mode", "connect", "listen", "multicast_scouting", "prefix", "key_prefix"):
+        value = getattr(z, attr, None)
+        if value is not None and not (isinstance(value, float) and math.isnan(value)):
+            parts.append(f"{attr}={value}")
+    return ", ".join(parts)

@@ -1,0 +1,110 @@
+"""Fixed-rate, deadline-scheduled ticking and the loop-rate meter.
+
+The loop does not ``sleep(period)`` after each tick (that drifts by the tick's own run
+time). It keeps an absolute deadline on the monotonic clock and advances it by exactly
+one period per tick: ``next_deadline += period``. A tick that ends past its deadline is an
+*overrun*: it is counted, and the deadlines missed meanwhile are skipped (the loop never
+bursts to catch up, which would send several setpoints back to back).
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True, slots=True)
+class TickInfo:
+    """One tick: its index, its scheduled deadline and the time it actually started
+    (monotonic seconds), and how many deadlines were skipped before it."""
+
+    index: int
+    deadline_s: float
+    started_s: float
+    skipped: int
+
+
+class DeadlineScheduler:
+    """Ticks at ``rate_hz`` on absolute deadlines.
+
+    Parameters
+    ----------
+    rate_hz : float
+        Ticks per second (> 0).
+    clock : callable
+        Monotonic seconds; ``time.monotonic`` by default.
+    wake : threading.Event, optional
+        Setting it cuts a wait short (a stop request); the tick then runs at once.
+    """
+
+    def __init__(self, rate_hz: float, clock: Callable[[], float] = time.monotonic,
+                 wake: threading.Event | None = None) -> None:
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise ValueError(f"rate_hz must be a positive number, got {rate_hz!r}")
+        self.period_s = 1.0 / rate_hz
+        self._clock = clock
+        self._wake = wake or threading.Event()
+        self._next_s: float | None = None
+        self.index = 0
+        self.overruns = 0
+        self.skipped = 0
+
+    def wait(self) -> TickInfo:
+        """Block until the next deadline (the first call returns at once)."""
+        now = self._clock()
+        if self._next_s is None:
+            self._next_s = now
+        skipped = 0
+        if now > self._next_s + self.period_s:  # the previous tick overran
+            skipped = int((now - self._next_s) // self.period_s)
+            self._next_s += skipped * self.period_s
+            self.overruns += 1
+            self.skipped += skipped
+        delay = self._next_s - now
+        if delay > 0 and not self._wake.is_set():
+            self._wake.wait(delay)
+        info = TickInfo(self.index, self._next_s, self._clock(), skipped)
+        self.index += 1
+        self._next_s += self.period_s
+        return info
+
+
+class RateMeter:
+    """The measured tick rate over a sliding window (Hz)."""
+
+    def __init__(self, window_s: float = 2.0) -> None:
+        self.window_s = window_s
+        self._stamps: collections.deque[float] = collections.deque()
+
+    def tick(self, now_s: float) -> None:
+        self._stamps.append(now_s)
+        while self._stamps and now_s - self._stamps[0] > self.window_s:
+            self._stamps.popleft()
+
+    def rate_hz(self) -> float:
+        if len(self._stamps) < 2:
+            return 0.0
+        span = self._stamps[-1] - self._stamps[0]
+        return (len(self._stamps) - 1) / span if span > 0 else 0.0
+
+
+class Every:
+    """True about every ``period_s`` (for 1 Hz heartbeats and status inside the loop)."""
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self._last: float | None = None
+
+    def due(self, now_s: float) -> bool:
+        if self._last is None or now_s - self._last >= self.period_s:
+            # keep the phase: advance by whole periods, never drift with the tick jitter
+            if self._last is None or now_s - self._last > 2 * self.period_s:
+                self._last = now_s
+            else:
+                self._last += self.period_s
+            return True
+        return False
