@@ -1,0 +1,241 @@
+"""The pymavlink link over real UDP against a real pymavlink peer autopilot.
+
+Covers: telemetry from the pinned autopilot, arming, OFFBOARD (PX4) / GUIDED (ArduPilot)
+while streaming, the vehicle moving as commanded, type masks per dialect, refused
+non-finite setpoints, pinning against a second system, and ACK timeout/retry/IN_PROGRESS.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+from conftest import free_udp_port
+from link_peer import PeerAutopilot, PeerConfig
+
+from apf_mav.io import modes
+from apf_mav.io.mavlink_link import LinkSettings, VehicleLink, connect_link
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
+
+
+@pytest.fixture
+def port() -> int:
+    return free_udp_port()
+
+
+def open_pair(port: int, **peer: object) -> tuple[VehicleLink, PeerAutopilot]:
+    link = connect_link(LinkSettings(url=f"udpin://127.0.0.1:{port}"))
+    p = PeerAutopilot(PeerConfig(port, **peer)).start()  # type: ignore[arg-type]
+    return link, p
+
+
+@pytest.fixture
+def px4(port: int) -> Iterator[tuple[VehicleLink, PeerAutopilot]]:
+    link, peer = open_pair(port)
+    try:
+        yield link, peer
+    finally:
+        link.close()
+        peer.stop()
+
+
+def stream_until(link: VehicleLink, vel: np.ndarray, cond, timeout_s: float = 20.0,  # type: ignore[no-untyped-def]
+                 acc: np.ndarray | None = None) -> bool:
+    """Stream at ~20 Hz until cond() holds, as the daemon's loop would."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        link.send_velocity(vel, acc)
+        if cond():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_telemetry_arm_offboard_and_motion_px4(px4: tuple[VehicleLink, PeerAutopilot]) -> None:
+    link, peer = px4
+    assert link.wait_autopilot(10.0)
+    t = link.telemetry()
+    assert t is not None
+    assert (t.dialect, t.vehicle, t.sysid, t.compid) == ("px4", "multicopter", 1, 1)
+    assert (t.mode, t.armed, t.landed) == ("LOITER", False, True)
+    assert t.heartbeat_age_s < link.settings.heartbeat_timeout_s
+    assert link.autopilot_alive()
+
+    assert link.arm().accepted
+    vel = np.array([1.0, -0.5, 0.0])
+    # OFFBOARD requested while the loop keeps streaming (PX4 needs the stream first).
+    fut = link.offboard_start_async()
+    assert stream_until(link, vel, fut.done)
+    res = fut.result()
+    assert res.accepted and res.attempts == 1
+    assert stream_until(link, vel, lambda: (link.telemetry() or t).mode == "OFFBOARD")
+    start = link.telemetry()
+    assert start is not None and start.armed
+    assert stream_until(link, vel, lambda: (link.telemetry() or t).pos_ned_m[0]
+                        > start.pos_ned_m[0] + 1.0)
+    end = link.telemetry()
+    assert end is not None
+    moved = end.pos_ned_m - start.pos_ned_m
+    # direction as commanded: east/north = -0.5, down unchanged
+    assert moved[1] / moved[0] == pytest.approx(-0.5, abs=0.05)
+    assert moved[2] == pytest.approx(0.0, abs=1e-9)
+    np.testing.assert_allclose(end.vel_ned_m_s, vel)
+    sp = peer.messages("SET_POSITION_TARGET_LOCAL_NED")[-1].msg
+    assert (sp.type_mask, sp.coordinate_frame) == (modes.MASK_VELOCITY, modes.MAV_FRAME_LOCAL_NED)
+    assert (sp.target_system, sp.target_component) == (1, 1)
+    assert link.stats.setpoints_sent >= len(peer.messages("SET_POSITION_TARGET_LOCAL_NED"))
+
+
+def test_acceleration_feed_forward_px4(px4: tuple[VehicleLink, PeerAutopilot]) -> None:
+    link, peer = px4
+    assert link.wait_autopilot(10.0)
+    link.send_velocity(np.array([1.0, 2.0, 3.0]), np.array([0.1, 0.2, 0.3]))
+    assert peer.wait_for(lambda: peer.messages("SET_POSITION_TARGET_LOCAL_NED"))
+    sp = peer.messages("SET_POSITION_TARGET_LOCAL_NED")[-1].msg
+    assert sp.type_mask == modes.MASK_VELOCITY_ACCEL == 3079
+    assert (sp.vx, sp.vy, sp.vz) == (1.0, 2.0, 3.0)
+    assert (sp.afx, sp.afy, sp.afz) == pytest.approx((0.1, 0.2, 0.3))
+
+
+def test_ardupilot_rover_guided_never_gets_acceleration(port: int) -> None:
+    link, peer = open_pair(port, dialect="ardupilot", vehicle="rover")
+    try:
+        assert link.wait_autopilot(10.0)
+        t = link.telemetry()
+        assert t is not None and (t.dialect, t.vehicle, t.mode) == ("ardupilot", "rover",
+                                                                     "LOITER")
+        assert link.arm().accepted
+        res = link.offboard_start()  # GUIDED: no stream needed first on ArduPilot
+        assert res.accepted
+        assert peer.commands[-1][0] == 176 and peer.custom_mode == 15  # Rover GUIDED
+        vel, acc = np.array([0.0, 1.0, 0.0]), np.array([0.5, 0.5, 0.0])
+        assert stream_until(link, vel, lambda: (link.telemetry() or t).pos_ned_m[1] > 0.5,
+                            acc=acc)
+        masks = {r.msg.type_mask for r in peer.messages("SET_POSITION_TARGET_LOCAL_NED")}
+        assert masks == {modes.MASK_VELOCITY}
+        assert all(r.msg.afx == r.msg.afy == 0.0
+                   for r in peer.messages("SET_POSITION_TARGET_LOCAL_NED"))
+        assert link.offboard_stop().accepted
+        assert peer.custom_mode == modes.ARDUROVER_MODES["HOLD"]
+    finally:
+        link.close()
+        peer.stop()
+
+
+def test_ardupilot_copter_modes(port: int) -> None:
+    link, peer = open_pair(port, dialect="ardupilot", vehicle="multicopter")
+    try:
+        assert link.wait_autopilot(10.0)
+        assert link.set_mode("GUIDED").accepted and peer.custom_mode == 4
+        assert link.offboard_stop().accepted and peer.custom_mode == 17  # BRAKE
+        assert link.land().accepted and peer.custom_mode == 9
+        with pytest.raises(ValueError, match="not a ardupilot multicopter mode"):
+            link.set_mode("OFFBOARD")
+    finally:
+        link.close()
+        peer.stop()
+
+
+@pytest.mark.parametrize("bad", [
+    np.array([np.nan, 0.0, 0.0]), np.array([0.0, np.inf, 0.0]), np.array([1.0, 2.0]),
+])
+def test_non_finite_or_misshapen_setpoints_are_refused(
+        px4: tuple[VehicleLink, PeerAutopilot], bad: np.ndarray) -> None:
+    link, peer = px4
+    assert link.wait_autopilot(10.0)
+    with pytest.raises(ValueError, match="vel_ned_m_s"):
+        link.send_velocity(bad)
+    with pytest.raises(ValueError, match="acc_ned_m_s2"):
+        link.send_velocity(np.zeros(3), np.array([0.0, np.nan, 0.0]))
+    assert link.stats.setpoints_sent == 0
+    # a heartbeat marks the end of what we sent: the peer saw no setpoint before it
+    link.send_heartbeat(True)
+    assert peer.wait_for(lambda: peer.messages("HEARTBEAT"))
+    assert peer.messages("SET_POSITION_TARGET_LOCAL_NED") == []
+    hb = peer.messages("HEARTBEAT")[0].msg
+    assert (hb.type, hb.get_srcSystem(), hb.get_srcComponent()) == (18, 1, 191)
+
+
+def test_pinned_autopilot_ignores_another_system(port: int) -> None:
+    """A second system (sysid 2, in OFFBOARD, acking everything) changes nothing."""
+    link, peer = open_pair(port, ack_policy="never")
+    other = PeerAutopilot(PeerConfig(port, sysid=2)).start()
+    try:
+        other.custom_mode = modes.PX4_MODES["OFFBOARD"]
+        other.pos = [100.0, 100.0, -10.0]
+        assert link.wait_autopilot(10.0)
+        deadline = time.monotonic() + 10
+        while link.stats.foreign < 20 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert link.stats.foreign >= 20
+        t = link.telemetry()
+        assert t is not None and t.mode == "LOITER" and t.sysid == 1
+        assert np.allclose(t.pos_ned_m, 0.0)
+        # sysid 2 acks our arm (it hears us: udpin replies to every client), sysid 1 does not
+        res = link.arm()
+        assert res.timed_out
+        assert any(c[0] == 400 for c in other.commands)
+    finally:
+        link.close()
+        peer.stop()
+        other.stop()
+
+
+def test_no_ack_gives_a_timeout_result_after_the_retries(port: int) -> None:
+    link, peer = open_pair(port, ack_policy="never")
+    try:
+        assert link.wait_autopilot(10.0)
+        t0 = time.monotonic()
+        res = link.arm()
+        elapsed = time.monotonic() - t0
+        assert res.timed_out and res.result is None and not res.accepted
+        assert res.attempts == 1 + link.settings.command_retries == 4
+        assert "no ACK" in res.detail
+        # 4 attempts of 0.5 s: about 2 s (upper bound generous for a loaded machine)
+        assert 2.0 <= elapsed < 10.0
+        assert peer.wait_for(lambda: len(peer.commands) == 4)
+        assert [c[1] for c in peer.commands] == [0, 1, 2, 3]  # confirmation counts resends
+        assert all(c[2:] == (1, 191) for c in peer.commands)
+        assert link.stats.command_timeouts == 1
+    finally:
+        link.close()
+        peer.stop()
+
+
+def test_in_progress_waits_for_the_final_ack_without_resending(port: int) -> None:
+    link, peer = open_pair(port, ack_policy="in_progress", in_progress_delay_s=1.2)
+    try:
+        assert link.wait_autopilot(10.0)
+        fut = link.arm_async()
+        assert not fut.done()  # non-blocking: the loop could stream meanwhile
+        res = fut.result(timeout=20)
+        assert res.accepted and res.attempts == 1
+        assert res.elapsed_s >= 1.2  # longer than the 0.5 s per-attempt timeout
+        assert len(peer.commands) == 1
+    finally:
+        link.close()
+        peer.stop()
+
+
+def test_close_resolves_pending_commands(port: int) -> None:
+    link, peer = open_pair(port, ack_policy="never")
+    try:
+        assert link.wait_autopilot(10.0)
+        fut = link.set_mode_async("OFFBOARD")
+        link.close()
+        res = fut.result(timeout=5)
+        assert res.timed_out and res.detail == "link closed"
+        assert link.send_command_async(400, (1.0,)).result().detail == "link closed"
+    finally:
+        link.close()
+        peer.stop()
+
+
+def test_bad_transport_is_a_clear_error() -> None:
+    from apf_mav.io.mavlink_link import LinkError
+
+    with pytest.raises(LinkError, match=r"cannot open tcpout://127\.0\.0\.1"):
+        connect_link(LinkSettings(url=f"tcp://127.0.0.1:{free_udp_port()}"))
