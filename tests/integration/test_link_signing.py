@@ -1,0 +1,210 @@
+"""MAVLink 2 signing on the pymavlink link, over real UDP against real pymavlink peers.
+
+- what the link sends is signed (incompat flag, link id, signature verified here with the
+  key, independently of the link's code);
+- unsigned or wrongly signed traffic does not count for telemetry, liveness or ACKs;
+- one forged packet with a timestamp a day ahead blinds plain pymavlink 2.4.50 to the
+  autopilot's stream, and does not blind our link (same packet, same window).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import select
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import free_udp_port
+from link_peer import PeerAutopilot, PeerConfig
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from apf_mav.io import signing
+from apf_mav.io.mavlink_link import LinkSettings, VehicleLink, connect_link
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
+
+KEY = hashlib.sha256(b"apf-mav signing test").digest()
+WRONG = hashlib.sha256(b"not the key").digest()
+DAY = 24 * 3600 * 100_000
+
+
+@pytest.fixture
+def key_file(tmp_path: Path) -> Path:
+    p = tmp_path / "signing.key"
+    p.write_text(KEY.hex() + "\n")
+    os.chmod(p, 0o600)
+    return p
+
+
+def signed_link(port: int, key_file: Path, **extra: object) -> VehicleLink:
+    return connect_link(LinkSettings(url=f"udpin://127.0.0.1:{port}", signing_key_file=key_file,
+                                     link_id=5, **extra))  # type: ignore[arg-type]
+
+
+@pytest.fixture
+def pair(key_file: Path) -> Iterator[tuple[VehicleLink, PeerAutopilot, int]]:
+    port = free_udp_port()
+    link = signed_link(port, key_file)
+    peer = PeerAutopilot(PeerConfig(port, key=KEY)).start()
+    try:
+        yield link, peer, port
+    finally:
+        link.close()
+        peer.stop()
+
+
+def wait_until(cond, timeout_s: float = 10.0) -> bool:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_everything_sent_is_signed(pair: tuple[VehicleLink, PeerAutopilot, int]) -> None:
+    link, peer, _ = pair
+    assert link.wait_autopilot(10.0)
+    assert link.arm().accepted  # the peer (plain pymavlink, same key) accepted it signed
+    link.send_velocity(np.array([0.5, 0.0, 0.0]))
+    link.send_heartbeat(True)
+    assert peer.wait_for(lambda: peer.messages("HEARTBEAT")
+                         and peer.messages("SET_POSITION_TARGET_LOCAL_NED"))
+    stamps = []
+    for r in peer.received:
+        raw = r.raw
+        assert raw[0] == 0xFD and raw[2] & 0x01, r.msg.get_type()  # MAVLink 2, signed
+        link_id, ts = signing.packet_timestamp(raw)
+        assert link_id == 5
+        assert signing.signature_of(KEY, raw) == raw[-6:]
+        assert signing.signature_of(WRONG, raw) != raw[-6:]
+        assert r.msg.get_signed()
+        stamps.append(ts)
+    assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
+    assert link.stats.signed_ok > 0
+
+
+def test_unsigned_autopilot_is_not_heard(key_file: Path) -> None:
+    """No telemetry, no liveness, no ACK from an unsigned (or unkeyed) autopilot."""
+    port = free_udp_port()
+    link = signed_link(port, key_file, command_timeout_s=0.2, command_retries=1)
+    peer = PeerAutopilot(PeerConfig(port)).start()  # unsigned, acks everything
+    try:
+        assert wait_until(lambda: link.stats.unsigned_rejected >= 20)
+        assert not link.wait_autopilot(0.5)
+        assert link.telemetry() is None and not link.autopilot_alive()
+        res = link.arm()
+        assert res.timed_out  # the peer armed and acked unsigned: ACK ignored
+        assert peer.armed and any(c[0] == 400 for c in peer.commands)
+    finally:
+        link.close()
+        peer.stop()
+
+
+def test_wrong_key_autopilot_is_not_heard(key_file: Path) -> None:
+    port = free_udp_port()
+    link = signed_link(port, key_file)
+    peer = PeerAutopilot(PeerConfig(port, key=WRONG)).start()
+    try:
+        assert wait_until(lambda: link.stats.signed_bad >= 20)
+        assert link.telemetry() is None and not link.autopilot_alive()
+    finally:
+        link.close()
+        peer.stop()
+
+
+def test_unsigned_heartbeat_accepted_by_policy_is_not_liveness(key_file: Path) -> None:
+    port = free_udp_port()
+    link = signed_link(port, key_file, accept_unsigned=("HEARTBEAT",))
+    peer = PeerAutopilot(PeerConfig(port)).start()
+    try:
+        assert wait_until(lambda: link.stats.unsigned_accepted >= 10)
+        assert link.stats.unsigned_rejected > 0  # positions etc. still refused
+        assert link.telemetry() is None and not link.autopilot_alive()
+    finally:
+        link.close()
+        peer.stop()
+
+
+class PlainReceiver:
+    """Plain pymavlink 2.4.50 with signing on (what mavutil.setup_signing sets up)."""
+
+    def __init__(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.port = self.sock.getsockname()[1]
+        self.mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.mav.robust_parsing = True
+        self.mav.signing.secret_key = KEY
+        self.mav.signing.sign_outgoing = False
+        self.mav.signing.timestamp = signing.timestamp_now()
+        self.good_heartbeats: list[float] = []
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            if select.select([self.sock], [], [], 0.05)[0]:
+                data = self.sock.recv(65535)
+                for m in self.mav.parse_buffer(bytearray(data)) or ():
+                    if m.get_type() == "HEARTBEAT" and m.get_signed():
+                        self.good_heartbeats.append(time.monotonic())
+
+    def close(self) -> None:
+        self._stop.set()
+        self._t.join(timeout=5)
+        self.sock.close()
+
+
+def forged_heartbeat() -> bytes:
+    """Wrong key, the autopilot's stream (link 0, 1/1), timestamp a day ahead."""
+    out: list[bytes] = []
+
+    class Sink:
+        def write(self, b: bytes) -> None:
+            out.append(bytes(b))
+
+    mav = mavlink2.MAVLink(Sink(), srcSystem=1, srcComponent=1)
+    mav.signing.secret_key = WRONG
+    mav.signing.sign_outgoing = True
+    mav.signing.link_id = 0
+    mav.signing.timestamp = signing.timestamp_now() + DAY
+    mav.send(mav.heartbeat_encode(2, 12, 1, 0, 4))
+    return out[0]
+
+
+def test_forged_future_timestamp_blinds_plain_pymavlink_not_us(
+        pair: tuple[VehicleLink, PeerAutopilot, int]) -> None:
+    link, _peer, port = pair
+    plain = PlainReceiver()
+    peer2 = PeerAutopilot(PeerConfig(plain.port, key=KEY)).start()  # same key, same stream
+    attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        assert link.wait_autopilot(10.0)
+        assert wait_until(lambda: len(plain.good_heartbeats) >= 5)
+        bad_before = link.stats.signed_bad
+        forged = forged_heartbeat()
+        attacker.sendto(forged, ("127.0.0.1", port))
+        attacker.sendto(forged, ("127.0.0.1", plain.port))
+        assert wait_until(lambda: link.stats.signed_bad > bad_before)
+        t_forged = time.monotonic()
+        ours_before = link.stats.signed_ok
+        # a window of 30 heartbeat periods (1.5 s at 20 Hz) after the forgery
+        assert wait_until(lambda: time.monotonic() > t_forged + 1.5, 10)
+        plain_after = [t for t in plain.good_heartbeats if t > t_forged + 0.2]
+        assert plain_after == []  # blinded: every genuine packet is now "old"
+        assert link.stats.signed_ok > ours_before + 20  # still hearing the autopilot
+        tel = link.telemetry()
+        assert tel is not None and tel.heartbeat_age_s < 0.5 and link.autopilot_alive()
+        assert tel.position_age_s < 0.5
+    finally:
+        attacker.close()
+        peer2.stop()
+        plain.close()
