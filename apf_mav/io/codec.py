@@ -1,0 +1,460 @@
+"""Track message v1 codec: strict JSON decoding with a precise reason for every rejection.
+
+The wire format (``../shared/DESIGN.md``, schema ``apf_mav/schemas/track-v1.json``) is a
+UTF-8 JSON object, one track per Zenoh sample, or a batch ``{"tracks": [...]}``.
+:func:`decode` checks, in this order, and stops at the first failure of each track:
+
+1. payload size (``CodecLimits.max_payload_bytes``), UTF-8, JSON syntax, no NaN/Infinity
+   literals, no number overflowing to infinity, no duplicate keys;
+2. structure and types, exactly as the JSON Schema says (which the tests check);
+3. what a schema cannot say: convex, non-degenerate polygons; stamps no further in the
+   future than the skew budget and no older than the maximum age.
+
+A batch gives one :class:`Decoded` per element (a bad element does not spoil the good
+ones); an unparseable sample gives one rejected :class:`Decoded`. Nothing here raises on
+bad input.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from apf_mav.estimation.types import FloatArray, Measurement, Role, Shape
+
+SCHEMA_V1 = "apf-mav/track/1"
+FRAMES = ("local_ned",)
+ROLES = ("goal", "obstacle")
+TRACK_FIELDS = ("schema", "id", "role", "stamp", "frame", "position", "velocity",
+                "acceleration", "position_std", "velocity_std", "shape")
+ID_MAX_CHARS = 64
+
+
+@dataclass(frozen=True, slots=True)
+class CodecLimits:
+    """Limits applied while decoding.
+
+    Attributes
+    ----------
+    max_payload_bytes : int
+        Larger samples are rejected before parsing.
+    max_batch : int
+        Most tracks in one ``{"tracks": [...]}`` batch.
+    max_vertices : int
+        Most vertices of a polygon shape.
+    skew_budget_s : float
+        A stamp more than this many seconds ahead of the receive clock is rejected.
+    max_age_s : float
+        A stamp more than this many seconds behind the receive clock is rejected.
+    """
+
+    max_payload_bytes: int = 65536
+    max_batch: int = 256
+    max_vertices: int = 64
+    skew_budget_s: float = 0.5
+    max_age_s: float = 5.0
+
+
+@dataclass(frozen=True, slots=True)
+class Decoded:
+    """One decoded track: a measurement, or the reason it was rejected.
+
+    ``raw`` is the track's JSON object when the payload parsed (even if rejected), else
+    ``None``.
+    """
+
+    measurement: Measurement | None
+    reason: str | None
+    raw: dict[str, Any] | None
+
+    @property
+    def accepted(self) -> bool:
+        return self.measurement is not None
+
+
+class _Reject(ValueError):
+    """Internal: the reason a payload or track is rejected."""
+
+
+# ---------------------------------------------------------------- JSON parsing
+def _parse_constant(name: str) -> float:
+    raise _Reject(f"invalid JSON: non-finite number {name} (NaN and Infinity are not allowed)")
+
+
+def _parse_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise _Reject(f"invalid JSON: number {text[:40]} overflows to infinity")
+    return value
+
+
+def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    obj: dict[str, Any] = {}
+    for k, v in pairs:
+        if k in obj:
+            raise _Reject(f"invalid JSON: duplicate field {k!r}")
+        obj[k] = v
+    return obj
+
+
+def _parse(payload: bytes, limits: CodecLimits) -> Any:
+    if len(payload) > limits.max_payload_bytes:
+        raise _Reject(f"payload of {len(payload)} bytes exceeds the limit of "
+                      f"{limits.max_payload_bytes} bytes")
+    if not payload.strip():
+        raise _Reject("empty payload")
+    try:
+        text = payload.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise _Reject(f"payload is not valid UTF-8 (byte 0x{payload[exc.start]:02x} at "
+                      f"position {exc.start})") from None
+    try:
+        return json.loads(text, parse_constant=_parse_constant, parse_float=_parse_float,
+                          object_pairs_hook=_no_duplicates)
+    except json.JSONDecodeError as exc:
+        raise _Reject(f"invalid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") \
+            from None
+    except RecursionError:
+        raise _Reject("invalid JSON: nested too deeply") from None
+    except _Reject:
+        raise
+    except ValueError:  # Python refuses integer literals of more than 4300 digits
+        raise _Reject("invalid JSON: integer literal too long") from None
+
+
+# ------------------------------------------------------------ field checking
+def _json_type(value: Any) -> str:
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "boolean"
+    if isinstance(value, int | float):
+        return "number"
+    if isinstance(value, str):
+        return "string"
+    if isinstance(value, list):
+        return "array"
+    return "object" if isinstance(value, dict) else type(value).__name__
+
+
+def _number(value: Any, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise _Reject(f"{where}: expected a number, got {_json_type(value)}")
+    try:
+        number = float(value)
+    except OverflowError:
+        raise _Reject(f"{where}: number too large") from None
+    if not math.isfinite(number):
+        raise _Reject(f"{where}: number {number} is not finite")
+    return number
+
+
+def _vector(value: Any, where: str, length: int) -> FloatArray:
+    if not isinstance(value, list):
+        raise _Reject(f"{where}: expected a list of {length} numbers, got {_json_type(value)}")
+    if len(value) != length:
+        raise _Reject(f"{where}: expected {length} numbers, got {len(value)}")
+    return np.array([_number(v, f"{where}[{i}]") for i, v in enumerate(value)])
+
+
+def _optional_vector(obj: dict[str, Any], name: str) -> FloatArray | None:
+    value = obj.get(name)
+    return None if value is None else _vector(value, name, 3)
+
+
+def _optional_std(obj: dict[str, Any], name: str) -> float | None:
+    value = obj.get(name)
+    if value is None:
+        return None
+    std = _number(value, name)
+    if std <= 0.0:
+        raise _Reject(f"{name}: must be > 0, got {std}")
+    return std
+
+
+def _string_choice(obj: dict[str, Any], name: str, choices: Sequence[str]) -> str:
+    value = obj[name]
+    if not isinstance(value, str):
+        raise _Reject(f"{name}: expected a string, got {_json_type(value)}")
+    if value not in choices:
+        allowed = " or ".join(repr(c) for c in choices)
+        raise _Reject(f"{name}: unknown {name} {value[:40]!r} (expected {allowed})")
+    return value
+
+
+def _check_header(obj: dict[str, Any]) -> tuple[str, Role]:
+    unknown = [k for k in obj if k not in TRACK_FIELDS]
+    if unknown:
+        raise _Reject(f"unknown field {unknown[0][:40]!r} (allowed: {', '.join(TRACK_FIELDS)})")
+    for name in ("schema", "id", "role", "position"):
+        if name not in obj:
+            raise _Reject(f"missing required field {name!r}")
+    schema = obj["schema"]
+    if not isinstance(schema, str):
+        raise _Reject(f"schema: expected a string, got {_json_type(schema)}")
+    if schema != SCHEMA_V1:
+        raise _Reject(f"schema: unknown schema {schema[:40]!r} (this decoder reads "
+                      f"{SCHEMA_V1!r})")
+    track_id = obj["id"]
+    if not isinstance(track_id, str):
+        raise _Reject(f"id: expected a string, got {_json_type(track_id)}")
+    if not 1 <= len(track_id) <= ID_MAX_CHARS:
+        raise _Reject(f"id: expected 1-{ID_MAX_CHARS} characters, got {len(track_id)}")
+    role: Role = "goal" if _string_choice(obj, "role", ROLES) == "goal" else "obstacle"
+    if obj.get("frame") is not None:
+        frame = obj["frame"]
+        if not isinstance(frame, str):
+            raise _Reject(f"frame: expected a string, got {_json_type(frame)}")
+        if frame not in FRAMES:
+            raise _Reject(f"frame: unsupported frame {frame[:40]!r} (only 'local_ned' for now)")
+    return track_id, role
+
+
+def _stamp(obj: dict[str, Any], now_s: float, limits: CodecLimits) -> float:
+    if obj.get("stamp") is None:
+        return now_s
+    stamp = _number(obj["stamp"], "stamp")
+    ahead = stamp - now_s
+    if ahead > limits.skew_budget_s:
+        raise _Reject(f"stamp {ahead:.1f} s in the future (skew budget "
+                      f"{limits.skew_budget_s} s)")
+    if -ahead > limits.max_age_s:
+        raise _Reject(f"stamp {-ahead:.1f} s in the past (max age {limits.max_age_s} s)")
+    return stamp
+
+
+def is_convex(vertices: FloatArray | Sequence[Sequence[float]]) -> bool:
+    """True if the closed polygon (v, 2) is convex, simple and of non-zero area.
+
+    Consecutive edges must all turn the same way (collinear vertices allowed, repeated
+    vertices not) and the turns must add up to one full revolution, which rules out
+    self-intersecting stars. Pure Python: faster than numpy for a few dozen vertices.
+    """
+    pts = [(float(v[0]), float(v[1])) for v in vertices]
+    n = len(pts)
+    if n < 3:
+        return False
+    edges = [(pts[(i + 1) % n][0] - pts[i][0], pts[(i + 1) % n][1] - pts[i][1])
+             for i in range(n)]
+    if any(ex == 0.0 and ey == 0.0 for ex, ey in edges):
+        return False
+    scale = max(max(abs(x), abs(y)) for x, y in pts) ** 2
+    tol = 1e-12 * scale
+    turning, area2, sign = 0.0, 0.0, 0
+    for i in range(n):
+        (ax, ay), (bx, by) = edges[i], edges[(i + 1) % n]
+        cross = ax * by - ay * bx
+        if abs(cross) > tol:
+            s = 1 if cross > 0 else -1
+            if sign and s != sign:
+                return False
+            sign = s
+        turning += math.atan2(cross, ax * bx + ay * by)
+        area2 += pts[i][0] * pts[(i + 1) % n][1] - pts[(i + 1) % n][0] * pts[i][1]
+    return abs(abs(turning) - 2.0 * math.pi) < 1e-6 and abs(area2) > 2.0 * tol
+
+
+def _shape(obj: dict[str, Any], limits: CodecLimits) -> Shape:
+    shape = obj.get("shape")
+    if shape is None:
+        return None
+    if not isinstance(shape, dict):
+        raise _Reject(f"shape: expected an object, got {_json_type(shape)}")
+    if "type" not in shape:
+        raise _Reject("shape: missing required field 'type'")
+    kind = _string_choice_nested(shape.get("type"), "shape.type", ("sphere", "polygon"))
+    allowed = ("type", "radius") if kind == "sphere" else ("type", "vertices")
+    extra = [k for k in shape if k not in allowed]
+    if extra:
+        raise _Reject(f"shape: unknown field {extra[0][:40]!r} for a {kind} "
+                      f"(allowed: {', '.join(allowed)})")
+    if kind == "sphere":
+        if "radius" not in shape:
+            raise _Reject("shape: missing required field 'radius'")
+        radius = _number(shape["radius"], "shape.radius")
+        if radius < 0.0:
+            raise _Reject(f"shape.radius: must be >= 0, got {radius}")
+        return ("sphere", radius)
+    return ("polygon", _polygon(shape.get("vertices"), limits))
+
+
+def _string_choice_nested(value: Any, where: str, choices: Sequence[str]) -> str:
+    if not isinstance(value, str):
+        raise _Reject(f"{where}: expected a string, got {_json_type(value)}")
+    if value not in choices:
+        allowed = " or ".join(repr(c) for c in choices)
+        raise _Reject(f"{where}: unknown shape type {value[:40]!r} (expected {allowed})")
+    return value
+
+
+def _polygon(value: Any, limits: CodecLimits) -> FloatArray:
+    where = "shape.vertices"
+    if value is None:
+        raise _Reject("shape: missing required field 'vertices'")
+    if not isinstance(value, list):
+        raise _Reject(f"{where}: expected a list of [x, y] pairs, got {_json_type(value)}")
+    if not 3 <= len(value) <= limits.max_vertices:
+        raise _Reject(f"{where}: expected 3-{limits.max_vertices} vertices, got {len(value)}")
+    vertices = np.stack([_vector(v, f"{where}[{i}]", 2) for i, v in enumerate(value)])
+    if not is_convex(vertices):
+        raise _Reject(f"{where}: polygon is not convex (or is degenerate or "
+                      "self-intersecting)")
+    return vertices
+
+
+def _track(obj: Any, now_s: float, limits: CodecLimits, source_key: str | None) -> Measurement:
+    if not isinstance(obj, dict):
+        raise _Reject(f"expected a JSON object, got {_json_type(obj)}")
+    track_id, role = _check_header(obj)
+    pos = _vector(obj["position"], "position", 3)
+    vel = _optional_vector(obj, "velocity")
+    acc = _optional_vector(obj, "acceleration")
+    pos_std = _optional_std(obj, "position_std")
+    vel_std = _optional_std(obj, "velocity_std")
+    shape = _shape(obj, limits)
+    stamp = _stamp(obj, now_s, limits)
+    return Measurement(track_id=track_id, role=role, stamp_s=stamp, pos_ned_m=pos,
+                       vel_ned_m_s=vel, acc_ned_m_s2=acc, pos_std_m=pos_std,
+                       vel_std_m_s=vel_std, shape=shape, source_key=source_key)
+
+
+def _one(obj: Any, now_s: float, limits: CodecLimits, source_key: str | None,
+         prefix: str = "") -> Decoded:
+    raw = obj if isinstance(obj, dict) else None
+    try:
+        return Decoded(_track(obj, now_s, limits, source_key), None, raw)
+    except _Reject as exc:
+        return Decoded(None, f"{prefix}{exc}", raw)
+
+
+def decode(payload: bytes, now_s: float, limits: CodecLimits = CodecLimits(),
+           source_key: str | None = None) -> list[Decoded]:
+    """Decode one Zenoh sample into one :class:`Decoded` per track.
+
+    Parameters
+    ----------
+    payload : bytes
+        The sample's payload.
+    now_s : float
+        Receive time, UNIX epoch seconds: the stamp of tracks without one, and the
+        reference for the skew budget and maximum age.
+    limits : CodecLimits
+    source_key : str, optional
+        The key expression the sample arrived on, copied into each measurement.
+
+    Returns
+    -------
+    list of Decoded
+        Never empty. A batch element that fails is reported as ``tracks[i]: <reason>``.
+    """
+    try:
+        obj = _parse(payload, limits)
+    except _Reject as exc:
+        return [Decoded(None, str(exc), None)]
+    if not (isinstance(obj, dict) and "tracks" in obj):
+        return [_one(obj, now_s, limits, source_key)]
+    extra = [k for k in obj if k != "tracks"]
+    if extra:
+        return [Decoded(None, f"unknown field {extra[0][:40]!r} in a batch (a batch holds "
+                        "only 'tracks')", obj)]
+    tracks = obj["tracks"]
+    if not isinstance(tracks, list) or not tracks:
+        got = "an empty list" if tracks == [] else _json_type(tracks)
+        return [Decoded(None, f"tracks: expected a non-empty list of track objects, got {got}",
+                        obj)]
+    if len(tracks) > limits.max_batch:
+        return [Decoded(None, f"tracks: batch of {len(tracks)} tracks exceeds the limit of "
+                        f"{limits.max_batch}", obj)]
+    return [_one(t, now_s, limits, source_key, f"tracks[{i}]: ") for i, t in enumerate(tracks)]
+
+
+# -------------------------------------------------------------------- encode
+def _listify(name: str, value: Sequence[float] | FloatArray | None,
+             length: int = 3) -> list[float] | None:
+    if value is None:
+        return None
+    out = [float(v) for v in np.asarray(value, dtype=float).reshape(-1)]
+    if len(out) != length or not all(math.isfinite(v) for v in out):
+        raise ValueError(f"{name}: expected {length} finite numbers, got {value!r}")
+    return out
+
+
+def track_object(id: str, role: str, position: Sequence[float] | FloatArray,
+                 velocity: Sequence[float] | FloatArray | None = None,
+                 acceleration: Sequence[float] | FloatArray | None = None,
+                 stamp: float | None = None, position_std: float | None = None,
+                 velocity_std: float | None = None,
+                 shape: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The v1 JSON object for one track (see :func:`encode_track`), for building batches."""
+    obj: dict[str, Any] = {"schema": SCHEMA_V1, "id": id, "role": role, "frame": "local_ned",
+                           "position": _listify("position", position)}
+    for name, vec in (("velocity", velocity), ("acceleration", acceleration)):
+        if vec is not None:
+            obj[name] = _listify(name, vec)
+    for name, val in (("stamp", stamp), ("position_std", position_std),
+                      ("velocity_std", velocity_std)):
+        if val is not None:
+            obj[name] = float(val)
+    if shape is not None:
+        obj["shape"] = shape
+    return obj
+
+
+def encode_track(id: str, role: str, position: Sequence[float] | FloatArray,
+                 velocity: Sequence[float] | FloatArray | None = None,
+                 acceleration: Sequence[float] | FloatArray | None = None,
+                 stamp: float | None = None, position_std: float | None = None,
+                 velocity_std: float | None = None,
+                 shape: dict[str, Any] | None = None) -> bytes:
+    """Encode one track as a v1 message (UTF-8 JSON bytes).
+
+    Parameters
+    ----------
+    id : str
+        1-64 characters.
+    role : {'goal', 'obstacle'}
+    position, velocity, acceleration : 3 numbers
+        Local NED metres, m/s, m/s^2.
+    stamp : float, optional
+        UNIX epoch seconds; the receiver uses its receive time if omitted.
+    position_std, velocity_std : float, optional
+        1-sigma noise (m, m/s), > 0.
+    shape : dict, optional
+        ``{"type": "sphere", "radius": r}`` or ``{"type": "polygon", "vertices": [[x, y],
+        ...]}`` (convex, relative to position).
+
+    Raises
+    ------
+    ValueError
+        If the result would not pass :func:`decode` (apart from the stamp's age): the
+        message says which field is wrong.
+    """
+    obj = track_object(id, role, position, velocity, acceleration, stamp, position_std,
+                       velocity_std, shape)
+    try:
+        _track(obj, obj.get("stamp", 0.0), CodecLimits(), None)
+    except _Reject as exc:
+        raise ValueError(str(exc)) from None
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+
+
+def encode_batch(tracks: Sequence[dict[str, Any]]) -> bytes:
+    """Encode ``{"tracks": [...]}`` from objects made by :func:`track_object`."""
+    return json.dumps({"tracks": list(tracks)}, separators=(",", ":"),
+                      allow_nan=False).encode()
+
+
+def measurement_to_json(m: Measurement) -> dict[str, Any]:
+    """A decoded measurement back as a v1 JSON object (what ``tracks echo`` prints)."""
+    shape: dict[str, Any] | None = None
+    if m.shape is not None and m.shape[0] == "sphere":
+        shape = {"type": "sphere", "radius": float(m.shape[1])}
+    elif m.shape is not None:
+        shape = {"type": "polygon", "vertices": np.asarray(m.shape[1]).tolist()}
+    return track_object(m.track_id, m.role, m.pos_ned_m, m.vel_ned_m_s, m.acc_ned_m_s2,
+                        m.stamp_s, m.pos_std_m, m.vel_std_m_s, shape)
