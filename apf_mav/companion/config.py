@@ -151,7 +151,7 @@ class CompanionConfig(_Strict):
     as the validated :class:`PlannerConfig` in :attr:`planner_config`."""
 
     vehicle: VehicleSection
-    mavlink: LinkSettings = Field(default_factory=lambda: LinkSettings())
+    mavlink: LinkSettings = Field(default_factory=lambda: LinkSettings.model_validate({}))
     zenoh: ZenohSettings = Field(default_factory=ZenohSettings)
     planner: dict[str, Any] = Field(default_factory=dict)
     estimation: EstimationConfig = Field(default_factory=EstimationConfig)

@@ -26,9 +26,15 @@ States (the ``state`` field of the status message)::
 
 Engage sequences (skipping steps already satisfied, e.g. armed and airborne)::
 
-    PX4 multicopter        ARMING -> TAKEOFF -> STREAMING -> MODE_SWITCH -> ENGAGED
-    ArduPilot multicopter  MODE_SWITCH (GUIDED) -> ARMING -> TAKEOFF -> ENGAGED
+    PX4 multicopter        STREAMING -> MODE_SWITCH (OFFBOARD) -> ARMING -> TAKEOFF
+                           (a climb on our own velocity setpoints) -> ENGAGED; or, with
+                           ``px4_offboard_takeoff=False``, ARMING -> TAKEOFF (NAV_TAKEOFF)
+                           -> STREAMING -> MODE_SWITCH -> ENGAGED
+    ArduPilot multicopter  MODE_SWITCH (GUIDED) -> ARMING -> TAKEOFF (NAV_TAKEOFF) -> ENGAGED
     rover (both)           ARMING -> STREAMING -> MODE_SWITCH -> ENGAGED
+
+Once the engage sequence has seen OFFBOARD/GUIDED, a different mode is someone else's
+doing (PREEMPTED), exactly as when ENGAGED.
 
 Safety contracts: the setpoint is ``NONE`` in every state where the companion does not own
 the vehicle, so a stale setpoint is never sent; an external mode change is acted on in the
@@ -67,7 +73,9 @@ class Setpoint(enum.StrEnum):
     """What the loop streams this tick."""
 
     NONE = "none"  # nothing: the companion does not own the vehicle
-    ZERO = "zero"  # zero velocity (brake, or the pre-switch stream)
+    ZERO = "zero"  # zero velocity (brake)
+    CLIMB = "climb"  # zero horizontal velocity, a multicopter climbs to / holds the
+    #                  take-off altitude (the engage stream before and after the switch)
     FIELD = "field"  # the planner's velocity (and acceleration feed-forward)
 
 
@@ -114,6 +122,7 @@ class EngageParams:
     after_brake: Literal["hold", "land"] = "hold"
     shutdown_brake_s: float = 0.3
     shutdown_hold_timeout_s: float = 1.0
+    px4_offboard_takeoff: bool = True
     offboard_mode: str = "OFFBOARD"
     hold_mode: str = "LOITER"
     land_mode: str = "LAND"
@@ -132,6 +141,8 @@ class EngageParams:
     def engage_sequence(self) -> tuple[State, ...]:
         if self.vehicle_type == "rover":
             return (State.ARMING, State.STREAMING, State.MODE_SWITCH)
+        if self.dialect == "px4" and self.px4_offboard_takeoff:
+            return (State.STREAMING, State.MODE_SWITCH, State.ARMING, State.TAKEOFF)
         if self.dialect == "px4":
             return (State.ARMING, State.TAKEOFF, State.STREAMING, State.MODE_SWITCH)
         return (State.MODE_SWITCH, State.ARMING, State.TAKEOFF)
@@ -188,6 +199,7 @@ class MachineState:
     steps: tuple[State, ...] = ()  # engage steps still to do after the current one
     last_command_s: float | None = None
     streaming: bool = False  # the pre-switch stream has started (engage sequence)
+    owned: bool = False  # the engage sequence has seen OFFBOARD/GUIDED
     reason: str | None = None  # failsafe / refusal reason shown in the status
     auto_pending: bool = True  # config ``auto``: engage once, at the first chance
     shutting_down: bool = False
@@ -243,7 +255,7 @@ def _step_action(step: State, p: EngageParams) -> Action | None:
         return Action("set_mode", mode=p.offboard_mode)
     if step == State.ARMING:
         return Action("arm")
-    if step == State.TAKEOFF:
+    if step == State.TAKEOFF and not (p.dialect == "px4" and p.px4_offboard_takeoff):
         return Action("takeoff", altitude_m=p.takeoff_altitude_m)
     return None
 
@@ -254,7 +266,7 @@ def _setpoint(ms: MachineState) -> Setpoint:
     if ms.state in (State.BRAKE, State.HANDOVER):
         return Setpoint.ZERO
     if ms.state in ENGAGE_STEPS and ms.streaming:
-        return Setpoint.ZERO
+        return Setpoint.CLIMB
     return Setpoint.NONE
 
 
@@ -270,17 +282,23 @@ def _can_engage(obs: Observation, p: EngageParams) -> str | None:
 def _start_engage(ms: MachineState, obs: Observation,
                   p: EngageParams) -> tuple[MachineState, list[Action]]:
     ms = dataclasses.replace(ms, steps=p.engage_sequence(), streaming=False, reason=None,
-                             auto_pending=False, handover_mode=None)
+                             auto_pending=False, handover_mode=None, owned=False)
     return _advance(ms, obs, p)
 
 
 def _advance(ms: MachineState, obs: Observation,
              p: EngageParams) -> tuple[MachineState, list[Action]]:
-    """Move through the remaining engage steps that are already satisfied."""
+    """Move through the remaining engage steps that are already satisfied (the current
+    state, if an engage step, has just been completed)."""
+    if ms.state == State.MODE_SWITCH:
+        ms = dataclasses.replace(ms, owned=True)
     while ms.steps:
         step, rest = ms.steps[0], ms.steps[1:]
         ms = _enter(ms, step, obs.now_s, steps=rest,
                     streaming=ms.streaming or step == State.STREAMING)
+        if step == State.MODE_SWITCH and _step_done(step, obs, p, ms):
+            ms = dataclasses.replace(ms, owned=True)
+            continue
         if step == State.STREAMING or not _step_done(step, obs, p, ms):
             action = _step_action(step, p)
             if action is None:
@@ -291,7 +309,7 @@ def _advance(ms: MachineState, obs: Observation,
 
 def _begin_brake(ms: MachineState, obs: Observation, p: EngageParams,
                  reason: str) -> tuple[MachineState, list[Action]]:
-    if not ms.streaming and ms.state in ENGAGE_STEPS and not _airborne(obs, p):
+    if ms.state in ENGAGE_STEPS and not obs.armed:
         return _enter(ms, State.READY, obs.now_s, steps=(), reason=reason), []
     return _enter(ms, State.BRAKE, obs.now_s, steps=(), reason=reason), []
 
@@ -366,6 +384,10 @@ def _on_idle(ms: MachineState, obs: Observation,
 
 def _on_engage_step(ms: MachineState, obs: Observation,
                     p: EngageParams) -> tuple[MachineState, list[Action]]:
+    if ms.owned and obs.mode is not None and obs.mode != p.offboard_mode \
+            and _telemetry_ok(obs, p):
+        return _enter(ms, State.PREEMPTED, obs.now_s, steps=(),
+                      reason=f"mode_changed:{obs.mode}"), []
     if obs.command in ("disengage", "hold", "land"):
         return _begin_brake(ms, obs, p, "operator")
     for bad in (None if _telemetry_ok(obs, p) else "telemetry_stale",

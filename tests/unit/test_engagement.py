@@ -23,6 +23,7 @@ PX4_MC = EngageParams.for_vehicle("px4", "multicopter", auto_engage=True)
 ARDU_MC = EngageParams.for_vehicle("ardupilot", "multicopter", auto_engage=True)
 ARDU_ROVER = EngageParams.for_vehicle("ardupilot", "rover", auto_engage=True)
 OPERATOR = EngageParams.for_vehicle("px4", "multicopter", auto_engage=False)
+PX4_NAV = dataclasses.replace(PX4_MC, px4_offboard_takeoff=False)  # NAV_TAKEOFF first
 
 # A healthy PX4 multicopter hovering in OFFBOARD at 5 m with a fresh goal.
 FLYING = Observation(now_s=100.0, telemetry_age_s=0.02, dialect="px4",
@@ -53,16 +54,37 @@ TABLE = [
      obs(ON_GROUND, vehicle_type="rover"), State.WAIT_AUTOPILOT, Setpoint.NONE, ()),
     ("fresh telemetry: ready", PX4_MC, at(State.WAIT_AUTOPILOT), ON_GROUND,
      State.READY, Setpoint.NONE, ()),
-    ("ready, auto, goal fresh: arm (PX4 copter)", PX4_MC, at(State.READY), ON_GROUND,
-     State.ARMING, Setpoint.NONE, (Action("arm"),)),
+    ("ready, auto, goal fresh: PX4 copter streams first", PX4_MC, at(State.READY),
+     ON_GROUND, State.STREAMING, Setpoint.CLIMB, ()),
+    ("ready, auto, goal fresh: arm (PX4 copter, NAV_TAKEOFF)", PX4_NAV, at(State.READY),
+     ON_GROUND, State.ARMING, Setpoint.NONE, (Action("arm"),)),
+    ("PX4 stream long enough on the ground: OFFBOARD", PX4_MC,
+     at(State.STREAMING, since_s=98.0, streaming=True,
+        steps=(State.MODE_SWITCH, State.ARMING, State.TAKEOFF)),
+     ON_GROUND, State.MODE_SWITCH, Setpoint.CLIMB, (Action("set_mode", mode="OFFBOARD"),)),
+    ("PX4 OFFBOARD seen on the ground: arm", PX4_MC,
+     at(State.MODE_SWITCH, streaming=True, steps=(State.ARMING, State.TAKEOFF)),
+     obs(ON_GROUND, mode="OFFBOARD"), State.ARMING, Setpoint.CLIMB, (Action("arm"),)),
+    ("PX4 armed in OFFBOARD: climb on setpoints, no take-off command", PX4_MC,
+     at(State.ARMING, streaming=True, owned=True, steps=(State.TAKEOFF,)),
+     obs(ON_GROUND, mode="OFFBOARD", armed=True), State.TAKEOFF, Setpoint.CLIMB, ()),
+    ("PX4 climbing, altitude reached: engaged", PX4_MC,
+     at(State.TAKEOFF, streaming=True, owned=True), obs(altitude_m=4.6), State.ENGAGED,
+     Setpoint.FIELD, ()),
+    ("PX4 climbing, pilot takes over: preempted", PX4_MC,
+     at(State.TAKEOFF, streaming=True, owned=True), obs(altitude_m=2.0, mode="POSCTL"),
+     State.PREEMPTED, Setpoint.NONE, ()),
+    ("PX4 arming refused until timeout, disarmed: ready", PX4_MC,
+     at(State.ARMING, since_s=80.0, streaming=True, owned=True, last_command_s=99.9),
+     obs(ON_GROUND, mode="OFFBOARD"), State.READY, Setpoint.NONE, ()),
     ("ready, auto, no goal: stay", PX4_MC, at(State.READY),
      obs(ON_GROUND, goal_age_s=None), State.READY, Setpoint.NONE, ()),
     ("ready, auto already used: stay", PX4_MC, at(State.READY, auto_pending=False),
      ON_GROUND, State.READY, Setpoint.NONE, ()),
     ("ready, operator mode, no command: stay", OPERATOR,
      at(State.READY, auto_pending=False), ON_GROUND, State.READY, Setpoint.NONE, ()),
-    ("ready, operator engage: arm", OPERATOR, at(State.READY, auto_pending=False),
-     obs(ON_GROUND, command="engage"), State.ARMING, Setpoint.NONE, (Action("arm"),)),
+    ("ready, operator engage: start streaming", OPERATOR, at(State.READY, auto_pending=False),
+     obs(ON_GROUND, command="engage"), State.STREAMING, Setpoint.CLIMB, ()),
     ("ready, engage with stale goal: refused", OPERATOR, at(State.READY),
      obs(ON_GROUND, command="engage", goal_age_s=3.0), State.READY, Setpoint.NONE, ()),
     ("ready, telemetry lost: wait autopilot", PX4_MC, at(State.READY),
@@ -73,7 +95,7 @@ TABLE = [
     ("ArduPilot rover arms first", ARDU_ROVER, at(State.READY),
      obs(ON_GROUND, dialect="ardupilot", vehicle_type="rover", mode="HOLD"),
      State.ARMING, Setpoint.NONE, (Action("arm"),)),
-    ("armed: take off", PX4_MC, at(State.ARMING, steps=(State.TAKEOFF, State.STREAMING,
+    ("armed: take off", PX4_NAV, at(State.ARMING, steps=(State.TAKEOFF, State.STREAMING,
                                                         State.MODE_SWITCH)),
      obs(ON_GROUND, armed=True), State.TAKEOFF, Setpoint.NONE,
      (Action("takeoff", altitude_m=5.0),)),
@@ -86,16 +108,16 @@ TABLE = [
     ("arming timed out on the ground: ready with the reason", PX4_MC,
      at(State.ARMING, since_s=80.0, last_command_s=99.9), ON_GROUND, State.READY,
      Setpoint.NONE, ()),
-    ("takeoff altitude reached: stream zero before the switch", PX4_MC,
+    ("takeoff altitude reached: stream before the switch", PX4_NAV,
      at(State.TAKEOFF, steps=(State.STREAMING, State.MODE_SWITCH)),
-     obs(mode="LOITER", altitude_m=4.7), State.STREAMING, Setpoint.ZERO, ()),
-    ("streamed long enough: ask for OFFBOARD", PX4_MC,
+     obs(mode="LOITER", altitude_m=4.7), State.STREAMING, Setpoint.CLIMB, ()),
+    ("streamed long enough: ask for OFFBOARD", PX4_NAV,
      at(State.STREAMING, since_s=98.9, steps=(State.MODE_SWITCH,), streaming=True),
-     obs(mode="LOITER"), State.MODE_SWITCH, Setpoint.ZERO,
+     obs(mode="LOITER"), State.MODE_SWITCH, Setpoint.CLIMB,
      (Action("set_mode", mode="OFFBOARD"),)),
-    ("not streamed long enough: keep streaming", PX4_MC,
+    ("not streamed long enough: keep streaming", PX4_NAV,
      at(State.STREAMING, since_s=99.5, steps=(State.MODE_SWITCH,), streaming=True),
-     obs(mode="LOITER"), State.STREAMING, Setpoint.ZERO, ()),
+     obs(mode="LOITER"), State.STREAMING, Setpoint.CLIMB, ()),
     ("OFFBOARD seen: engaged, field setpoints", PX4_MC,
      at(State.MODE_SWITCH, streaming=True, last_command_s=99.0), FLYING, State.ENGAGED,
      Setpoint.FIELD, ()),
@@ -137,7 +159,7 @@ TABLE = [
      (Action("set_mode", mode="BRAKE"),)),
     ("hold, operator engage: re-engage skipping arm and takeoff", PX4_MC,
      at(State.HOLD, auto_pending=False), obs(mode="LOITER", command="engage"),
-     State.STREAMING, Setpoint.ZERO, ()),
+     State.STREAMING, Setpoint.CLIMB, ()),
     ("preempted, no command: never take the mode back", PX4_MC,
      at(State.PREEMPTED, auto_pending=False), obs(mode="POSCTL"), State.PREEMPTED,
      Setpoint.NONE, ()),
@@ -191,8 +213,8 @@ def _run(machine: EngagementMachine, script: list[Observation]) -> list[State]:
     return [machine.step(o).state for o in script]
 
 
-def test_px4_multicopter_full_sequence() -> None:
-    m = EngagementMachine(PX4_MC, now_s=0.0)
+def test_px4_multicopter_nav_takeoff_sequence() -> None:
+    m = EngagementMachine(PX4_NAV, now_s=0.0)
     t = 0.0
     seen = []
     ground = obs(ON_GROUND, now_s=t)
@@ -211,7 +233,27 @@ def test_px4_multicopter_full_sequence() -> None:
     assert seen[2][2] == (Action("takeoff", altitude_m=5.0),)
     assert seen[6][2] == (Action("set_mode", mode="OFFBOARD"),)
     # setpoints stream from STREAMING on, the field only once OFFBOARD is seen
-    assert [sp for _, sp, _ in seen] == [Setpoint.NONE] * 4 + [Setpoint.ZERO] * 3 + [
+    assert [sp for _, sp, _ in seen] == [Setpoint.NONE] * 4 + [Setpoint.CLIMB] * 3 + [
+        Setpoint.FIELD]
+
+
+def test_px4_multicopter_offboard_climb_sequence() -> None:
+    m = EngagementMachine(PX4_MC, now_s=0.0)
+    script = [(False, "POSCTL", 0.0), (False, "POSCTL", 0.0), (False, "POSCTL", 0.0),
+              (False, "POSCTL", 0.0), (False, "OFFBOARD", 0.0), (True, "OFFBOARD", 0.0),
+              (True, "OFFBOARD", 2.0), (True, "OFFBOARD", 4.6)]
+    seen = []
+    for k, (armed, mode, alt) in enumerate(script):
+        d = m.step(obs(ON_GROUND, now_s=0.6 * (k + 1), armed=armed, mode=mode,
+                       altitude_m=alt, landed=alt < 0.5))
+        seen.append((d.state, d.setpoint, d.actions))
+    assert [s for s, _, _ in seen] == [
+        State.READY, State.STREAMING, State.STREAMING, State.MODE_SWITCH, State.ARMING,
+        State.TAKEOFF, State.TAKEOFF, State.ENGAGED]
+    assert seen[3][2] == (Action("set_mode", mode="OFFBOARD"),)
+    assert seen[4][2] == (Action("arm"),)
+    assert all(a == () for k, (_, _, a) in enumerate(seen) if k not in (3, 4))
+    assert [sp for _, sp, _ in seen] == [Setpoint.NONE] + [Setpoint.CLIMB] * 6 + [
         Setpoint.FIELD]
 
 
