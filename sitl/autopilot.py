@@ -1,0 +1,476 @@
+"""The mock autopilot: a MAVLink 2 vehicle that flies like PX4 or ArduPilot.
+
+Usage::
+
+    with MockAutopilot(AutopilotConfig(links=["udpout://127.0.0.1:14540"])) as ap:
+        ...                          # MAVSDK: System().connect("udpin://0.0.0.0:14540")
+        ap.truth().pos_ned_m         # the true state, thread-safe
+
+Threads: a physics/telemetry thread at ``config.rate_hz`` (deadline scheduled, fixed
+step; it catches up to 5 missed steps, beyond that it skips and counts an overrun) and
+an I/O thread that receives, parses and answers MAVLink. Both use :class:`FlightLogic`
+under one lock. :meth:`stop` joins both within ~1 s and closes every socket.
+
+Replies (COMMAND_ACK, PARAM_VALUE of a read, requested messages) go to the sender only;
+telemetry, STATUSTEXT and PARAM_VALUE after a PARAM_SET go to every peer of every link.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from types import TracebackType
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from sitl import telemetry as tm
+from sitl.autopilot_config import AutopilotConfig
+from sitl.dynamics import VehicleState
+from sitl.faults import DelayLine, FaultInjector
+from sitl.flight import (
+    ACCEPTED,
+    DENIED,
+    FAILED,
+    FORCE_DISARM_MAGIC,
+    UNSUPPORTED,
+    FlightLogic,
+    Truth,
+)
+from sitl.mavlink_endpoint import LinkHub, PeerKey
+from sitl.params import ParamStore
+
+log = logging.getLogger(__name__)
+
+MAX_CATCH_UP_STEPS = 5
+JOIN_TIMEOUT_S = 2.0
+
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_GET_HOME_POSITION = 410
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
+
+
+class _Sink:
+    """File object for the encoder: the autopilot packs messages itself."""
+
+    def write(self, data: bytes) -> None:  # pragma: no cover - never called
+        del data
+
+
+class MockAutopilot:
+    """A simulated PX4 or ArduPilot vehicle on real UDP/TCP sockets.
+
+    Parameters
+    ----------
+    config
+        Dialect, vehicle, links, parameters, dynamics, faults.
+    initial_position_ned
+        Start position (m, local NED around home); default the origin, on the ground.
+    seed
+        Seeds wind gusts and fault injection (with ``config.faults.seed``).
+    """
+
+    def __init__(self, config: AutopilotConfig, *,
+                 initial_position_ned: object | None = None, seed: int = 0) -> None:
+        self.config = config
+        self.seed = seed
+        self.params = ParamStore(config.dialect, config.vehicle, config.params)
+        start = VehicleState.at_rest((0.0, 0.0, 0.0) if initial_position_ned is None
+                                     else initial_position_ned)
+        self._logic = FlightLogic(config, self.params, start, seed=seed)
+        self._lock = threading.Lock()
+        self._tx_lock = threading.Lock()
+        self._enc = mavlink.MAVLink(_Sink(), config.system_id, config.component_id)
+        self._parsers: dict[PeerKey, mavlink.MAVLink] = {}
+        fseed = (seed * 1_000_003 + config.faults.seed) & 0xFFFFFFFF
+        self._fault_in = FaultInjector(config.faults.for_inbound(), fseed)
+        self._fault_out = FaultInjector(config.faults.for_outbound(), fseed + 1)
+        self._delayed_in: DelayLine[tuple[PeerKey, bytes]] = DelayLine()
+        self._delayed_out: DelayLine[tuple[PeerKey | None, bytes]] = DelayLine()
+        self._intervals_s = {name: (1.0 / hz if hz > 0 else None)
+                             for name, hz in config.initial_stream_rates_hz().items()}
+        self._next_due_s = dict.fromkeys(self._intervals_s, 0.0)
+        self._hub: LinkHub | None = None
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._t0 = time.monotonic()
+        self._now_s = 0.0
+        self.overruns = 0
+        self._handlers: dict[str, Callable[[mavlink.MAVLink_message, PeerKey], None]] = {
+            "COMMAND_LONG": self._on_command_long,
+            "COMMAND_INT": self._on_command_int,
+            "SET_POSITION_TARGET_LOCAL_NED": self._on_position_target,
+            "SET_MODE": self._on_set_mode,
+            "PARAM_REQUEST_LIST": self._on_param_list,
+            "PARAM_REQUEST_READ": self._on_param_read,
+            "PARAM_SET": self._on_param_set,
+            "TIMESYNC": self._on_timesync,
+        }
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self) -> MockAutopilot:
+        """Open the links and start the threads (returns self)."""
+        if self._threads:
+            raise RuntimeError("MockAutopilot already started")
+        self._hub = LinkHub(list(self.config.links))
+        self._t0 = time.monotonic()
+        self._stop.clear()
+        self._threads = [threading.Thread(target=self._physics_loop, name="ap-physics",
+                                          daemon=True),
+                         threading.Thread(target=self._io_loop, name="ap-io", daemon=True)]
+        for t in self._threads:
+            t.start()
+        log.info("mock autopilot %s %s up, links %s", self.config.dialect,
+                 self.config.vehicle, self.bound_ports)
+        return self
+
+    def stop(self) -> None:
+        """Stop the threads (joined, bounded time) and close the sockets. Idempotent."""
+        self._stop.set()
+        for t in self._threads:
+            t.join(JOIN_TIMEOUT_S)
+            if t.is_alive():
+                log.error("thread %s did not stop within %.1f s", t.name, JOIN_TIMEOUT_S)
+        self._threads = []
+        if self._hub is not None:
+            self._hub.close()
+            self._hub = None
+
+    def __enter__(self) -> MockAutopilot:
+        return self.start()
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.stop()
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def bound_ports(self) -> dict[str, int]:
+        """Link string -> local port bound (for udpout links: the source port)."""
+        return {} if self._hub is None else self._hub.bound_ports()
+
+    def port(self, link: str) -> int:
+        """The port bound for ``link`` (one of ``config.links``)."""
+        return self.bound_ports[link]
+
+    def truth(self) -> Truth:
+        """True state (time since start, NED position/velocity/acceleration, mode...)."""
+        with self._lock:
+            return self._logic.truth(self._now_s)
+
+    def failsafe_events(self) -> list[tuple[float, str, str]]:
+        """(time_s, kind, mode after) of every failsafe that fired."""
+        with self._lock:
+            return list(self._logic.failsafe_events)
+
+    def fault_counters(self) -> dict[str, dict[str, int]]:
+        return {"inbound": vars(self._fault_in.counters).copy(),
+                "outbound": vars(self._fault_out.counters).copy()}
+
+    def now_s(self) -> float:
+        return time.monotonic() - self._t0
+
+    # ------------------------------------------------------------------ physics
+    def _physics_loop(self) -> None:
+        dt = 1.0 / self.config.rate_hz
+        ticks = 0
+        while not self._stop.is_set():
+            due = int(self.now_s() / dt)
+            steps = due - ticks
+            if steps > MAX_CATCH_UP_STEPS:
+                self.overruns += 1
+                ticks = due - MAX_CATCH_UP_STEPS
+                steps = MAX_CATCH_UP_STEPS
+            for _ in range(max(steps, 0)):
+                ticks += 1
+                with self._lock:
+                    self._now_s = ticks * dt
+                    self._logic.step(dt, self._now_s)
+            self._flush_statustext()
+            self._send_streams()
+            self._stop.wait(max(0.0, (ticks + 1) * dt - self.now_s()))
+
+    def _snapshot(self) -> tm.Snapshot:
+        with self._lock:
+            lg = self._logic
+            s = lg.state
+            return tm.Snapshot(self._now_s, lg.dialect, lg.vehicle, lg.mode, lg.custom_mode,
+                               lg.behaviour, lg.armed, lg.landed_state(), s.pos_ned_m.copy(),
+                               s.vel_ned_m_s.copy(), s.acc_ned_m_s2.copy(), s.yaw_rad)
+
+    def _send_streams(self) -> None:
+        now = self.now_s()
+        due = []
+        for name, interval in self._intervals_s.items():
+            if interval is None or now < self._next_due_s[name]:
+                continue
+            nxt = self._next_due_s[name] + interval
+            self._next_due_s[name] = nxt if nxt > now else now + interval
+            due.append(name)
+        if due:
+            snap = self._snapshot()
+            for name in due:
+                self._send(self._build(name, snap))
+
+    def _build(self, name: str, snap: tm.Snapshot) -> mavlink.MAVLink_message:
+        enc, home = self._enc, self.config.home
+        if name == "HOME_POSITION":
+            return tm.home_position(home, snap, enc)
+        if name == "GLOBAL_POSITION_INT":
+            return tm.global_position_int(home, snap, enc)
+        if name == "AUTOPILOT_VERSION":
+            return tm.autopilot_version(self.config.dialect, self.config.system_id,
+                                        self.seed, enc)
+        builder = {"HEARTBEAT": tm.heartbeat, "SYS_STATUS": tm.sys_status,
+                   "SYSTEM_TIME": tm.system_time, "EXTENDED_SYS_STATE": tm.extended_sys_state,
+                   "LOCAL_POSITION_NED": tm.local_position_ned,
+                   "ATTITUDE": tm.attitude}[name]
+        return builder(snap, enc)
+
+    def _flush_statustext(self) -> None:
+        with self._lock:
+            texts, self._logic.statustexts = self._logic.statustexts, []
+        for severity, text in texts:
+            log.info("STATUSTEXT %s", text)
+            self._send(self._enc.statustext_encode(severity, text.encode()))
+
+    # ------------------------------------------------------------------ sending
+    def _send(self, msg: mavlink.MAVLink_message, to: PeerKey | None = None) -> None:
+        with self._tx_lock:
+            buf = msg.pack(self._enc)
+            self._enc.seq = (self._enc.seq + 1) % 256
+        hub = self._hub
+        if hub is None:
+            return
+        if not self._fault_out.active:
+            hub.send(buf, to)
+            return
+        now = self.now_s()
+        for when in self._fault_out.deliveries(now):
+            if when <= now:
+                hub.send(buf, to)
+            else:
+                self._delayed_out.push(when, (to, buf))
+
+    # ------------------------------------------------------------------ receiving
+    def _io_loop(self) -> None:
+        while not self._stop.is_set():
+            hub = self._hub
+            if hub is None:
+                return
+            timeout = 0.05
+            if self._fault_in.active or self._fault_out.active:
+                timeout = 0.002
+            for peer, data in hub.poll(timeout):
+                self._receive(peer, data)
+            now = self.now_s()
+            for peer, data in self._delayed_in.pop_due(now):
+                self._parse(peer, data)
+            for to, buf in self._delayed_out.pop_due(now):
+                hub.send(buf, to)
+
+    def _receive(self, peer: PeerKey, data: bytes) -> None:
+        if not self._fault_in.active:
+            self._parse(peer, data)
+            return
+        now = self.now_s()
+        for when in self._fault_in.deliveries(now):
+            if when <= now:
+                self._parse(peer, data)
+            else:
+                self._delayed_in.push(when, (peer, data))
+
+    def _parse(self, peer: PeerKey, data: bytes) -> None:
+        parser = self._parsers.get(peer)
+        if parser is None:
+            parser = mavlink.MAVLink(_Sink(), self.config.system_id, self.config.component_id)
+            parser.robust_parsing = True
+            self._parsers[peer] = parser
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except mavlink.MAVError as exc:
+            log.debug("unparseable packet from %s: %s", peer, exc)
+            return
+        for msg in msgs:
+            handler = self._handlers.get(msg.get_type())
+            if handler is None:
+                continue
+            try:
+                handler(msg, peer)
+            except ValueError as exc:
+                log.warning("%s from %s refused: %s", msg.get_type(), peer, exc)
+            self._flush_statustext()
+
+    def _for_me(self, msg: mavlink.MAVLink_message) -> bool:
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        return ts in (0, self.config.system_id) and tc in (0, self.config.component_id)
+
+    # ------------------------------------------------------------------ commands
+    def _on_command_long(self, msg: mavlink.MAVLink_message, peer: PeerKey) -> None:
+        if not self._for_me(msg):
+            return
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
+                  msg.param7)
+        self._command(msg, peer, msg.command, params)
+
+    def _on_command_int(self, msg: mavlink.MAVLink_message, peer: PeerKey) -> None:
+        if not self._for_me(msg):
+            return
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x),
+                  float(msg.y), msg.z)
+        self._command(msg, peer, msg.command, params)
+
+    def _command(self, msg: mavlink.MAVLink_message, peer: PeerKey, command: int,
+                 p: tuple[float, ...]) -> None:
+        follow_up: str | None = None
+        now = self.now_s()
+        if command == MAV_CMD_SET_MESSAGE_INTERVAL:
+            result = self._set_interval(p[0], p[1], now)
+        elif command in (MAV_CMD_REQUEST_MESSAGE, MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+                         MAV_CMD_GET_HOME_POSITION):
+            msg_id = {MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: tm.AUTOPILOT_VERSION_ID,
+                      MAV_CMD_GET_HOME_POSITION: tm.STREAM_IDS["HOME_POSITION"]}.get(
+                          command, _as_int(p[0]))
+            follow_up = "AUTOPILOT_VERSION" if msg_id == tm.AUTOPILOT_VERSION_ID \
+                else tm.STREAM_NAMES.get(msg_id)
+            result = ACCEPTED if follow_up else DENIED
+        else:
+            with self._lock:
+                result = self._flight_command(command, p, now)
+        self._send(self._enc.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(),
+                                                msg.get_srcComponent()), peer)
+        if follow_up is not None:
+            self._send(self._build(follow_up, self._snapshot()), peer)
+
+    def _flight_command(self, command: int, p: tuple[float, ...], now: float) -> int:
+        lg = self._logic
+        if command == MAV_CMD_COMPONENT_ARM_DISARM:
+            return lg.arm(p[0] > 0.5, abs(p[1] - FORCE_DISARM_MAGIC) < 0.5, now)
+        if command == MAV_CMD_DO_SET_MODE:
+            name = self._mode_from_params(p[0], p[1], p[2])
+            if name is None:
+                return DENIED if lg.dialect == "px4" else FAILED
+            return lg.set_mode(name, now)
+        if command == MAV_CMD_NAV_TAKEOFF:
+            return lg.nav_takeoff(p[6], now)
+        if command == MAV_CMD_NAV_LAND:
+            return lg.nav_land(now)
+        if command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return lg.nav_rtl(now)
+        return UNSUPPORTED
+
+    def _mode_from_params(self, base: float, main: float, sub: float) -> str | None:
+        if not math.isfinite(base) or not int(base) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return None
+        if self.config.dialect == "px4":
+            custom = (_as_int(main) << 16) | (_as_int(sub) << 24)
+        else:
+            custom = _as_int(main)
+        return self._mode_name(custom)
+
+    def _mode_name(self, custom_mode: int) -> str | None:
+        for name, value in self._logic.table.items():
+            if value == custom_mode:
+                return name
+        return None
+
+    def _on_set_mode(self, msg: mavlink.MAVLink_message, peer: PeerKey) -> None:
+        del peer
+        if msg.target_system not in (0, self.config.system_id):
+            return
+        name = self._mode_name(msg.custom_mode)
+        if name is not None:
+            with self._lock:
+                self._logic.set_mode(name, self.now_s())
+
+    def _set_interval(self, msg_id: float, interval_us: float, now: float) -> int:
+        name = tm.STREAM_NAMES.get(_as_int(msg_id))
+        if name is None or not math.isfinite(interval_us):
+            return DENIED
+        if interval_us < 0:
+            self._intervals_s[name] = None
+        elif interval_us == 0:
+            hz = self.config.initial_stream_rates_hz()[name]
+            self._intervals_s[name] = 1.0 / hz if hz > 0 else None
+        else:
+            self._intervals_s[name] = max(interval_us / 1e6, 1.0 / self.config.rate_hz)
+        self._next_due_s[name] = now
+        return ACCEPTED
+
+    # ------------------------------------------------------------------ setpoints
+    def _on_position_target(self, msg: mavlink.MAVLink_message, peer: PeerKey) -> None:
+        del peer
+        if not self._for_me(msg):
+            return
+        pos = np.array([msg.x, msg.y, msg.z], dtype=np.float64)
+        vel = np.array([msg.vx, msg.vy, msg.vz], dtype=np.float64)
+        acc = np.array([msg.afx, msg.afy, msg.afz], dtype=np.float64)
+        with self._lock:
+            why = self._logic.position_target(msg.type_mask, msg.coordinate_frame, pos, vel,
+                                              acc, msg.yaw, self.now_s())
+        if why is not None:
+            log.debug("setpoint dropped: %s", why)
+
+    # ------------------------------------------------------------------ parameters
+    def _param_value(self, name: str) -> mavlink.MAVLink_message:
+        value, ptype = self.params.encode(name)
+        return self._enc.param_value_encode(name.encode(), value, ptype, len(self.params),
+                                            self.params.index(name))
+
+    def _on_param_list(self, msg: mavlink.MAVLink_message, peer: PeerKey) -> None:
+        if not self._for_me(msg):
+            return
+        for name in self.params.names():
+            self._send(self._param_value(name), peer)
+
+    def _on_param_read(self, msg: mavlink.MAVLink_message, peer: PeerKey) -> None:
+        if not self._for_me(msg):
+            return
+        names = self.params.names()
+        name = _param_id(msg.param_id)
+        if msg.param_index >= 0:
+            if msg.param_index >= len(names):
+                return
+            name = names[msg.param_index]
+        if name in names:
+            self._send(self._param_value(name), peer)
+
+    def _on_param_set(self, msg: mavlink.MAVLink_message, peer: PeerKey) -> None:
+        if not self._for_me(msg):
+            return
+        name = _param_id(msg.param_id)
+        if name not in self.params.names():
+            log.warning("PARAM_SET of unknown parameter %r ignored", name)
+            return
+        try:
+            value = self.params.decode(name, msg.param_value, msg.param_type)
+            self.params.set(name, value)
+        except ValueError as exc:
+            self._send(self._enc.statustext_encode(4, str(exc)[:50].encode()))
+            self._send(self._param_value(name), peer)  # the unchanged value: refused
+            return
+        self._send(self._param_value(name))
+
+    def _on_timesync(self, msg: mavlink.MAVLink_message, peer: PeerKey) -> None:
+        if msg.tc1 == 0:
+            self._send(self._enc.timesync_encode(int(self.now_s() * 1e9), msg.ts1), peer)
+
+
+def _as_int(value: float) -> int:
+    return int(value) if math.isfinite(value) else -1
+
+
+def _param_id(raw: object) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return str(raw).rstrip("\x00")

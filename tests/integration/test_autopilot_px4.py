@@ -1,0 +1,174 @@
+"""The mock autopilot as PX4 multicopter, over real UDP with a pymavlink client.
+
+Tolerances (stated, measured): a streamed velocity setpoint is followed in steady state
+(after 5 time constants) to within 0.05 m/s, and LOCAL_POSITION_NED displacement over a
+measured interval matches v * dt to within 3 % + 0.02 m. Failsafe delays are measured
+from the client's last setpoint and must fall within [COM_OF_LOSS_T - 0.05 s,
+COM_OF_LOSS_T + 0.6 s] (heartbeat at 20 Hz for resolution; margin for a loaded machine).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterator
+
+import pytest
+from autopilot_client import ApClient
+from conftest import free_udp_port
+from pymavlink import mavutil
+
+from apf_mav.io import modes
+from sitl.autopilot import MockAutopilot
+from sitl.autopilot_config import AutopilotConfig
+
+pytestmark = pytest.mark.integration
+
+ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+
+
+def _config(port: int, **over: object) -> AutopilotConfig:
+    base: dict[str, object] = {"links": [f"udpout://127.0.0.1:{port}"],
+                               "offboard_stream_required_s": 0.5,
+                               "params": {"COM_OF_LOSS_T": 0.5, "COM_OBL_RC_ACT": 5}}
+    base.update(over)
+    return AutopilotConfig.model_validate(base)
+
+
+@pytest.fixture
+def px4() -> Iterator[tuple[MockAutopilot, ApClient]]:
+    port = free_udp_port()
+    ap = MockAutopilot(_config(port))
+    ap.start()
+    client = None
+    try:
+        client = ApClient(port)
+        yield ap, client
+    finally:
+        if client is not None:
+            client.close()
+        ap.stop()
+
+
+def test_heartbeat_encoding_and_mavutil_mode_names(px4: tuple[MockAutopilot, ApClient]) -> None:
+    ap, c = px4
+    hb = c.heartbeat
+    assert hb.autopilot == modes.MAV_AUTOPILOT_PX4
+    assert hb.type == mavutil.mavlink.MAV_TYPE_QUADROTOR
+    assert hb.base_mode & modes.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert not hb.base_mode & modes.MAV_MODE_FLAG_SAFETY_ARMED
+    assert hb.custom_mode == modes.PX4_MODES["POSCTL"] == 196608
+    assert mavutil.mode_string_v10(hb) == "POSCTL"
+    assert c.conn.flightmode == "POSCTL"
+    assert c.arm() == ACCEPTED
+    hb = c.wait("HEARTBEAT", lambda m: m.base_mode & modes.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert hb.system_status == mavutil.mavlink.MAV_STATE_ACTIVE
+    assert c.conn.motors_armed()
+    assert ap.truth().armed
+    for name in ("LOITER", "RTL", "LAND", "POSCTL"):
+        main, sub = modes.px4_decode(modes.PX4_MODES[name])
+        assert c.set_mode_px4(main, sub) == ACCEPTED
+        assert mavutil.mode_string_v10(c.wait_mode(name)) == name
+        assert c.conn.flightmode == name
+
+
+def test_offboard_refused_without_setpoint_stream(px4: tuple[MockAutopilot, ApClient]) -> None:
+    ap, c = px4
+    assert c.arm() == ACCEPTED
+    assert c.set_mode_px4(modes.Px4Main.OFFBOARD) == TEMPORARILY_REJECTED
+    c.setpoint((0.0, 0.0, 0.0))  # one setpoint is not a stream
+    assert c.set_mode_px4(modes.Px4Main.OFFBOARD) == TEMPORARILY_REJECTED
+    assert c.mode_after_next_heartbeat() == "POSCTL"
+    assert ap.truth().mode == "POSCTL"
+
+
+def test_streamed_velocity_moves_local_position(px4: tuple[MockAutopilot, ApClient]) -> None:
+    ap, c = px4
+    vel = (1.0, -0.5, -0.8)  # north, east, up 0.8 m/s: PX4 climbs from an offboard setpoint
+    assert c.arm() == ACCEPTED
+    with c.stream(vel):
+        time.sleep(0.8)  # let the stream run > offboard_stream_required_s before switching
+        assert c.set_mode_px4(modes.Px4Main.OFFBOARD) == ACCEPTED
+        c.wait_mode("OFFBOARD")
+        time.sleep(5 * ap.config.dynamics.velocity_time_constant_s + 0.5)
+        first = c.position()
+        time.sleep(1.0)
+        second = c.position()
+    dt = (second.time_boot_ms - first.time_boot_ms) / 1000.0
+    assert dt > 0.5
+    for got, want in zip((second.vx, second.vy, second.vz), vel, strict=True):
+        assert got == pytest.approx(want, abs=0.05)
+    for a, b, want in zip((first.x, first.y, first.z), (second.x, second.y, second.z), vel,
+                          strict=True):
+        assert b - a == pytest.approx(want * dt, rel=0.03, abs=0.02)
+    assert not ap.truth().landed
+
+
+@pytest.mark.parametrize(("action", "fallback"), [(5, "LOITER"), (0, "POSCTL"), (4, "LAND")])
+def test_offboard_loss_failsafe_after_com_of_loss_t(px4: tuple[MockAutopilot, ApClient],
+                                                    action: int, fallback: str) -> None:
+    ap, c = px4
+    loss_t = 0.5
+    assert c.set_param("COM_OBL_RC_ACT", _int_bytes(action), 6).param_value == \
+        _int_bytes(action)
+    assert c.set_rate(mavutil.mavlink.MAVLINK_MSG_ID_HEARTBEAT, 20.0) == ACCEPTED
+    assert c.arm() == ACCEPTED
+    with c.stream((0.0, 0.0, -1.0)) as sent:
+        time.sleep(0.8)
+        assert c.set_mode_px4(modes.Px4Main.OFFBOARD) == ACCEPTED
+        c.wait_mode("OFFBOARD")
+        time.sleep(1.0)
+    last_sent = sent["last_sent"]
+    c.wait_mode(fallback, timeout=5.0)
+    delay = time.monotonic() - last_sent
+    events = ap.failsafe_events()
+    assert [e[1:] for e in events] == [("offboard_loss", fallback)]
+    assert loss_t - 0.05 <= delay <= loss_t + 0.6, f"failsafe after {delay:.3f} s"
+    assert any("offboard" in t.lower() for t in c.statustexts)
+
+
+def _int_bytes(value: int) -> float:
+    """PX4 sends int32 parameters byte-wise in the float field."""
+    import struct
+
+    return float(struct.unpack("<f", struct.pack("<i", value))[0])
+
+
+def test_disarm_rules_and_preflight_auto_disarm(px4: tuple[MockAutopilot, ApClient]) -> None:
+    ap, c = px4
+    assert c.set_param("COM_DISARM_PRFLT", 0.5).param_value == pytest.approx(0.5)
+    assert c.arm() == ACCEPTED
+    armed_at = time.monotonic()
+    c.wait("HEARTBEAT", lambda m: not m.base_mode & modes.MAV_MODE_FLAG_SAFETY_ARMED,
+           timeout=5.0)
+    waited = time.monotonic() - armed_at
+    assert 0.45 <= waited <= 2.5, f"auto-disarmed after {waited:.2f} s"  # 1 Hz heartbeat
+    assert not ap.truth().armed
+    assert c.set_param("COM_DISARM_PRFLT", 10.0).param_value == pytest.approx(10.0)
+    assert c.arm() == ACCEPTED
+    assert c.command(22, *[math.nan] * 7) == ACCEPTED  # takeoff to MIS_TAKEOFF_ALT
+    c.wait("EXTENDED_SYS_STATE", lambda m: m.landed_state == 3)  # TAKEOFF
+    c.wait("LOCAL_POSITION_NED", lambda m: m.z < -1.0, timeout=10.0)
+    assert c.command(400, 0.0) == DENIED  # in the air
+    assert ap.truth().armed
+    assert c.command(400, 0.0, 21196.0) == ACCEPTED  # forced
+    c.wait("LOCAL_POSITION_NED", lambda m: m.z >= 0.0, timeout=10.0)  # falls
+    assert ap.truth().landed and not ap.truth().armed
+
+
+def test_takeoff_then_loiter_at_mis_takeoff_alt(px4: tuple[MockAutopilot, ApClient]) -> None:
+    ap, c = px4
+    assert c.command(22, *[math.nan] * 7) == DENIED  # disarmed
+    assert c.arm() == ACCEPTED
+    assert c.command(22, *[math.nan] * 7) == ACCEPTED
+    c.wait_mode("TAKEOFF")
+    c.wait_mode("LOITER", timeout=10.0)
+    pos = c.position()
+    assert -pos.z == pytest.approx(2.5, abs=0.1)  # MIS_TAKEOFF_ALT default
+    c.wait("EXTENDED_SYS_STATE", lambda m: m.landed_state == 2)  # IN_AIR
+    assert c.command(21) == ACCEPTED  # land
+    c.wait_mode("LAND")
+    c.wait("EXTENDED_SYS_STATE", lambda m: m.landed_state == 1, timeout=15.0)
+    c.wait("HEARTBEAT", lambda m: not m.base_mode & modes.MAV_MODE_FLAG_SAFETY_ARMED,
+           timeout=10.0)  # COM_DISARM_LAND 2 s
+    assert ap.truth().landed
