@@ -207,8 +207,8 @@ class TrackTable:
         track.down_m = float(m.pos_ned_m[2])
         track.down_var_m2 = (m.pos_std_m or cfg.default_pos_std_m) ** 2
         track.gated_in_row = 0
-        if m.shape != track.shape:
-            track.shape, track.base_radius_m = m.shape, _base_radius(m.shape)
+        # The latest shape wins (a polygon's vertices are an array: no != comparison).
+        track.shape, track.base_radius_m = m.shape, _base_radius(m.shape)
         if not track.confirmed:
             track.hits += 1
         self.counters["accepted"] += 1
