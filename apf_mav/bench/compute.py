@@ -1,0 +1,209 @@
+"""Compute cost: one full planner tick, a Kalman update, a track decode.
+
+Each case is timed call by call with ``time.perf_counter_ns`` after a warm-up; the
+result is the median (p50) and 99th percentile (p99) in microseconds. The number of
+repetitions adapts to a time budget per case (at least ``min_reps``), so a slow case on a
+loaded machine still finishes.
+
+- **tick** (``tick_us``): what the daemon does every tick, given N obstacle tracks and one
+  goal track already in the table: predict every track to the tick time
+  (``TrackTable.estimates``), convert (``to_obstacles``, ``to_target``), compute the field
+  and the setpoint (``Planner.step``), and encode the setpoint as a MAVLink 2
+  SET_POSITION_TARGET_LOCAL_NED message with pymavlink's encoder (velocity + acceleration
+  type mask 3079), packed to bytes.
+- **kf_update** (``kf_update_us``): one measurement folded into an existing confirmed
+  track (``TrackTable.ingest``: the Kalman predict to the stamp, gate and update).
+- **decode** (``decode_us``): one v1 track message (sphere, velocity, acceleration,
+  stds) through ``apf_mav.io.codec.decode``, which validates it into a ``Measurement``.
+"""
+
+from __future__ import annotations
+
+import gc
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+from typing import Any
+
+import numpy as np
+
+from apf_mav.bench.report import percentiles
+
+log = logging.getLogger(__name__)
+
+TICK_SIZES = (1, 10, 100, 1000)
+_T0_S = 1_700_000_000.0  # a UNIX epoch time for the synthetic stamps
+_TYPE_MASK_VEL_ACC = 3079
+
+
+@dataclass(frozen=True, slots=True)
+class TimingBudget:
+    """Warm-up calls, the minimum and maximum repetitions, and seconds per case."""
+
+    warmup: int = 50
+    min_reps: int = 100
+    max_reps: int = 5000
+    seconds: float = 2.0
+
+
+QUICK_BUDGET = TimingBudget(warmup=10, min_reps=30, max_reps=500, seconds=0.3)
+
+
+def time_calls(fn: Callable[[int], object], budget: TimingBudget) -> list[float]:
+    """Per-call durations in microseconds of ``fn(rep_index)`` (GC off while timing)."""
+    for k in range(budget.warmup):
+        fn(k)
+    out: list[float] = []
+    deadline = time.perf_counter() + budget.seconds
+    gc_was = gc.isenabled()
+    gc.disable()
+    try:
+        k = budget.warmup
+        while len(out) < budget.max_reps and (
+                len(out) < budget.min_reps or time.perf_counter() < deadline):
+            t0 = time.perf_counter_ns()
+            fn(k)
+            out.append((time.perf_counter_ns() - t0) / 1000.0)
+            k += 1
+    finally:
+        if gc_was:
+            gc.enable()
+    return out
+
+
+def _table_with_tracks(n_obstacles: int, ndim: int) -> tuple[Any, float, np.ndarray, np.ndarray]:
+    """A TrackTable with ``n_obstacles`` confirmed obstacle tracks and one goal track.
+
+    Returns the table, the last stamp, and the obstacles' start positions and velocities
+    (each moves at constant velocity from ``_T0_S``).
+    """
+    from apf_mav.estimation import EstimationConfig, Measurement, TrackTable
+
+    cfg = EstimationConfig(ndim=3 if ndim == 3 else 2, max_tracks=max(1000, n_obstacles + 1))
+    table = TrackTable(cfg)
+    rng = np.random.default_rng(7)
+    pos = rng.uniform(-50.0, 50.0, size=(n_obstacles, 3))
+    vel = rng.uniform(-2.0, 2.0, size=(n_obstacles, 3))
+    if ndim == 2:
+        pos[:, 2] = vel[:, 2] = 0.0
+    stamp = _T0_S
+    for step in range(cfg.confirm_n):
+        stamp = _T0_S + 0.1 * step
+        for i in range(n_obstacles):
+            table.ingest(Measurement(track_id=f"o{i}", role="obstacle", stamp_s=stamp,
+                                     pos_ned_m=pos[i] + vel[i] * 0.1 * step,
+                                     vel_ned_m_s=vel[i].copy(), shape=("sphere", 0.5),
+                                     source_key="apf/world/obstacles/bench"), stamp)
+        table.ingest(Measurement(track_id="g", role="goal", stamp_s=stamp,
+                                 pos_ned_m=np.array([20.0, 5.0, 0.0 if ndim == 2 else -10.0]),
+                                 vel_ned_m_s=np.array([0.5, 0.0, 0.0]),
+                                 source_key="apf/bench/goal"), stamp)
+    return table, stamp, pos, vel
+
+
+def _setpoint_encoder() -> Callable[[np.ndarray, np.ndarray, int], bytes]:
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=191)
+
+    def encode(vel: np.ndarray, acc: np.ndarray, boot_ms: int) -> bytes:
+        msg = mav.set_position_target_local_ned_encode(
+            boot_ms & 0xFFFFFFFF, 1, 1, mavlink2.MAV_FRAME_LOCAL_NED, _TYPE_MASK_VEL_ACC,
+            0.0, 0.0, 0.0, float(vel[0]), float(vel[1]), float(vel[2]),
+            float(acc[0]), float(acc[1]), float(acc[2]), 0.0, 0.0)
+        return bytes(msg.pack(mav))
+
+    return encode
+
+
+def bench_tick(n_obstacles: int, budget: TimingBudget, ndim: int = 3) -> dict[str, float | None]:
+    """p50/p99 microseconds of one full tick with ``n_obstacles`` obstacle tracks."""
+    from apf_mav.core.params import PlannerConfig
+    from apf_mav.core.planner import Planner, RobotState
+    from apf_mav.estimation import to_obstacles, to_target
+
+    table, last_stamp, _, _ = _table_with_tracks(n_obstacles, ndim)
+    planner = Planner(PlannerConfig(), ndim)
+    encode = _setpoint_encoder()
+    robot = RobotState(pos=np.zeros(ndim), vel=np.zeros(ndim))
+    t_tick = last_stamp + 0.02
+    sink: list[int] = []
+
+    def tick(k: int) -> None:
+        est = table.estimates(t_tick)
+        goals = [e for e in est if e.role == "goal"]
+        obstacles = to_obstacles([e for e in est if e.role == "obstacle"], ndim)
+        step = planner.step(robot, to_target(goals[0], ndim), obstacles, 0.02 * k, 0.02)
+        vel = np.zeros(3)
+        acc = np.zeros(3)
+        vel[:ndim], acc[:ndim] = step.vel_cmd_m_s, step.acc_cmd_m_s2
+        sink.append(len(encode(vel, acc, 20 * k)))
+
+    return percentiles(time_calls(tick, budget))
+
+
+def bench_kf_update(budget: TimingBudget, ndim: int = 3) -> dict[str, float | None]:
+    """p50/p99 microseconds of one Kalman predict + update of an existing track."""
+    from apf_mav.estimation import Measurement
+
+    table, last_stamp, pos, vel = _table_with_tracks(1, ndim)
+    rng = np.random.default_rng(3)
+    noise = rng.normal(0.0, 0.05, size=(1024, 3))
+    if ndim == 2:
+        noise[:, 2] = 0.0
+
+    def update(k: int) -> None:
+        stamp = last_stamp + 0.02 * (k + 1)
+        m = Measurement(track_id="o0", role="obstacle", stamp_s=stamp,
+                        pos_ned_m=pos[0] + vel[0] * (stamp - _T0_S) + noise[k % len(noise)],
+                        vel_ned_m_s=vel[0].copy(), shape=("sphere", 0.5),
+                        source_key="apf/world/obstacles/bench")
+        ok, reason = table.ingest(m, stamp)
+        if not ok:
+            raise RuntimeError(f"kf_update benchmark measurement rejected: {reason}")
+
+    return percentiles(time_calls(update, budget))
+
+
+def bench_decode(budget: TimingBudget) -> dict[str, float | None]:
+    """p50/p99 microseconds of decoding and validating one v1 track message."""
+    from apf_mav.io.codec import decode, encode_track
+
+    payload = encode_track(id="obstacle-17", role="obstacle", stamp=_T0_S,
+                           position=[12.5, -3.25, -10.0], velocity=[1.5, 0.25, 0.0],
+                           acceleration=[0.1, 0.0, 0.0], position_std=0.2, velocity_std=0.3,
+                           shape={"type": "sphere", "radius": 0.8})
+
+    def one(_k: int) -> None:
+        out = decode(payload, _T0_S + 0.01)
+        if out[0].measurement is None:
+            raise RuntimeError(f"decode benchmark message rejected: {out[0].reason}")
+
+    return percentiles(time_calls(one, budget))
+
+
+def run_compute(quick: bool, notes: list[str]) -> dict[str, Any]:
+    """All compute cases; a case whose pieces are missing is null with a note."""
+    budget = QUICK_BUDGET if quick else TimingBudget()
+    null = {"p50": None, "p99": None}
+    ticks: dict[str, Any] = {}
+    for n in TICK_SIZES:
+        ticks[str(n)] = _guard(f"tick with {n} obstacles", notes, null,
+                               partial(bench_tick, n, budget))
+    return {
+        "tick_us": ticks,
+        "kf_update_us": _guard("Kalman update", notes, null, lambda: bench_kf_update(budget)),
+        "decode_us": _guard("track decode", notes, null, lambda: bench_decode(budget)),
+    }
+
+
+def _guard(what: str, notes: list[str], null: dict[str, None],
+           fn: Callable[[], dict[str, float | None]]) -> dict[str, Any]:
+    try:
+        return fn()
+    except (ImportError, AttributeError, RuntimeError, ValueError, TypeError) as exc:
+        log.warning("compute benchmark %s not measured: %s", what, exc)
+        notes.append(f"compute: {what} not measured: {type(exc).__name__}: {exc}")
+        return dict(null)

@@ -1,0 +1,216 @@
+"""``bench.json``: its layout, a checker for it, the machine record and the plots.
+
+Layout (times in microseconds or milliseconds as the key says; ``null`` where a part could
+not be measured, with a line in ``notes`` saying why)::
+
+    {"quality": {"<planner>": {"success_rate", "collision_rate", "min_clearance_m_median",
+                               "min_clearance_m_p5", "time_to_capture_s_median",
+                               "final_velocity_error_m_s_median",
+                               "final_acceleration_error_m_s2_median",
+                               "path_length_m_median", "control_effort_median",
+                               "n_runs"}},
+     "quality_by_family": {"<family>": {"<planner>": {... same keys ...}}},
+     "compute": {"tick_us": {"1": {"p50", "p99"}, "10": ..., "100": ..., "1000": ...},
+                 "kf_update_us": {"p50", "p99"}, "decode_us": {"p50", "p99"}},
+     "latency_ms": {"p50", "p99"}, "jitter_ms": {"p50", "p99"}, "rss_mb": float,
+     "machine": {"cpu_model", "cores", "python", "numpy", "platform", "date"},
+     "config": {"seed", "scenarios", "quick", "planners", "orca", "params", ...},
+     "notes": [str, ...]}
+
+``control_effort`` is the integral of the squared robot acceleration, sum |a_k|^2 dt in
+m^2/s^3, with a_k the change of the robot's velocity over one step divided by dt: the
+same definition for every planner whatever its internals.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import os
+import platform
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+QUALITY_KEYS = (
+    "success_rate", "collision_rate", "min_clearance_m_median", "min_clearance_m_p5",
+    "time_to_capture_s_median", "final_velocity_error_m_s_median",
+    "final_acceleration_error_m_s2_median", "path_length_m_median", "control_effort_median",
+)
+#: Quality keys that may be ``null`` (no run of that planner was captured).
+NULLABLE_QUALITY_KEYS = frozenset({"time_to_capture_s_median"})
+TICK_SIZES = ("1", "10", "100", "1000")
+PERCENTILE_KEYS = ("p50", "p99")
+TOP_KEYS = ("quality", "compute", "latency_ms", "jitter_ms", "rss_mb", "machine", "config",
+            "notes")
+MACHINE_KEYS = ("cpu_model", "cores", "python", "numpy", "platform", "date")
+
+
+class BenchFormatError(ValueError):
+    """``bench.json`` does not have the documented layout; the message says where."""
+
+
+def machine_info() -> dict[str, Any]:
+    """CPU model, core count, Python and numpy versions, OS and the UTC date."""
+    import numpy as np
+
+    cpu = platform.processor() or "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8").splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {
+        "cpu_model": cpu,
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "platform": platform.platform(),
+        "date": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+    }
+
+
+def percentiles(values: Sequence[float], scale: float = 1.0) -> dict[str, float | None]:
+    """``{"p50", "p99"}`` of ``values`` times ``scale``; both ``None`` for no values."""
+    import numpy as np
+
+    if len(values) == 0:
+        return {"p50": None, "p99": None}
+    arr = np.asarray(values, dtype=float) * scale
+    return {"p50": float(np.percentile(arr, 50)), "p99": float(np.percentile(arr, 99))}
+
+
+def write_bench(path: Path, data: Mapping[str, Any]) -> None:
+    """Check ``data`` against the layout and write it as indented JSON (no NaN allowed)."""
+    check_bench(data)
+    path.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+
+
+def _number(where: str, value: Any, nullable: bool) -> None:
+    if value is None:
+        if not nullable:
+            raise BenchFormatError(f"{where} is null but must be a number")
+        return
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise BenchFormatError(f"{where} must be a number, got {type(value).__name__}")
+    if not math.isfinite(value):
+        raise BenchFormatError(f"{where} must be finite, got {value}")
+
+
+def _percentile_block(where: str, block: Any, nullable: bool) -> None:
+    if not isinstance(block, Mapping):
+        raise BenchFormatError(f"{where} must be an object with p50 and p99")
+    for key in PERCENTILE_KEYS:
+        if key not in block:
+            raise BenchFormatError(f"{where} lacks {key!r}")
+        _number(f"{where}.{key}", block[key], nullable)
+
+
+def check_quality_entry(where: str, entry: Any) -> None:
+    """One planner's quality numbers: every key, finite, rates in [0, 1]."""
+    if not isinstance(entry, Mapping):
+        raise BenchFormatError(f"{where} must be an object")
+    for key in QUALITY_KEYS:
+        if key not in entry:
+            raise BenchFormatError(f"{where} lacks {key!r}")
+        _number(f"{where}.{key}", entry[key], key in NULLABLE_QUALITY_KEYS)
+    for key in ("success_rate", "collision_rate"):
+        if not 0.0 <= entry[key] <= 1.0:
+            raise BenchFormatError(f"{where}.{key} = {entry[key]} is not in [0, 1]")
+    n = entry.get("n_runs")
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        raise BenchFormatError(f"{where}.n_runs must be a positive integer, got {n!r}")
+
+
+def check_bench(data: Mapping[str, Any]) -> None:
+    """Raise ``BenchFormatError`` unless ``data`` has the documented layout.
+
+    Numbers must be finite; the latency, jitter and RSS fields may be ``null`` (the daemon
+    could not be measured) only if ``notes`` says something; the compute blocks may be
+    ``null`` only the same way.
+    """
+    for key in TOP_KEYS:
+        if key not in data:
+            raise BenchFormatError(f"bench.json lacks the top-level key {key!r}")
+    notes = data["notes"]
+    if not isinstance(notes, list) or not all(isinstance(n, str) for n in notes):
+        raise BenchFormatError("notes must be a list of strings")
+    nullable = bool(notes)
+    quality = data["quality"]
+    if not isinstance(quality, Mapping) or not quality:
+        raise BenchFormatError("quality must be a non-empty object keyed by planner")
+    for planner, entry in quality.items():
+        check_quality_entry(f"quality.{planner}", entry)
+    compute = data["compute"]
+    if not isinstance(compute, Mapping):
+        raise BenchFormatError("compute must be an object")
+    ticks = compute.get("tick_us")
+    if not isinstance(ticks, Mapping):
+        raise BenchFormatError("compute.tick_us must be an object keyed by obstacle count")
+    for size in TICK_SIZES:
+        if size not in ticks:
+            raise BenchFormatError(f"compute.tick_us lacks {size!r}")
+        _percentile_block(f"compute.tick_us.{size}", ticks[size], nullable)
+    for key in ("kf_update_us", "decode_us"):
+        if key not in compute:
+            raise BenchFormatError(f"compute lacks {key!r}")
+        _percentile_block(f"compute.{key}", compute[key], nullable)
+    _percentile_block("latency_ms", data["latency_ms"], nullable)
+    _percentile_block("jitter_ms", data["jitter_ms"], nullable)
+    _number("rss_mb", data["rss_mb"], nullable)
+    machine = data["machine"]
+    if not isinstance(machine, Mapping):
+        raise BenchFormatError("machine must be an object")
+    for key in MACHINE_KEYS:
+        if key not in machine:
+            raise BenchFormatError(f"machine lacks {key!r}")
+    if not isinstance(data["config"], Mapping):
+        raise BenchFormatError("config must be an object")
+
+
+# ------------------------------------------------------------------------------ plots
+
+def plot_quality(quality: Mapping[str, Mapping[str, Any]],
+                 clearances: Mapping[str, Sequence[float]], out_png: Path) -> None:
+    """Bar charts (success rate, clearance p5, final velocity error) and a clearance CDF."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    names = list(quality)
+    colors = [f"C{i}" for i in range(len(names))]
+    fig, axes = plt.subplots(1, 4, figsize=(17, 4.2))
+    bars = [("success_rate", "success rate (captured, no collision)", 1.0),
+            ("min_clearance_m_p5", "min clearance, 5th percentile (m)", None),
+            ("final_velocity_error_m_s_median", "final velocity error, median (m/s)", None)]
+    for ax, (key, title, top) in zip(axes[:3], bars, strict=True):
+        vals = [quality[n][key] if quality[n][key] is not None else 0.0 for n in names]
+        ax.bar(names, vals, color=colors)
+        ax.set_title(title, fontsize=10)
+        ax.axhline(0.0, color="k", lw=0.6)
+        if top is not None:
+            ax.set_ylim(0.0, top)
+        for i, v in enumerate(vals):
+            ax.text(i, v, f"{v:.2f}", ha="center", va="bottom", fontsize=8)
+        ax.tick_params(axis="x", labelrotation=20, labelsize=8)
+    ax = axes[3]
+    for name, color in zip(names, colors, strict=True):
+        arr = np.sort(np.asarray(clearances.get(name, []), dtype=float))
+        arr = arr[np.isfinite(arr)]
+        if arr.size:
+            ax.step(arr, np.arange(1, arr.size + 1) / arr.size, where="post",
+                    color=color, label=f"{name} (n={arr.size})")
+    ax.axvline(0.0, color="k", lw=0.6, ls="--")
+    ax.set_xlabel("minimum clearance over the run (m); < 0 is a collision")
+    ax.set_ylabel("fraction of runs")
+    ax.set_title("CDF of minimum clearance", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=110)
+    plt.close(fig)

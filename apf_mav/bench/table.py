@@ -1,0 +1,90 @@
+"""``bench.json`` as the README's markdown tables (quality, compute, latency)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+_QUALITY_COLUMNS = (
+    ("success_rate", "success", "pct"),
+    ("collision_rate", "collision", "pct"),
+    ("min_clearance_m_median", "clearance med (m)", "2f"),
+    ("min_clearance_m_p5", "clearance p5 (m)", "2f"),
+    ("time_to_capture_s_median", "capture time med (s)", "1f"),
+    ("final_velocity_error_m_s_median", "final vel err (m/s)", "3f"),
+    ("final_acceleration_error_m_s2_median", "final acc err (m/s²)", "3f"),
+    ("path_length_m_median", "path (m)", "1f"),
+    ("control_effort_median", "effort (m²/s³)", "1f"),
+    ("n_runs", "runs", "d"),
+)
+
+
+def _fmt(value: Any, kind: str) -> str:
+    if value is None:
+        return "–"
+    if kind == "pct":
+        return f"{100.0 * float(value):.1f} %"
+    if kind == "d":
+        return str(int(value))
+    return format(float(value), kind)
+
+
+def quality_table(quality: Mapping[str, Mapping[str, Any]]) -> str:
+    """One row per planner, the issue's metrics as columns."""
+    head = "| planner | " + " | ".join(c[1] for c in _QUALITY_COLUMNS) + " |"
+    rule = "| --- |" + " ---: |" * len(_QUALITY_COLUMNS)
+    rows = [f"| `{name}` | " + " | ".join(_fmt(entry.get(k), kind)
+                                         for k, _, kind in _QUALITY_COLUMNS) + " |"
+            for name, entry in quality.items()]
+    return "\n".join([head, rule, *rows])
+
+
+def _pq(block: Mapping[str, Any] | None, kind: str = "1f") -> tuple[str, str]:
+    if not block:
+        return "–", "–"
+    return _fmt(block.get("p50"), kind), _fmt(block.get("p99"), kind)
+
+
+def compute_table(compute: Mapping[str, Any]) -> str:
+    """Tick cost per obstacle count, the Kalman update and the decode, p50 / p99 (µs)."""
+    lines = ["| what | p50 (µs) | p99 (µs) |", "| --- | ---: | ---: |"]
+    for size, block in compute.get("tick_us", {}).items():
+        p50, p99 = _pq(block)
+        lines.append(f"| full tick, {size} obstacle{'s' if size != '1' else ''} "
+                     f"| {p50} | {p99} |")
+    for key, label in (("kf_update_us", "Kalman predict + update, one track"),
+                       ("decode_us", "decode + validate, one track message")):
+        p50, p99 = _pq(compute.get(key))
+        lines.append(f"| {label} | {p50} | {p99} |")
+    return "\n".join(lines)
+
+
+def latency_table(data: Mapping[str, Any]) -> str:
+    """Daemon latency, loop jitter and resident memory."""
+    lat50, lat99 = _pq(data.get("latency_ms"), "2f")
+    jit50, jit99 = _pq(data.get("jitter_ms"), "2f")
+    rss = data.get("rss_mb")
+    return "\n".join([
+        "| what | p50 | p99 |", "| --- | ---: | ---: |",
+        f"| track publish (Zenoh) → setpoint (MAVLink), ms | {lat50} | {lat99} |",
+        f"| loop period jitter at 50 Hz, ms | {jit50} | {jit99} |",
+        f"| daemon resident memory, MB | {_fmt(rss, '1f')} | |",
+    ])
+
+
+def machine_line(machine: Mapping[str, Any]) -> str:
+    return (f"{machine.get('cpu_model')}, {machine.get('cores')} cores, Python "
+            f"{machine.get('python')}, numpy {machine.get('numpy')}, {machine.get('date')}")
+
+
+def render_table(data: Mapping[str, Any]) -> str:
+    """All three tables and the machine line, markdown."""
+    cfg = data.get("config", {})
+    parts = [f"Quality ({cfg.get('scenarios')} scenarios, seed {cfg.get('seed')}):", "",
+             quality_table(data["quality"]), "", "Compute:", "",
+             compute_table(data["compute"]), "", "Daemon:", "", latency_table(data), "",
+             f"Machine: {machine_line(data.get('machine', {}))}"]
+    notes = data.get("notes") or []
+    if notes:
+        parts += ["", "Notes:", *[f"- {n}" for n in notes]]
+    return "\n".join(parts)

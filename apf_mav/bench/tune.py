@@ -1,0 +1,105 @@
+"""The parameter search behind :mod:`apf_mav.bench.params` (``apf-mav bench --tune``).
+
+Each planner gets the same treatment: a small grid over its own gains, evaluated on a
+tuning suite (seed :data:`TUNE_SEED`, disjoint from the evaluation suite), the winner by
+success rate, then the lower collision rate, then the lower median capture time. The
+grids scale the planner's defaults (the paper's values for ``yin2009``; the baselines'
+published-style defaults in ``apf_mav.core.params``), so no planner is searched more
+finely than another. Writes ``DIR/tune.json`` with every grid point's score.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import logging
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from apf_mav.bench import orca, quality
+from apf_mav.bench.params import ORCA, PLANNER_TABLES
+
+log = logging.getLogger(__name__)
+
+TUNE_SEED = 1001
+TUNE_SCENARIOS = 48
+SCALES = (0.5, 1.0, 2.0)
+RHOS = (3.0, 5.0)
+
+# planner -> (attraction keys, repulsion keys, influence-range key)
+_GROUPS = {
+    "yin2009": (("alpha_q", "alpha_v", "alpha_a"), ("eta_1", "eta_2", "eta_3"), "rho_0"),
+    "ge_cui2002": (("gecui_alpha_p", "gecui_alpha_v"), ("gecui_eta",), "gecui_rho_0"),
+    "khatib1986": (("khatib_xi",), ("khatib_eta",), "khatib_rho_0"),
+}
+
+
+def apf_grid(name: str) -> Iterator[dict[str, Any]]:
+    """Attraction gains x {0.5, 1, 2}, repulsion gains x {0.5, 1, 2}, rho_0 in {3, 5}."""
+    base = PLANNER_TABLES[name]
+    att, rep, rho = _GROUPS[name]
+    defaults = _defaults()
+    for s_att, s_rep, rho_0 in itertools.product(SCALES, SCALES, RHOS):
+        table = dict(base)
+        for key in att:
+            table[key] = round(_base(base, defaults, key) * s_att, 6)
+        for key in rep:
+            table[key] = round(_base(base, defaults, key) * s_rep, 6)
+        table[rho] = rho_0
+        yield table
+
+
+def orca_grid() -> Iterator[dict[str, Any]]:
+    """Pursuit gain, time horizon and radius margin, three values each."""
+    for k_p, tau, margin in itertools.product((0.5, 1.0, 2.0), (1.0, 2.0, 4.0),
+                                              (0.1, 0.3, 0.6)):
+        yield {**ORCA, "k_p_per_s": k_p, "time_horizon_s": tau, "safety_margin_m": margin}
+
+
+def _defaults() -> dict[str, Any]:
+    from apf_mav.core.params import PlannerConfig
+
+    return PlannerConfig().to_mapping()
+
+
+def _base(table: dict[str, Any], defaults: dict[str, Any], key: str) -> float:
+    return float(table.get(key, defaults[key]))
+
+
+def score(block: dict[str, Any]) -> tuple[float, float, float]:
+    """Sort key, larger is better: success, fewer collisions, faster capture."""
+    t_cap = block["time_to_capture_s_median"]
+    return (block["success_rate"], -block["collision_rate"],
+            -(t_cap if t_cap is not None else 1e9))
+
+
+def run_tuning(out_dir: Path, quick: bool = False, workers: int | None = None) -> int:
+    """Search every planner's grid; write ``tune.json``; print the winners."""
+    count = 12 if quick else TUNE_SCENARIOS
+    grids: dict[str, list[dict[str, Any]]] = {n: list(apf_grid(n)) for n in quality.APF_PLANNERS}
+    if orca.available()[0]:
+        grids["orca"] = list(orca_grid())
+    results: dict[str, Any] = {}
+    for name, grid in grids.items():
+        jobs = []
+        for k, settings in enumerate(grid):
+            jobs += [(k, j) for j in quality.jobs_for(TUNE_SEED, range(count), {name: settings})]
+        runs = quality.run_jobs([j for _, j in jobs], workers or quality.default_workers())
+        scored = []
+        for k, settings in enumerate(grid):
+            mine = [r for (kk, _), r in zip(jobs, runs, strict=True) if kk == k]
+            block = quality.aggregate_by_planner(mine)[name]
+            scored.append({"settings": settings, "quality": block})
+        scored.sort(key=lambda s: score(s["quality"]), reverse=True)
+        results[name] = {"best": scored[0], "grid": scored}
+        log.info("tune %s: best %s -> success %.2f collisions %.2f", name,
+                 scored[0]["settings"], scored[0]["quality"]["success_rate"],
+                 scored[0]["quality"]["collision_rate"])
+        print(f"{name}: {json.dumps(scored[0]['settings'])} "
+              f"success={scored[0]['quality']['success_rate']:.3f} "
+              f"collision={scored[0]['quality']['collision_rate']:.3f}")
+    (out_dir / "tune.json").write_text(json.dumps({"seed": TUNE_SEED, "scenarios": count,
+                                                   "results": results}, indent=1) + "\n",
+                                       encoding="utf-8")
+    return 0

@@ -1,0 +1,175 @@
+"""Smoke test of ``apf-mav bench``: a tiny quick run writes a complete, well-formed bench.json.
+
+No timing is asserted: only that every documented key is there, with the right type,
+finite numbers (or null where the layout allows it), and that the table renders.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from apf_mav.bench import generator
+from apf_mav.bench.metrics import Trajectory, summarize
+from apf_mav.bench.report import (
+    MACHINE_KEYS,
+    QUALITY_KEYS,
+    TICK_SIZES,
+    BenchFormatError,
+    check_bench,
+)
+from apf_mav.cli import main
+from apf_mav.scenario import Scenario
+
+pytestmark = pytest.mark.integration
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def bench_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("bench")
+    rc = main(["-q", "bench", "--out", str(out), "--quick", "--scenarios", "3",
+               "--workers", "1", "--no-latency"])
+    assert rc == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def bench(bench_dir: Path) -> dict[str, Any]:
+    return json.loads((bench_dir / "bench.json").read_text(encoding="utf-8"))
+
+
+def _finite_or_none(value: Any) -> bool:
+    return value is None or (isinstance(value, int | float) and not isinstance(value, bool)
+                             and math.isfinite(value))
+
+
+def test_every_planner_has_every_quality_key(bench: dict[str, Any]) -> None:
+    for planner in ("yin2009", "ge_cui2002", "khatib1986"):
+        entry = bench["quality"][planner]
+        assert set(QUALITY_KEYS) <= set(entry)
+        assert entry["n_runs"] == 3
+        for key in QUALITY_KEYS:
+            nullable = key == "time_to_capture_s_median"
+            assert _finite_or_none(entry[key]) and (nullable or entry[key] is not None), key
+        assert 0.0 <= entry["success_rate"] <= 1.0
+        assert 0.0 <= entry["collision_rate"] <= 1.0
+
+
+def test_compute_blocks_and_daemon_fields(bench: dict[str, Any]) -> None:
+    ticks = bench["compute"]["tick_us"]
+    assert sorted(ticks, key=int) == list(TICK_SIZES)
+    blocks = [*ticks.values(), bench["compute"]["kf_update_us"], bench["compute"]["decode_us"]]
+    for block in blocks:
+        assert set(block) >= {"p50", "p99"}
+        assert all(_finite_or_none(block[k]) for k in ("p50", "p99"))
+    # --no-latency: the daemon fields are null and a note says why
+    assert bench["latency_ms"] == {"p50": None, "p99": None}
+    assert bench["jitter_ms"] == {"p50": None, "p99": None}
+    assert bench["rss_mb"] is None
+    assert any("latency" in n for n in bench["notes"])
+
+
+def test_machine_and_config(bench: dict[str, Any]) -> None:
+    assert set(MACHINE_KEYS) <= set(bench["machine"])
+    assert isinstance(bench["machine"]["cores"], int)
+    cfg = bench["config"]
+    assert cfg["seed"] == 2009 and cfg["scenarios"] == 3 and cfg["quick"] is True
+    assert set(cfg["planners"]) >= {"yin2009", "ge_cui2002", "khatib1986"}
+
+
+def test_the_layout_checker_passes_and_the_plot_exists(bench: dict[str, Any],
+                                                       bench_dir: Path) -> None:
+    check_bench(bench)
+    png = bench_dir / "quality.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_table_tool_renders_the_file(bench_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    sys.path.insert(0, str(ROOT / "tools"))
+    try:
+        import bench_table
+    finally:
+        sys.path.pop(0)
+    assert bench_table.main([str(bench_dir / "bench.json"), "--section", "quality"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("\n") == 2 + len(json.loads(
+        (bench_dir / "bench.json").read_text(encoding="utf-8"))["quality"])
+    assert "`yin2009`" in out
+
+
+@pytest.mark.parametrize("mutate, word", [
+    (lambda d: d["quality"]["yin2009"].pop("success_rate"), "success_rate"),
+    (lambda d: d["compute"]["tick_us"].pop("100"), "100"),
+    (lambda d: d["quality"]["ge_cui2002"].__setitem__("path_length_m_median", None),
+     "path_length_m_median"),
+    (lambda d: d["quality"]["khatib1986"].__setitem__("collision_rate", 1.5),
+     "collision_rate"),
+    (lambda d: d.pop("machine"), "machine"),
+])
+def test_the_layout_checker_names_what_is_wrong(bench: dict[str, Any], mutate: Any,
+                                                word: str) -> None:
+    broken = copy.deepcopy(bench)
+    mutate(broken)
+    with pytest.raises(BenchFormatError, match=word):
+        check_bench(broken)
+
+
+def test_generator_is_reproducible_and_valid() -> None:
+    first = [generator.generate_scenario(7, k) for k in range(12)]
+    again = [generator.generate_scenario(7, k) for k in range(12)]
+    assert first == again
+    assert first[0] != generator.generate_scenario(8, 0)
+    for raw in first:
+        scen = Scenario.from_dict(generator.strip_private(raw, {"name": "yin2009"}))
+        assert 1 <= len(scen.obstacles) <= 10
+        assert scen.ndim in (2, 3)
+
+
+def test_aimed_obstacles_reach_the_predicted_path() -> None:
+    # each aimed obstacle is at its aim point at its aim time (q0 + v t + a t^2 / 2), and
+    # the aim point lies within 0.8 m of the segment from the robot's start to the goal
+    import numpy as np
+
+    checked = 0
+    for k in range(40):
+        raw = generator.generate_scenario(11, k)
+        scen = Scenario.from_dict(generator.strip_private(raw, {"name": "yin2009"}))
+        start = np.asarray(raw["robot"]["position"])
+        for spec, obs in zip(raw["obstacles"], scen.obstacles, strict=True):
+            if spec["_kind"] == "local_minimum":
+                continue
+            t_c, aim = spec["_aim_t_s"], np.asarray(spec["_aim_point"])
+            assert np.allclose(obs.motion.at(t_c).pos, aim, atol=1e-2)
+            g = scen.goal.at(t_c).pos
+            u = np.clip((aim - start) @ (g - start) / max((g - start) @ (g - start), 1e-9),
+                        0.0, 1.0)
+            assert np.linalg.norm(aim - (start + u * (g - start))) <= 0.8 + 1e-3
+            checked += 1
+    assert checked > 100
+
+
+def test_summarize_against_hand_values() -> None:
+    import numpy as np
+
+    t = np.array([0.0, 1.0, 2.0, 3.0])
+    robot = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [2.0, 0.0]])
+    vel = np.array([[1.0, 0.0], [1.0, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    goal = np.array([[2.0, 0.0]] * 4)
+    traj = Trajectory(t, robot, vel, goal, np.zeros((4, 2)), np.zeros((4, 2)),
+                      np.array([1.0, -0.1, 0.5, 2.0]))
+    s = summarize(traj, capture_radius_m=0.5, capture_speed_m_s=0.5)
+    assert s["collisions"] == 1
+    assert s["min_clearance_m"] == pytest.approx(-0.1)
+    assert s["captured"] is True and s["time_to_capture_s"] == 2.0
+    assert s["path_length_m"] == pytest.approx(2.0)
+    # one velocity change of 1 m/s over 1 s: |a|^2 dt = 1
+    assert s["control_effort"] == pytest.approx(1.0)
+    assert s["final_velocity_error_m_s"] == 0.0
