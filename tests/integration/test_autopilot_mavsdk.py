@@ -1,0 +1,107 @@
+"""A client nobody here wrote flies the mock autopilot: MAVSDK (the native 4.x wheel).
+
+The autopilot's ``udpout`` link sends to the port MAVSDK listens on with
+``udpin://0.0.0.0:PORT``, exactly like PX4 SITL and port 14540. MAVSDK connects, sees a
+healthy autopilot (global position, home, armable), arms, takes off, starts offboard and
+flies a velocity NED leg. Tolerances: velocity within 0.05 m/s of the command in steady
+state; displacement over a wall-clock-timed interval within 5 % + 0.1 m of v * dt
+(telemetry is 30 Hz, so each sample may be up to ~35 ms old).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import pytest
+from conftest import free_udp_port
+
+from sitl.autopilot import MockAutopilot
+from sitl.autopilot_config import AutopilotConfig
+
+mavsdk = pytest.importorskip("mavsdk")
+from mavsdk.plugins.action import Action  # noqa: E402
+from mavsdk.plugins.offboard import Offboard, OffboardError, VelocityNedYaw  # noqa: E402
+from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry  # noqa: E402
+
+pytestmark = pytest.mark.integration
+
+
+def _until(pred: Callable[[], Any], timeout_s: float, what: str) -> Any:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = pred()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+@pytest.fixture
+def mavsdk_px4() -> Iterator[tuple[MockAutopilot, Any]]:
+    port = free_udp_port()
+    ap = MockAutopilot(AutopilotConfig(links=[f"udpout://127.0.0.1:{port}"]))
+    ap.start()
+    m = None
+    try:
+        m = mavsdk.Mavsdk(mavsdk.Configuration.create_with_component_type(
+            mavsdk.ComponentType.COMPANION_COMPUTER))
+        assert m.add_any_connection(f"udpin://0.0.0.0:{port}") == \
+            mavsdk.ConnectionResult.SUCCESS
+        system = m.first_autopilot(10.0)
+        assert system is not None, "MAVSDK did not discover the mock autopilot"
+        yield ap, system
+    finally:
+        if m is not None:
+            m.destroy()
+        ap.stop()
+
+
+def test_mavsdk_arms_takes_off_and_flies_an_offboard_velocity_leg(
+        mavsdk_px4: tuple[MockAutopilot, Any]) -> None:
+    ap, system = mavsdk_px4
+    tel, action, offboard = Telemetry(system), Action(system), Offboard(system)
+    health = _until(lambda: (h := tel.health()).is_global_position_ok
+                    and h.is_home_position_ok and h.is_armable and h, 10.0, "healthy")
+    assert health.is_local_position_ok
+    assert tel.flight_mode() == FlightMode.POSCTL
+    assert tel.landed_state() == LandedState.ON_GROUND
+
+    action.set_takeoff_altitude(3.0)
+    action.arm()
+    _until(tel.armed, 5.0, "armed")
+    action.takeoff()
+    _until(lambda: tel.flight_mode() == FlightMode.HOLD, 15.0, "takeoff done (HOLD)")
+    assert tel.in_air()
+    assert -tel.position_velocity_ned().position.down_m == pytest.approx(3.0, abs=0.15)
+
+    offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+    # The mock wants ~1 s of stream (PROTOCOL.md: > 2 Hz for about 1 s); MAVSDK re-sends
+    # the setpoint at 20 Hz by itself, so an immediate start() is refused.
+    with pytest.raises(OffboardError):
+        offboard.start()
+    time.sleep(1.2)
+    offboard.start()
+    _until(lambda: tel.flight_mode() == FlightMode.OFFBOARD, 5.0, "OFFBOARD")
+
+    vel = (1.0, -0.5, -0.3)  # north, east, down (0.3 m/s up)
+    offboard.set_velocity_ned(VelocityNedYaw(*vel, 0.0))
+    time.sleep(2.0)  # > 5 time constants
+    t1, pv1 = time.monotonic(), tel.position_velocity_ned()
+    time.sleep(2.0)
+    t2, pv2 = time.monotonic(), tel.position_velocity_ned()
+    got_v = (pv2.velocity.north_m_s, pv2.velocity.east_m_s, pv2.velocity.down_m_s)
+    for got, want in zip(got_v, vel, strict=True):
+        assert got == pytest.approx(want, abs=0.05)
+    p1 = (pv1.position.north_m, pv1.position.east_m, pv1.position.down_m)
+    p2 = (pv2.position.north_m, pv2.position.east_m, pv2.position.down_m)
+    for a, b, want in zip(p1, p2, vel, strict=True):
+        assert b - a == pytest.approx(want * (t2 - t1), rel=0.05, abs=0.1)
+    truth = ap.truth()
+    assert truth.mode == "OFFBOARD" and truth.armed and not truth.landed
+
+    offboard.stop()  # MAVSDK puts PX4 into Hold
+    _until(lambda: tel.flight_mode() == FlightMode.HOLD, 5.0, "HOLD after offboard stop")
+    action.land()
+    _until(lambda: tel.landed_state() == LandedState.ON_GROUND, 20.0, "landed")
