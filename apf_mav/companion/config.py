@@ -73,7 +73,10 @@ class LoopSection(_Strict):
     acceleration with the velocity (PX4 and ArduPilot copters; never to an ArduPilot
     rover, whatever this says). In 2-D a multicopter's vertical velocity holds the
     take-off altitude: ``vz = altitude_gain_1_s * (z_ref - z)``, clipped to
-    ``max_climb_m_s``.
+    ``max_climb_m_s``. ``planner_dt_s``: the planner's moving interval (the paper's
+    dt): each tick commands ``v + acc dt`` (eq. 5's acceleration over one interval);
+    about the vehicle's velocity time constant, so the vehicle realises the field's
+    acceleration.
     """
 
     rate_hz: Annotated[float, Field(ge=1.0, le=100.0)] = 20.0
@@ -81,6 +84,7 @@ class LoopSection(_Strict):
     altitude_gain_1_s: Annotated[float, Field(gt=0.0, le=10.0)] = 1.0
     max_climb_m_s: Annotated[float, Field(gt=0.0, le=10.0)] = 1.0
     heartbeat_hz: Annotated[float, Field(ge=1.0, le=10.0)] = 1.0
+    planner_dt_s: Annotated[float, Field(gt=0.0, le=2.0)] = 0.3
 
 
 class EngageSection(_Strict):
@@ -88,6 +92,9 @@ class EngageSection(_Strict):
 
     ``mode``: ``auto`` engages once, as soon as the autopilot and a goal are seen;
     ``operator`` waits for ``{"command": "engage"}`` on ``apf/<vehicle>/command``.
+    ``px4_takeoff``: ``offboard`` (stream, OFFBOARD, arm, climb on our own velocity
+    setpoints; PX4 reads NAV_TAKEOFF's altitude as AMSL) or ``nav_takeoff`` (arm,
+    NAV_TAKEOFF, then stream and OFFBOARD). ArduPilot copters always use NAV_TAKEOFF.
     """
 
     mode: Literal["auto", "operator"] = "operator"
@@ -96,6 +103,7 @@ class EngageSection(_Strict):
     stream_before_mode_s: Annotated[float, Field(ge=0.0, le=10.0)] = 1.0
     step_timeout_s: Annotated[float, Field(gt=0.0, le=120.0)] = 15.0
     command_retry_s: Annotated[float, Field(ge=0.1, le=10.0)] = 1.0
+    px4_takeoff: Literal["offboard", "nav_takeoff"] = "offboard"
 
 
 class FailsafeSection(_Strict):

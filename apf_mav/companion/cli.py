@@ -1,0 +1,61 @@
+"""``apf-mav run --config FILE``: the companion daemon.
+
+SIGTERM and SIGINT only set a flag: the loop then brakes, hands over the hold mode and
+exits within 2 s (``failsafe.shutdown_*``). A second signal forces the exit at once (the
+vehicle still gets a zero setpoint and a hold request on the way out if the companion
+owned it). Exit status: 0 clean stop; 1 a runtime failure (link or Zenoh could not be
+opened); 2 a config that cannot be used (every problem listed with its key path).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import signal
+import sys
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from types import FrameType
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", required=True, type=Path, metavar="FILE",
+                        help="companion config (TOML), e.g. config/companion.toml")
+
+
+@contextlib.contextmanager
+def _signals(stop: Callable[[], None]) -> Iterator[None]:
+    seen = {"n": 0}
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        seen["n"] += 1
+        if seen["n"] > 1:
+            raise KeyboardInterrupt  # second signal: force
+        stop()
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def run(args: argparse.Namespace) -> int:
+    from apf_mav.companion.config import ConfigError, load_config
+    from apf_mav.companion.service import Companion
+    from apf_mav.io.mavlink_link import LinkError
+
+    try:
+        cfg = load_config(args.config)
+    except ConfigError as exc:
+        print(f"apf-mav run: {exc}", file=sys.stderr)
+        return 2
+    companion = Companion(cfg)
+    with _signals(companion.request_stop):
+        try:
+            with companion:
+                return companion.run()
+        except (LinkError, ConnectionError) as exc:
+            print(f"apf-mav run: {exc}", file=sys.stderr)
+            return 1
