@@ -85,6 +85,13 @@ class TrackSensor:
         self.samples = 0
         self.dropped = 0
 
+    def reset(self) -> None:
+        """Restart every track's random stream and the counters (the world calls this at
+        the scenario's t = 0, so the run's draws do not depend on how long it waited)."""
+        self._rngs.clear()
+        self.samples = 0
+        self.dropped = 0
+
     def _rng(self, key: str) -> np.random.Generator:
         rng = self._rngs.get(key)
         if rng is None:

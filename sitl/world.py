@@ -250,13 +250,13 @@ class World:
             self._start_sub = self._session.declare_subscriber(
                 self.start_key, lambda _sample: self._trigger.set())
         self._mono0, self._epoch0 = time.monotonic(), time.time()
-        self._next_status = self._mono0
-        self._thread = threading.Thread(target=self._run, name="sitl-world", daemon=True)
-        self._thread.start()
+        self._next_status = self._mono0 if self.settings.status_rate_hz > 0.0 else math.inf
         log.info("world: scenario %s, %d vehicle(s) %s, %d obstacle(s), tracks at %.1f Hz, "
                  "start on %s", self.scenario.name, len(self.plans),
                  [p.name for p in self.plans], len(self.scenario.obstacles),
                  self.settings.track_rate_hz, self.settings.start_on)
+        self._thread = threading.Thread(target=self._run, name="sitl-world", daemon=True)
+        self._thread.start()
         return self
 
     def trigger_start(self) -> None:
@@ -355,6 +355,7 @@ class World:
             self._k0 = max(self._k, math.ceil((now - self._mono0) * s.track_rate_hz - 1e-9))
             t0 = self._grid_mono(self._k0)
             self._next_monitor = t0
+            self.sensor.reset()  # the run's noise depends on the seed only
             self.started.set()
             log.info("world: scenario clock started, duration %.1f s", self.duration_s)
 
@@ -438,7 +439,8 @@ class World:
     def _status_due(self, now: float) -> None:
         if now < self._next_status:
             return
-        self._next_status = now + 1.0 / self.settings.status_rate_hz
+        rate = self.settings.status_rate_hz
+        self._next_status = now + 1.0 / rate if rate > 0.0 else math.inf
         self._publish_status(now)
 
     def _publish_status(self, now: float) -> None:

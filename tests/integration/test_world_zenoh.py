@@ -245,16 +245,29 @@ def test_noise_dropout_and_latency_on_the_wire(sessions: Any, tmp_path: Path) ->
 def test_monitor_in_the_loop_matches_hand_clearance(sessions: Any, tmp_path: Path) -> None:
     """A parked vehicle at (0, 1): the ball (r = 1) passes along y = 2 at 2 m/s from
     x = -4, so clearance(t) = hypot(2 t - 4, 1) - 0.5 - 1: contact for |2 t - 4| <= 1.118,
-    minimum -0.5 at t = 2 s. A static goal at the vehicle: captured from the first step."""
-    _, w_session, zs = sessions
+    minimum -0.5 at t = 2 s. A static goal at the vehicle: captured from the first step.
+    The world's status JSON on apf/world/status goes waiting/running -> done."""
+    sub_session, w_session, zs = sessions
+    status_sub = TrackSubscriber(sub_session, ["apf/world/status"])
     data = moving_scenario(4.0).spec.model_dump(mode="json")
     data["obstacles"] = data["obstacles"][:1]
     data["goal"] = {"motion": "waypoints", "waypoints": [[0.0, 1.0]], "speed_m_s": 1.0}
     sc = Scenario.from_dict(data)
-    cfg = WorldConfig(zenoh=zs, rate_hz=50.0, out_dir=str(tmp_path), seed=1)
-    with World(sc, w_session, ParkedVehicle((0.0, 1.0, -2.0)).truth, cfg,
-               monitor=MonitorConfig(planner="external")) as world:
+    cfg = WorldConfig(zenoh=zs, rate_hz=50.0, out_dir=str(tmp_path), seed=1,
+                      status_rate_hz=5.0)
+    statuses: list[dict[str, Any]] = []
+    with status_sub, World(sc, w_session, ParkedVehicle((0.0, 1.0, -2.0)).truth, cfg,
+                           monitor=MonitorConfig(planner="external")) as world:
+        end = time.monotonic() + WAIT_S
+        while not (statuses and statuses[-1]["state"] == "done"):
+            assert time.monotonic() < end, statuses[-1:]
+            statuses += [json.loads(p) for _, p, _ in status_sub.drain()]
+            time.sleep(0.02)  # polling period
         assert world.done.wait(WAIT_S)
+    running = [st for st in statuses if st["state"] == "running"]
+    assert running and {"t_s", "duration_s", "collisions", "min_clearance_m", "captured",
+                        "vehicles"} <= set(running[-1])
+    assert set(running[-1]["vehicles"]) == {"uav1"}
     summary = json.loads((tmp_path / "summary.json").read_text())
     with (tmp_path / "trajectory.csv").open() as fh:
         rows = list(csv.DictReader(fh))
@@ -285,3 +298,32 @@ def test_start_on_armed_waits_for_offboard(sessions: Any) -> None:
         assert world.started.wait(WAIT_S)
         assert world.done.wait(WAIT_S)
     assert world.summary()["duration_s"] >= 0.5
+
+
+def run_once(sessions: Any, seed: int) -> list[tuple[Any, ...]]:
+    sub_session, w_session, zs = sessions
+    cfg = WorldConfig(zenoh=zs, track_rate_hz=20.0, position_std_m=0.3, velocity_std_m_s=0.2,
+                      dropout_probability=0.3, latency_ms=30.0, seed=seed, start_on="key",
+                      duration_s=1.0, status_rate_hz=0.0)
+    rx = Receiver(sub_session, "uav1", estimate=False)
+    world = World(moving_scenario(10.0), w_session, ParkedVehicle((0.0, 0.0, 0.0)).truth, cfg)
+    try:
+        start_world_on_key(world, rx, sub_session)
+        run_until(world.done.is_set, rx)
+        run_until(lambda: len(rx.messages) >= world.published, rx)
+    finally:
+        world.stop()
+        rx.sub.close()
+    t0 = world.t0_epoch_s
+    assert t0 is not None
+    return sorted((m.track_id, round((m.stamp_s - t0) * 20.0), *m.pos_ned_m, *m.vel_ned_m_s)
+                  for _, m, _ in rx.messages if m.stamp_s >= t0 - 1e-6)
+
+
+def test_same_seed_same_messages(sessions: Any) -> None:
+    """Two runs with one seed put the same measurements on the wire (same samples dropped,
+    same noise), however long each waited for its start."""
+    first = run_once(sessions, seed=42)
+    second = run_once(sessions, seed=42)
+    assert len(first) > 20
+    assert first == second
