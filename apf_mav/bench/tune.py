@@ -23,8 +23,9 @@ from apf_mav.bench.params import ORCA, PLANNER_TABLES
 log = logging.getLogger(__name__)
 
 TUNE_SEED = 1001
-TUNE_SCENARIOS = 48
-SCALES = (0.5, 1.0, 2.0)
+TUNE_SCENARIOS = 32
+ATT_SCALES = (0.5, 1.0, 2.0, 4.0)
+REP_SCALES = (1.0, 2.0, 4.0)
 RHOS = (3.0, 5.0)
 
 # planner -> (attraction keys, repulsion keys, influence-range key)
@@ -36,11 +37,11 @@ _GROUPS = {
 
 
 def apf_grid(name: str) -> Iterator[dict[str, Any]]:
-    """Attraction gains x {0.5, 1, 2}, repulsion gains x {0.5, 1, 2}, rho_0 in {3, 5}."""
+    """Attraction gains x {0.5, 1, 2, 4}, repulsion gains x {1, 2, 4}, rho_0 in {3, 5} m."""
     base = PLANNER_TABLES[name]
     att, rep, rho = _GROUPS[name]
     defaults = _defaults()
-    for s_att, s_rep, rho_0 in itertools.product(SCALES, SCALES, RHOS):
+    for s_att, s_rep, rho_0 in itertools.product(ATT_SCALES, REP_SCALES, RHOS):
         table = dict(base)
         for key in att:
             table[key] = round(_base(base, defaults, key) * s_att, 6)
