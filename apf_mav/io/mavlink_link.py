@@ -374,6 +374,12 @@ class VehicleLink(Protocol):
         value or a shape other than (3,); nothing is sent then."""
         ...
 
+    def stop_setpoints(self) -> None:
+        """Stop any setpoint re-sending the backend does by itself (MAVSDK re-sends the
+        last one at 20 Hz), without changing the mode; no-op for pymavlink. Call it when
+        someone else took the mode: after it nothing leaves until the next send_velocity."""
+        ...
+
     def send_heartbeat(self, state_ok: bool) -> None:
         """One HEARTBEAT as MAV_TYPE_ONBOARD_CONTROLLER (MAV_STATE_ACTIVE if state_ok,
         else MAV_STATE_CRITICAL). Call it from the control loop, about 1 Hz."""

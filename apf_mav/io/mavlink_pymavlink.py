@@ -182,6 +182,7 @@ class _State:
     pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
     vel: tuple[float, float, float] = (0.0, 0.0, 0.0)
     landed: bool | None = None
+    home_alt_amsl_m: float | None = None
 
 
 _LANDED = {1: True, 2: False, 3: False, 4: False}  # MAV_LANDED_STATE (0 = unknown)
@@ -277,6 +278,9 @@ class PymavlinkLink:
             float(a[0]), float(a[1]), float(a[2]), 0.0, 0.0)
         self._send(msg, "setpoints_sent")
 
+    def stop_setpoints(self) -> None:
+        """Nothing to stop: this backend sends a setpoint only when asked."""
+
     def send_heartbeat(self, state_ok: bool) -> None:
         status = mavlink2.MAV_STATE_ACTIVE if state_ok else mavlink2.MAV_STATE_CRITICAL
         self._send(self._mav.heartbeat_encode(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
@@ -320,15 +324,13 @@ class PymavlinkLink:
                                        (0.0, ARM_FORCE_MAGIC if force else 0.0))
 
     def takeoff_async(self, alt_m: float) -> Future[CommandResult]:
-        """MAV_CMD_NAV_TAKEOFF, param7 = ``alt_m``. ArduPilot reads it as metres above
-        home; real PX4 reads it as AMSL (climb with an offboard velocity there instead)."""
-        if not (math.isfinite(alt_m) and alt_m > 0.0):
-            raise ValueError(f"takeoff altitude must be finite and > 0 m, got {alt_m}")
-        nan = float("nan")
-        dv = self._dialect_vehicle()
-        pad = nan if dv is not None and dv[0] == "px4" else 0.0
+        """MAV_CMD_NAV_TAKEOFF to ``alt_m`` metres above home. ArduPilot: param7 = alt_m.
+        PX4 reads param7 as AMSL: home altitude (HOME_POSITION) + alt_m, or NaN (PX4's
+        MIS_TAKEOFF_ALT) while no HOME_POSITION was heard."""
+        with self._cond:
+            home = self._state.home_alt_amsl_m
         return self.send_command_async(MAV_CMD_NAV_TAKEOFF,
-                                       (0.0, 0.0, 0.0, pad, pad, pad, float(alt_m)))
+                                       takeoff_params(self._dialect_vehicle(), alt_m, home))
 
     def land_async(self) -> Future[CommandResult]:
         """The LAND mode (PX4 AUTO_LAND, ArduPilot LAND); a rover holds instead."""
@@ -424,6 +426,9 @@ class PymavlinkLink:
                 self._state.landed = _LANDED.get(msg.landed_state)
         elif mtype == "COMMAND_ACK":
             self._commands.on_ack(msg.command, msg.result)
+        elif mtype == "HOME_POSITION":
+            with self._cond:
+                self._state.home_alt_amsl_m = msg.altitude / 1000.0
         elif mtype == "STATUSTEXT":
             log.info("autopilot says: %s", msg.text)
 
@@ -511,6 +516,20 @@ class PymavlinkLink:
 def _hold_kind(vehicle: str) -> str:
     """Mode tables know multicopter and rover; anything else uses the multicopter table."""
     return "rover" if vehicle == "rover" else "multicopter"
+
+
+def takeoff_params(dv: tuple[str, str] | None, alt_m: float,
+                   home_alt_amsl_m: float | None) -> tuple[float, ...]:
+    """NAV_TAKEOFF params (see ``takeoff_async``); ValueError unless 0 < alt_m finite."""
+    if not (math.isfinite(alt_m) and alt_m > 0.0):
+        raise ValueError(f"takeoff altitude must be finite and > 0 m, got {alt_m}")
+    if dv is not None and dv[0] == "px4":
+        nan = float("nan")
+        if home_alt_amsl_m is None:
+            log.warning("no HOME_POSITION yet: PX4 takes off to MIS_TAKEOFF_ALT")
+            return (0.0, 0.0, 0.0, nan, nan, nan, nan)
+        return (0.0, 0.0, 0.0, nan, nan, nan, home_alt_amsl_m + float(alt_m))
+    return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, float(alt_m))
 
 
 def mode_params(dialect: str, vehicle: str, name: str) -> tuple[float, ...]:

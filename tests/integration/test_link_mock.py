@@ -1,0 +1,182 @@
+"""Both link backends against the real MockAutopilot over real UDP (PX4 SITL layout: the
+autopilot sends to the link's udpin port).
+
+Each case connects, reads telemetry, arms, enters OFFBOARD (PX4: while streaming, as PX4
+requires) or GUIDED (ArduPilot; Copter takes off first), streams a velocity and checks the
+vehicle's *true* motion (MockAutopilot.truth()) against the command.
+
+Tolerances: steady-state true velocity within 0.15 m/s of the command (the mock's
+velocity loop has a 0.3 s time constant; checked after >= 2 s of streaming), link
+telemetry position within 0.3 m of the truth (30 Hz LOCAL_POSITION_NED, speed ~1 m/s).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+from conftest import free_udp_port
+
+from apf_mav.io import modes
+from apf_mav.io.mavlink_link import CommandResult, LinkSettings, VehicleLink, connect_link
+from sitl.autopilot import MockAutopilot
+from sitl.autopilot_config import AutopilotConfig
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
+
+BACKENDS = ["pymavlink", "mavsdk"]
+
+
+@pytest.fixture
+def rig(request: pytest.FixtureRequest) -> Iterator[tuple[VehicleLink, MockAutopilot]]:
+    backend, dialect, vehicle = request.param
+    port = free_udp_port()
+    link = connect_link(LinkSettings(backend=backend, url=f"udpin://127.0.0.1:{port}"))
+    ap = MockAutopilot(AutopilotConfig(dialect=dialect, vehicle=vehicle,
+                                       links=[f"udpout://127.0.0.1:{port}"],
+                                       offboard_stream_required_s=0.5))
+    ap.start()
+    try:
+        yield link, ap
+    finally:
+        link.close()
+        ap.stop()
+
+
+def stream_for(link: VehicleLink, vel: np.ndarray, seconds: float,
+               acc: np.ndarray | None = None) -> None:
+    """Stream at ~20 Hz for a while, as the daemon's loop would."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        link.send_velocity(vel, acc)
+        time.sleep(0.05)
+
+
+def stream_until(link: VehicleLink, vel: np.ndarray, cond, timeout_s: float = 20.0,  # type: ignore[no-untyped-def]
+                 acc: np.ndarray | None = None) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        link.send_velocity(vel, acc)
+        if cond():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def engage(link: VehicleLink, vel: np.ndarray, acc: np.ndarray | None = None) -> CommandResult:
+    """Request the offboard mode while streaming; PX4 answers TEMPORARILY_REJECTED until the
+    stream is old enough, so retry (what the daemon does) for up to 15 s."""
+    deadline = time.monotonic() + 15.0
+    while True:
+        fut = link.offboard_start_async()
+        assert stream_until(link, vel, fut.done, acc=acc)
+        res = fut.result()
+        if res.accepted or time.monotonic() > deadline:
+            return res
+        stream_for(link, vel, 0.2, acc)
+
+
+def check_motion(link: VehicleLink, ap: MockAutopilot, vel: np.ndarray, horizontal_only: bool,
+                 acc: np.ndarray | None = None) -> None:
+    stream_for(link, vel, 2.5, acc)
+    truth = ap.truth()
+    got = truth.vel_ned_m_s[:2] if horizontal_only else truth.vel_ned_m_s
+    want = vel[:2] if horizontal_only else vel
+    np.testing.assert_allclose(got, want, atol=0.15)
+    tel = link.telemetry()
+    assert tel is not None
+    assert np.linalg.norm(tel.pos_ned_m - ap.truth().pos_ned_m) < 0.3
+
+
+def wait(cond, timeout_s: float = 15.0) -> bool:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def mode_of(link: VehicleLink) -> str:
+    t = link.telemetry()
+    return t.mode if t is not None else ""
+
+
+@pytest.mark.parametrize("rig", [(b, "px4", "multicopter") for b in BACKENDS], indirect=True,
+                         ids=BACKENDS)
+def test_px4_multicopter_offboard(rig: tuple[VehicleLink, MockAutopilot]) -> None:
+    link, ap = rig
+    assert link.wait_autopilot(15.0)
+    t = link.telemetry()
+    assert t is not None
+    assert (t.dialect, t.vehicle, t.mode, t.armed, t.landed) == (
+        "px4", "multicopter", "POSCTL", False, True)
+    assert link.arm().accepted
+    assert wait(lambda: (link.telemetry() or t).armed)
+    vel = np.array([0.8, -0.4, -0.6])  # north, west, and climbing (PX4 climbs in offboard)
+    res = engage(link, vel, acc=np.array([0.0, 0.0, 0.0]))
+    assert res.accepted, res
+    assert stream_until(link, vel, lambda: mode_of(link) == "OFFBOARD")
+    check_motion(link, ap, vel, horizontal_only=False)
+    assert ap.truth().pos_ned_m[2] < -0.5
+    assert link.offboard_stop().accepted
+    assert wait(lambda: mode_of(link) == "LOITER")
+
+
+@pytest.mark.parametrize("rig", [(b, "ardupilot", "rover") for b in BACKENDS], indirect=True,
+                         ids=BACKENDS)
+def test_ardupilot_rover_guided(rig: tuple[VehicleLink, MockAutopilot]) -> None:
+    link, ap = rig
+    assert link.wait_autopilot(15.0)
+    t = link.telemetry()
+    assert t is not None and (t.dialect, t.vehicle) == ("ardupilot", "rover")
+    assert link.arm().accepted
+    vel, acc = np.array([0.6, 0.8, 0.0]), np.array([0.3, 0.3, 0.0])
+    res = engage(link, vel, acc)
+    assert res.accepted, res
+    assert wait(lambda: mode_of(link) == "GUIDED")
+    check_motion(link, ap, vel, horizontal_only=True, acc=acc)
+    heading = math.atan2(ap.truth().vel_ned_m_s[1], ap.truth().vel_ned_m_s[0])
+    assert heading == pytest.approx(math.atan2(0.8, 0.6), abs=0.1)
+    assert ap._logic.setpoints_rejected == 0  # no acceleration ever reached the rover
+    assert link.offboard_stop().accepted
+    assert wait(lambda: mode_of(link) == "HOLD")
+
+
+@pytest.mark.parametrize("rig", [(b, "ardupilot", "multicopter") for b in BACKENDS],
+                         indirect=True, ids=BACKENDS)
+def test_ardupilot_copter_guided_takeoff(rig: tuple[VehicleLink, MockAutopilot]) -> None:
+    link, ap = rig
+    assert link.wait_autopilot(15.0)
+    assert link.set_mode("GUIDED").accepted
+    assert wait(lambda: mode_of(link) == "GUIDED")
+    assert link.arm().accepted
+    assert link.takeoff(2.0).accepted
+    assert wait(lambda: ap.truth().pos_ned_m[2] < -1.8, 20.0)
+    vel = np.array([1.0, 0.0, 0.0])
+    res = engage(link, vel, acc=np.array([0.2, 0.0, 0.0]))
+    assert res.accepted, res
+    check_motion(link, ap, vel, horizontal_only=True)
+    assert link.set_mode("BRAKE").accepted
+    assert wait(lambda: mode_of(link) == "BRAKE")
+
+
+def test_mode_names_and_custom_modes_agree_with_the_mock() -> None:
+    """The mode the link reports is the mock's own mode name, for every PX4 mode we set."""
+    port = free_udp_port()
+    link = connect_link(LinkSettings(url=f"udpin://127.0.0.1:{port}"))
+    ap = MockAutopilot(AutopilotConfig(links=[f"udpout://127.0.0.1:{port}"])).start()
+    try:
+        assert link.wait_autopilot(15.0)
+        for name in ("LOITER", "POSCTL", "ALTCTL"):
+            assert link.set_mode(name).accepted
+            assert wait(lambda n=name: mode_of(link) == n)  # type: ignore[misc]
+            tel = link.telemetry()
+            assert tel is not None and tel.custom_mode == modes.PX4_MODES[name]
+            assert ap.truth().mode == name
+    finally:
+        link.close()
+        ap.stop()
