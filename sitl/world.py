@@ -454,7 +454,10 @@ class World:
                 self._status = {**self._status, "state": "done"}
             msg = json.dumps(self._status)
         if pub is not None:
-            pub.put(msg.encode("utf-8"))
+            try:
+                pub.put(msg.encode("utf-8"))
+            except Exception as exc:  # a closing session must not kill the final status
+                log.debug("status not published: %s", exc)
 
     # ---------------------------------------------------------------- results
 
