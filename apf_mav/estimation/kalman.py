@@ -11,8 +11,10 @@ exact discretisation over an interval dt is (per axis)::
               [0,  1, dt    ],                     [dt^4/8,  dt^3/3, dt^2/2],
               [0,  0, 1     ]]                     [dt^3/6,  dt^2/2, dt    ]]
 
-``Q1`` is filterpy's ``Q_continuous_white_noise(3, dt, q)``; :func:`process_noise_batch`
-evaluates the same closed form for many intervals at once (the tests check the two agree).
+``Q1`` is filterpy's ``Q_continuous_white_noise(3, dt, q)`` (its coefficients are taken
+from filterpy and evaluated vectorised). Predict and update are the textbook equations
+written in numpy, because filterpy's ``predict``/``update`` functions cost about 100 us a
+call here against about 15 us; the unit tests check all three against filterpy.
 Because it is the exact discretisation, predicting over dt1 then dt2 equals predicting
 over dt1 + dt2, so predictions to arbitrary tick times are consistent.
 """
@@ -21,24 +23,37 @@ from __future__ import annotations
 
 import numpy as np
 from filterpy.common import Q_continuous_white_noise
-from filterpy.kalman import predict as kf_predict
-from filterpy.kalman import update as kf_update
 
 from apf_mav.estimation.types import FloatArray
 
 ORDER = 3  # position, velocity, acceleration per axis
 
+# filterpy's Q_continuous_white_noise(3, dt, q) is q * C_ij * dt^(5 - i - j): take C from
+# filterpy once (dt = 1, q = 1) and evaluate the polynomial vectorised below.
+_Q_COEF = np.asarray(Q_continuous_white_noise(dim=ORDER, dt=1.0, spectral_density=1.0),
+                     dtype=float)
+_Q_POW = 5 - np.add.outer(np.arange(ORDER), np.arange(ORDER))
+
+
+_EYE = {ORDER * n: np.eye(ORDER * n) for n in (1, 2, 3)}
+
+
+def _block_diag(block: FloatArray, ndim: int) -> FloatArray:
+    out = np.zeros((ORDER * ndim, ORDER * ndim))
+    for axis in range(ndim):
+        out[ORDER * axis:ORDER * (axis + 1), ORDER * axis:ORDER * (axis + 1)] = block
+    return out
+
 
 def transition(dt_s: float, ndim: int) -> FloatArray:
     """F(dt) of shape (3 ndim, 3 ndim): block-diagonal copies of F1(dt)."""
     f1 = np.array([[1.0, dt_s, 0.5 * dt_s * dt_s], [0.0, 1.0, dt_s], [0.0, 0.0, 1.0]])
-    return np.kron(np.eye(ndim), f1)
+    return _block_diag(f1, ndim)
 
 
 def process_noise(dt_s: float, ndim: int, jerk_psd: float) -> FloatArray:
-    """Q(dt) of shape (3 ndim, 3 ndim), from filterpy's continuous white-noise model."""
-    return np.asarray(Q_continuous_white_noise(dim=ORDER, dt=dt_s, spectral_density=jerk_psd,
-                                               block_size=ndim), dtype=float)
+    """Q(dt) of shape (3 ndim, 3 ndim): filterpy's continuous white-noise-jerk model."""
+    return _block_diag(jerk_psd * _Q_COEF * float(dt_s) ** _Q_POW, ndim)
 
 
 def transition_batch(dt_s: FloatArray) -> FloatArray:
@@ -52,24 +67,16 @@ def transition_batch(dt_s: FloatArray) -> FloatArray:
 
 
 def process_noise_batch(dt_s: FloatArray, jerk_psd: float) -> FloatArray:
-    """Per-axis Q1 for each interval, shape (m, 3, 3); same closed form as filterpy's."""
-    d1, d2 = dt_s, dt_s**2
-    d3, d4, d5 = d2 * dt_s, d2 * d2, d2 * d2 * dt_s
-    q = np.empty((dt_s.shape[0], ORDER, ORDER))
-    q[:, 0, 0] = d5 / 20.0
-    q[:, 0, 1] = q[:, 1, 0] = d4 / 8.0
-    q[:, 0, 2] = q[:, 2, 0] = d3 / 6.0
-    q[:, 1, 1] = d3 / 3.0
-    q[:, 1, 2] = q[:, 2, 1] = d2 / 2.0
-    q[:, 2, 2] = d1
-    return q * jerk_psd
+    """Per-axis Q1 for each interval, shape (m, 3, 3): the same filterpy closed form."""
+    return jerk_psd * _Q_COEF * dt_s[:, None, None] ** _Q_POW
 
 
 def predict_one(x: FloatArray, p: FloatArray, dt_s: float, ndim: int,
                 jerk_psd: float) -> tuple[FloatArray, FloatArray]:
-    """Predict one track over ``dt_s`` >= 0 with filterpy: x = Fx, P = FPF' + Q."""
-    x_new, p_new = kf_predict(x, p, transition(dt_s, ndim), process_noise(dt_s, ndim, jerk_psd))
-    return np.asarray(x_new, dtype=float), np.asarray(p_new, dtype=float)
+    """Predict one track over ``dt_s`` >= 0: x = Fx, P = FPF' + Q (new arrays)."""
+    f = transition(dt_s, ndim)
+    # x = Fx ; P = FPF' + Q
+    return f @ x, f @ p @ f.T + process_noise(dt_s, ndim, jerk_psd)
 
 
 def predict_batch(x: FloatArray, p: FloatArray, dt_s: FloatArray, ndim: int,
@@ -118,16 +125,26 @@ def measurement_matrix(ndim: int, derivatives: tuple[int, ...]) -> FloatArray:
 
 def innovation(x: FloatArray, p: FloatArray, z: FloatArray, r: FloatArray,
                h: FloatArray) -> tuple[FloatArray, FloatArray, float]:
-    """Residual y = z - Hx, its covariance S = HPH' + R, and d^2 = y' S^-1 y (Mahalanobis)."""
+    """Residual y = z - Hx, S^-1 with S = HPH' + R, and d^2 = y' S^-1 y (Mahalanobis)."""
     y = z - h @ x
-    s = h @ p @ h.T + r
-    d2 = float(y @ np.linalg.solve(s, y))
-    return y, s, d2
+    s_inv = np.asarray(np.linalg.inv(h @ p @ h.T + r), dtype=np.float64)
+    return y, s_inv, float(y @ s_inv @ y)
+
+
+def apply_update(x: FloatArray, p: FloatArray, y: FloatArray, s_inv: FloatArray,
+                 r: FloatArray, h: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The update from an innovation (y, S^-1) of :func:`innovation`, in Joseph form.
+
+    K = PH'S^-1 ; x = x + Ky ; P = (I-KH)P(I-KH)' + KRK'
+    """
+    k = p @ h.T @ s_inv
+    i_kh = _EYE[x.shape[0]] - k @ h
+    p_new = i_kh @ p @ i_kh.T + k @ r @ k.T
+    return x + k @ y, 0.5 * (p_new + p_new.T)  # keep P symmetric against round-off
 
 
 def update_one(x: FloatArray, p: FloatArray, z: FloatArray, r: FloatArray,
                h: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Kalman update with filterpy (Joseph form, P = (I-KH)P(I-KH)' + KRK')."""
-    x_new, p_new = kf_update(x, p, z, r, h)
-    p_new = 0.5 * (p_new + p_new.T)  # keep P symmetric against round-off
-    return np.asarray(x_new, dtype=float), np.asarray(p_new, dtype=float)
+    """Kalman update, equal to filterpy's ``update(x, P, z, R, H)`` (the tests check)."""
+    y, s_inv, _ = innovation(x, p, z, r, h)
+    return apply_update(x, p, y, s_inv, r, h)

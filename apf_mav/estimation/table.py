@@ -189,7 +189,7 @@ class TrackTable:
         x, p = kalman.predict_one(track.x, track.p, m.stamp_s - track.last_stamp_s, cfg.ndim,
                                   cfg.jerk_psd_m2_s5)
         z, r, h = self._measurement(m)
-        _, _, d2 = kalman.innovation(x, p, z, r, h)
+        y, s, d2 = kalman.innovation(x, p, z, r, h)
         threshold = _gate_threshold(cfg.gate_probability, z.shape[0])
         if not track.confirmed:
             track.trials += 1
@@ -202,7 +202,7 @@ class TrackTable:
             self._fail_tentative(key, track)
             return self._reject("rejected_gate", f"outside the gate (Mahalanobis d^2 "
                                 f"{d2:.1f} > {threshold:.1f})")
-        track.x, track.p = kalman.update_one(x, p, z, r, h)
+        track.x, track.p = kalman.apply_update(x, p, y, s, r, h)
         track.last_stamp_s = m.stamp_s
         track.down_m = float(m.pos_ned_m[2])
         track.down_var_m2 = (m.pos_std_m or cfg.default_pos_std_m) ** 2
@@ -250,31 +250,37 @@ class TrackTable:
         if not self._tracks:
             return []
         tracks = list(self._tracks.values())
-        x = np.stack([tr.x for tr in tracks])
-        p = np.stack([tr.p for tr in tracks])
         ages = t_s - np.array([tr.last_stamp_s for tr in tracks])
-        xs, ps = kalman.predict_batch(x, p, ages, cfg.ndim, cfg.jerk_psd_m2_s5)
-        return [self._estimate(tr, xs[i], ps[i], t_s, float(ages[i]))
-                for i, tr in enumerate(tracks)]
+        xs, ps = kalman.predict_batch(np.stack([tr.x for tr in tracks]),
+                                      np.stack([tr.p for tr in tracks]), ages, cfg.ndim,
+                                      cfg.jerk_psd_m2_s5)
+        return self._estimates_from(tracks, xs, ps, ages, t_s)
 
-    def _estimate(self, tr: _Track, x: FloatArray, p: FloatArray, t_s: float,
-                  age_s: float) -> TrackEstimate:
-        cfg, n = self.config, self.config.ndim
-        pos, vel, acc = np.zeros(3), np.zeros(3), np.zeros(3)
-        pos[:n], vel[:n], acc[:n] = x[0::3], x[1::3], x[2::3]
-        cov = np.zeros((3, 3))
-        cov[:n, :n] = p[0::3, 0::3]
+    def _estimates_from(self, tracks: list[_Track], xs: FloatArray, ps: FloatArray,
+                        ages: FloatArray, t_s: float) -> list[TrackEstimate]:
+        """Build the estimates of predicted states ``xs`` (m, 3n), ``ps`` (m, 3n, 3n)."""
+        cfg, n, m = self.config, self.config.ndim, len(tracks)
+        pos, vel, acc = np.zeros((m, 3)), np.zeros((m, 3)), np.zeros((m, 3))
+        pos[:, :n], vel[:, :n], acc[:, :n] = xs[:, 0::3], xs[:, 1::3], xs[:, 2::3]
+        cov = np.zeros((m, 3, 3))
+        cov[:, :n, :n] = ps[:, 0::3, 0::3]
         if n == 2:
-            pos[2], cov[2, 2] = tr.down_m, tr.down_var_m2
-        sigma = float(np.sqrt(max(np.linalg.eigvalsh(cov[:n, :n])[-1], 0.0)))
-        status: Status = ("coasting" if age_s > cfg.coast_after_s
-                          else "confirmed" if tr.confirmed else "tentative")
-        polygon = tr.shape[1] if tr.shape is not None and tr.shape[0] == "polygon" else None
-        return TrackEstimate(track_id=tr.track_id, role=tr.role, stamp_s=t_s, pos_ned_m=pos,
-                             vel_ned_m_s=vel, acc_ned_m_s2=acc, pos_cov=cov, status=status,
-                             radius_m=tr.base_radius_m + cfg.k_sigma * sigma,
-                             polygon=polygon if isinstance(polygon, np.ndarray) else None,
-                             age_s=age_s, source_key=tr.source_key)
+            pos[:, 2] = [tr.down_m for tr in tracks]
+            cov[:, 2, 2] = [tr.down_var_m2 for tr in tracks]
+        sigma = np.sqrt(np.maximum(np.linalg.eigvalsh(cov[:, :n, :n])[:, -1], 0.0))
+        out = []
+        for i, tr in enumerate(tracks):
+            age = float(ages[i])
+            status: Status = ("coasting" if age > cfg.coast_after_s
+                              else "confirmed" if tr.confirmed else "tentative")
+            polygon = tr.shape[1] if tr.shape is not None and tr.shape[0] == "polygon" else None
+            out.append(TrackEstimate(
+                track_id=tr.track_id, role=tr.role, stamp_s=t_s, pos_ned_m=pos[i],
+                vel_ned_m_s=vel[i], acc_ned_m_s2=acc[i], pos_cov=cov[i], status=status,
+                radius_m=tr.base_radius_m + cfg.k_sigma * float(sigma[i]),
+                polygon=polygon if isinstance(polygon, np.ndarray) else None, age_s=age,
+                source_key=tr.source_key))
+        return out
 
 
 def _base_radius(shape: Shape) -> float:

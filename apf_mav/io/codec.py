@@ -64,8 +64,8 @@ class CodecLimits:
 class Decoded:
     """One decoded track: a measurement, or the reason it was rejected.
 
-    ``raw`` is the track's JSON object when the payload parsed (even if rejected), else
-    ``None``.
+    ``raw`` is the track's JSON object as received when the payload parsed and the track
+    is an object (even if rejected), else ``None`` (also for a batch refused as a whole).
     """
 
     measurement: Measurement | None
@@ -361,15 +361,15 @@ def decode(payload: bytes, now_s: float, limits: CodecLimits = CodecLimits(),
     extra = [k for k in obj if k != "tracks"]
     if extra:
         return [Decoded(None, f"unknown field {extra[0][:40]!r} in a batch (a batch holds "
-                        "only 'tracks')", obj)]
+                        "only 'tracks')", None)]
     tracks = obj["tracks"]
     if not isinstance(tracks, list) or not tracks:
         got = "an empty list" if tracks == [] else _json_type(tracks)
         return [Decoded(None, f"tracks: expected a non-empty list of track objects, got {got}",
-                        obj)]
+                        None)]
     if len(tracks) > limits.max_batch:
         return [Decoded(None, f"tracks: batch of {len(tracks)} tracks exceeds the limit of "
-                        f"{limits.max_batch}", obj)]
+                        f"{limits.max_batch}", None)]
     return [_one(t, now_s, limits, source_key, f"tracks[{i}]: ") for i, t in enumerate(tracks)]
 
 

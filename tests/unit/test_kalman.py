@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from filterpy.common import Q_continuous_white_noise
 from filterpy.kalman import predict as kf_predict
+from filterpy.kalman import update as kf_update
 from scipy.stats import chi2
 
 from apf_mav.estimation import EstimationConfig, Measurement, TrackTable, kalman
@@ -37,6 +38,31 @@ def test_process_noise_batch_equals_filterpy(dt):
     q_batch = kalman.process_noise_batch(np.array([dt]), 0.7)[0]
     q_ref = Q_continuous_white_noise(dim=3, dt=dt, spectral_density=0.7)
     np.testing.assert_allclose(q_batch, q_ref, rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("ndim", [2, 3])
+@pytest.mark.parametrize("dt", [0.0, 0.02, 0.4])
+def test_process_noise_equals_filterpy_block_diagonal(ndim, dt):
+    np.testing.assert_allclose(kalman.process_noise(dt, ndim, 1.3),
+                               Q_continuous_white_noise(3, dt, 1.3, block_size=ndim),
+                               rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize(("ndim", "derivatives"), [(2, (0,)), (3, (0,)), (3, (0, 1)),
+                                                   (2, (0, 1, 2))])
+def test_update_equals_filterpy_update(ndim, derivatives):
+    rng = np.random.default_rng(7)
+    d = 3 * ndim
+    x = rng.normal(size=d)
+    a = rng.normal(size=(d, d))
+    p = a @ a.T + np.eye(d)
+    h = kalman.measurement_matrix(ndim, derivatives)
+    r = np.diag(rng.uniform(0.01, 1.0, h.shape[0]))
+    z = rng.normal(size=h.shape[0])
+    x_new, p_new = kalman.update_one(x, p, z, r, h)
+    x_ref, p_ref = kf_update(x, p, z, r, h)
+    np.testing.assert_allclose(x_new, x_ref, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(p_new, p_ref, rtol=1e-10, atol=1e-12)
 
 
 @pytest.mark.parametrize("ndim", [2, 3])
