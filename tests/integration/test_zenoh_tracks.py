@@ -142,8 +142,9 @@ def test_burst_of_10000_messages_in_a_second_is_absorbed(listener, zenoh_endpoin
         finally:
             thread.join(timeout=30)
     (e,) = table.estimates(last_stamp)
-    print(f"burst, tick {tick_s * 1e3:.0f} ms: sent {n} in {sent_at[0]:.2f} s, received {received}, ring dropped "
-          f"{n - received}, accepted {table.counters['accepted']}, "
+    print(f"burst, tick {tick_s * 1e3:.0f} ms: sent {n} in {sent_at[0]:.2f} s, "
+          f"received {received}, ring dropped {n - received}, "
+          f"accepted {table.counters['accepted']}, "
           f"dropped_old {table.counters['dropped_old']}, longest tick {max(ticks) * 1e3:.0f} ms")
     assert decode_rejects == 0
     assert e.age_s == 0.0  # the newest message was ingested: not stale
