@@ -8,8 +8,9 @@ on SIGINT/SIGTERM: the handler only sets a flag, the main loop then stops the wo
 at once (status 130). If the orderly shutdown takes longer than ``_SHUTDOWN_BUDGET_S``,
 the process exits anyway (status 1) so a supervisor is never left waiting.
 
-Exit status: 0 a run that ended (by time or signal) and wrote its results; 1 the world or
-an autopilot failed; 2 a config or scenario that cannot be used (the message says why).
+Exit status: 0 a run that ended (by time or signal) and wrote its results; 1 the world
+failed; 2 a config or scenario that cannot be used, or a MAVLink/Zenoh endpoint that cannot
+be opened (the message says why).
 """
 
 from __future__ import annotations
@@ -125,9 +126,14 @@ def run_sitl(cfg: SitlConfig, stop: threading.Event) -> int:
     watchdog = _Watchdog(_SHUTDOWN_BUDGET_S)
     status = 1
     try:
-        for ap in autopilots.values():
-            ap.start()
-        with open_session(cfg.world.zenoh) as session:
+        try:
+            for ap in autopilots.values():
+                ap.start()
+            session = open_session(cfg.world.zenoh)
+        except (OSError, ValueError) as exc:  # a port in use, an unusable endpoint
+            print(f"apf-mav sitl: cannot start: {exc}", file=sys.stderr)
+            return 2
+        with session:
             world = World(scenario, session, {n: ap.truth for n, ap in autopilots.items()},
                           cfg.world, monitor=cfg.monitor)
             world.start()

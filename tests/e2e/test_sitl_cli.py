@@ -238,3 +238,18 @@ def test_sitl_refuses_a_bad_config_naming_the_key(tmp_path: Path,
     assert rc == 2
     text = proc.text()
     assert "world.track_rate_hz" in text and "world.sped" in text
+
+
+def test_sitl_reports_a_zenoh_port_in_use(tmp_path: Path, ports: tuple[int, list[int]],
+                                          sitl_runs: list[SitlProcess]) -> None:
+    import socket
+
+    zport, mports = ports
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", zport))
+        busy.listen()
+        proc = SitlProcess(write_config(tmp_path, zport, mports), tmp_path)
+        sitl_runs.append(proc)
+        rc, _ = proc.wait_exit(START_TIMEOUT_S)
+    assert rc == 2
+    assert "cannot start" in proc.text() and str(zport) in proc.text()
