@@ -37,6 +37,16 @@ from typing import IO, Any
 
 DEFAULT_SCENARIO = "yin2009_fig12"
 START_TIMEOUT_S = 90.0  # engage (take-off included) must finish within this
+# The paper's goal accelerates to about 6 m/s by t = 12 s: the demo's rover is a fast one
+# (the mock's defaults are 2 m/s and 1 m/s^2), with the planner's limits of 8 m/s, 4 m/s^2.
+ROVER_MARGIN_M = 0.8
+# No acceleration feed-forward reaches an ArduPilot rover: a longer moving interval makes
+# the velocity command lead by more, so the rover keeps up with an accelerating goal.
+ROVER_PLANNER_DT_S = 0.6
+ROVER_PARAMS: dict[str, dict[str, float]] = {
+    "ardupilot": {"WP_SPEED": 8.0, "ATC_ACCEL_MAX": 4.0, "ACRO_TURN_RATE": 180.0},
+    "px4": {"RO_SPEED_LIM": 8.0, "RO_ACCEL_LIM": 4.0, "RO_YAW_RATE_LIM": 180.0},
+}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -140,7 +150,8 @@ def sitl_config(opts: DemoOptions, scenario_path: Path, names: list[str], zenoh_
     if opts.loss or opts.delay_ms:
         faults["both"] = {"loss_probability": opts.loss, "delay_ms": opts.delay_ms}
     autopilot = {"dialect": opts.dialect, "vehicle": opts.vehicle,
-                 "links": [f"udpout://127.0.0.1:{mav_ports[0]}"], "faults": faults}
+                 "links": [f"udpout://127.0.0.1:{mav_ports[0]}"], "faults": faults,
+                 "params": ROVER_PARAMS[opts.dialect] if opts.vehicle == "rover" else {}}
     world: dict[str, Any] = {
         "scenario": str(scenario_path), "vehicle": names[0], "start_on": "key",
         "start_timeout_s": START_TIMEOUT_S, "seed": opts.seed, "status_rate_hz": 2.0,
@@ -169,7 +180,9 @@ def companion_config(opts: DemoOptions, scenario: Any, name: str, index: int,
     planner["max_speed_m_s"] = min(float(planner.get("max_speed_m_s", 8.0)), 8.0)
     planner["max_accel_m_s2"] = min(float(planner.get("max_accel_m_s2", 4.0)), 4.0)
     planner["acceleration_scheme"] = "implicit"
-    planner["robot_radius_m"] = float(scenario.spec.robot.radius_m)
+    # a margin for a rover: it turns through its heading, so it swerves later than the field
+    planner["robot_radius_m"] = float(scenario.spec.robot.radius_m) + (
+        ROVER_MARGIN_M if opts.vehicle == "rover" else 0.0)
     own = peer_ports[index]
     return {
         "vehicle": {"name": name, "dialect": opts.dialect, "type": opts.vehicle, "ndim": 2},
@@ -182,7 +195,8 @@ def companion_config(opts: DemoOptions, scenario: Any, name: str, index: int,
         "planner": planner,
         "estimation": {"ndim": 3, "max_consecutive_gated": 3},
         "engage": {"mode": "auto", "takeoff_altitude_m": opts.takeoff_altitude_m},
-        "loop": {"rate_hz": 20.0, "max_climb_m_s": 1.5},
+        "loop": {"rate_hz": 20.0, "max_climb_m_s": 1.5,
+                 "planner_dt_s": ROVER_PLANNER_DT_S if opts.vehicle == "rover" else 0.3},
         "failsafe": {"goal_stale_s": 1.0, "telemetry_stale_s": 0.5 + opts.delay_ms / 500.0},
         "status": {"rate_hz": 2.0},
     }
@@ -347,7 +361,7 @@ def run_demo(opts: DemoOptions, out: IO[str]) -> dict[str, Any] | None:
         procs = {n: stack.enter_context(managed(apf_cmd("run", "--config", str(p)),
                                                 opts.out / f"companion_{n}.log"))
                  for n, p in companions}
-        session = stack.enter_context(open_session(loopback_settings(connect=zport)))
+        session = stack.enter_context(open_session(loopback_settings(connect=str(zport))))
         progress = Progress(session, names, out)
         stack.callback(progress.close)
         _follow(progress, sitl, procs, out)
