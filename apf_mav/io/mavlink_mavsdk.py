@@ -261,11 +261,16 @@ class MavsdkLink:
     def send_velocity(self, vel_ned_m_s: np.ndarray, acc_ned_m_s2: np.ndarray | None = None,
                       ) -> None:
         """``Offboard.set_velocity_ned``; acceleration is checked but not sent (see the
-        module docstring). Feeds the watchdog. ValueError on non-finite input."""
+        module docstring). Feeds the watchdog. ValueError on non-finite input; dropped
+        (nothing to send to) before the autopilot is found."""
         vel = check_vector("vel_ned_m_s", vel_ned_m_s)
         if acc_ned_m_s2 is not None:
             check_vector("acc_ned_m_s2", acc_ned_m_s2)
-        self._require_system()
+        if self._closed:
+            raise LinkError("the MAVLink link is closed")
+        if self._system is None:
+            log.debug("setpoint dropped: MAVSDK has not found the autopilot yet")
+            return
         with self._lock:
             self._last_sp_s = time.monotonic()
             self._braked = False
@@ -315,12 +320,6 @@ class MavsdkLink:
             log.debug("loop reports not OK (MAVSDK heartbeats cannot carry it)")
 
     # ---------------------------------------------------------------- commands
-    def _require_system(self) -> None:
-        if self._closed:
-            raise LinkError("the MAVLink link is closed")
-        if self._system is None:
-            raise LinkError("MAVSDK has not found the autopilot yet (call wait_autopilot)")
-
     def _submit(self, command: int, fn: Callable[[], tuple[int | None, str]],
                 ) -> Future[CommandResult]:
         if self._closed or self._system is None:
