@@ -180,3 +180,42 @@ def test_mode_names_and_custom_modes_agree_with_the_mock() -> None:
     finally:
         link.close()
         ap.stop()
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_tcp_transport(backend: str) -> None:
+    """tcp:// (MAVSDK spelling tcpout://) to an autopilot serving TCP, like ArduPilot SITL."""
+    from conftest import free_port
+
+    port = free_port()
+    ap = MockAutopilot(AutopilotConfig(dialect="ardupilot", vehicle="rover",
+                                       links=[f"tcpin://127.0.0.1:{port}"])).start()
+    try:
+        link = connect_link(LinkSettings(backend=backend, url=f"tcp://127.0.0.1:{port}"))
+        try:
+            assert link.wait_autopilot(15.0)
+            assert link.arm().accepted
+            assert wait(lambda: ap.truth().armed)
+        finally:
+            link.close()
+    finally:
+        ap.stop()
+
+
+def test_commands_survive_loss_and_delay() -> None:
+    """10 % loss and 50 ms delay each way: retries get every command through."""
+    port = free_udp_port()
+    link = connect_link(LinkSettings(url=f"udpin://127.0.0.1:{port}"))
+    ap = MockAutopilot(AutopilotConfig.model_validate({
+        "links": [f"udpout://127.0.0.1:{port}"],
+        "faults": {"seed": 3, "both": {"loss_probability": 0.1, "delay_ms": 50.0}}})).start()
+    try:
+        assert link.wait_autopilot(15.0)
+        results = [link.set_mode(name) for name in ("LOITER", "ALTCTL", "POSCTL") * 4]
+        assert all(r.accepted for r in results), [r for r in results if not r.accepted]
+        assert all(r.elapsed_s >= 0.1 for r in results)  # the 2 x 50 ms round trip
+        assert wait(lambda: mode_of(link) == "POSCTL")
+        assert link.arm().accepted
+    finally:
+        link.close()
+        ap.stop()

@@ -239,3 +239,12 @@ def test_bad_transport_is_a_clear_error() -> None:
 
     with pytest.raises(LinkError, match=r"cannot open tcpout://127\.0\.0\.1"):
         connect_link(LinkSettings(url=f"tcp://127.0.0.1:{free_udp_port()}"))
+
+
+def test_missing_serial_device_is_a_clear_error() -> None:
+    from apf_mav.io.mavlink_link import LinkError
+
+    # without pyserial installed the message says to install it; with it, the device is missing
+    with pytest.raises(LinkError, match=r"cannot open serial:///dev/nonexistent-apf:57600: "
+                                        r"(serial links need pyserial|.*No such file)"):
+        connect_link(LinkSettings(url="serial:///dev/nonexistent-apf:57600"))
