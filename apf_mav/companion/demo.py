@@ -40,9 +40,15 @@ START_TIMEOUT_S = 90.0  # engage (take-off included) must finish within this
 # The paper's goal accelerates to about 6 m/s by t = 12 s: the demo's rover is a fast one
 # (the mock's defaults are 2 m/s and 1 m/s^2), with the planner's limits of 8 m/s, 4 m/s^2.
 ROVER_MARGIN_M = 0.8
-# No acceleration feed-forward reaches an ArduPilot rover: a longer moving interval makes
-# the velocity command lead by more, so the rover keeps up with an accelerating goal.
-ROVER_PLANNER_DT_S = 0.6
+# No acceleration feed-forward reaches an ArduPilot rover, nor any vehicle through MAVSDK
+# (its offboard API has no velocity + acceleration setpoint): a longer moving interval
+# makes the velocity command lead by more, so the vehicle keeps up with the goal.
+NO_FF_PLANNER_DT_S = 0.6
+
+
+def _feedforward_reaches(opts: DemoOptions) -> bool:
+    return opts.backend != "mavsdk" and not (opts.dialect == "ardupilot"
+                                             and opts.vehicle == "rover")
 ROVER_PARAMS: dict[str, dict[str, float]] = {
     "ardupilot": {"WP_SPEED": 8.0, "ATC_ACCEL_MAX": 4.0, "ACRO_TURN_RATE": 180.0},
     "px4": {"RO_SPEED_LIM": 8.0, "RO_ACCEL_LIM": 4.0, "RO_YAW_RATE_LIM": 180.0},
@@ -196,7 +202,7 @@ def companion_config(opts: DemoOptions, scenario: Any, name: str, index: int,
         "estimation": {"ndim": 3, "max_consecutive_gated": 3},
         "engage": {"mode": "auto", "takeoff_altitude_m": opts.takeoff_altitude_m},
         "loop": {"rate_hz": 20.0, "max_climb_m_s": 1.5,
-                 "planner_dt_s": ROVER_PLANNER_DT_S if opts.vehicle == "rover" else 0.3},
+                 "planner_dt_s": 0.3 if _feedforward_reaches(opts) else NO_FF_PLANNER_DT_S},
         "failsafe": {"goal_stale_s": 1.0, "telemetry_stale_s": 0.5 + opts.delay_ms / 500.0},
         "status": {"rate_hz": 2.0},
     }

@@ -179,6 +179,7 @@ class Companion:
         self._last_state: State | None = None
         self._last_plan: PlanStep | None = None
         self._setpoints_sent = 0
+        self._streaming = False
 
     # ------------------------------------------------------------------ lifecycle
     def startup(self) -> None:
@@ -352,7 +353,15 @@ class Companion:
     def _send_setpoint(self, decision: Decision, obs: Observation, plan: PlanStep | None,
                        tel: Telemetry | None) -> Decision:
         if decision.setpoint == Setpoint.NONE:
+            if self._streaming:
+                self._streaming = False
+                # MAVSDK re-sends the last setpoint by itself: stop it, with no mode change
+                # (not in the VehicleLink Protocol; the pymavlink backend needs nothing)
+                stop = getattr(self._require_link(), "stop_setpoints", None)
+                if callable(stop):
+                    stop()
             return decision
+        self._streaming = True
         pos = tel.pos_ned_m if tel is not None else np.zeros(3)
         try:
             out = setpoint_vectors(decision.setpoint, plan, pos, self._geom)
