@@ -59,6 +59,9 @@ __all__ = [
 ]
 
 
+ForceOf = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
 class PlannerError(ValueError):
     """An input the planner cannot use (non-finite, wrong shape); the caller brakes."""
 
@@ -264,20 +267,21 @@ class Planner:
     # -- the field and the acceleration scheme ---------------------------------------------
 
     def _forces(self, q: np.ndarray, v: np.ndarray, target: TargetState, obs: Obstacles,
-                bnd: _Boundary) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
-        """F(a) -> (total force (n,), active (m,)) of the selected field at this state."""
+                bnd: _Boundary) -> ForceOf:
+        """F(a) -> (total force (n,), active (m,), case 1 of (19) (m,)) at this state."""
         c, r_rob = self.config, self.config.robot_radius_m
         m = len(obs)
         if c.name != "yin2009":
             total, act = self._baseline_force(q, v, target, obs, bnd)
-            return lambda a: (total, act)
+            return lambda a: (total, act, np.zeros(m, bool))
 
-        def yin(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        def yin(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             f = attraction(q, v, a, target.pos, target.vel, target.acc, self._att).total
             if m == 0:
-                return np.asarray(f, float), np.zeros(0, bool)
+                return np.asarray(f, float), np.zeros(0, bool), np.zeros(0, bool)
             rep = repulsion(q, v, a, bnd.points, obs.vel, obs.acc, r_rob, self._rep, bnd.inside)
-            return np.asarray(f + rep.total, float), np.asarray(rep.active, bool)
+            return (np.asarray(f + rep.total, float), np.asarray(rep.active, bool),
+                    np.asarray(rep.case) == 1)
 
         return yin
 
@@ -305,17 +309,33 @@ class Planner:
         force_of = self._forces(q, v, target, obs, bnd)
         if c.acceleration_scheme == "explicit" or c.name != "yin2009":
             a = self._acc.copy()  # (5) a = F_last / m
-            force, active = force_of(a)
+            force, active, _ = force_of(a)
             return a, force, active, True
-        _, active = force_of(self._acc)
+        f_prev, active, case1 = force_of(self._acc)
         if not np.any(active):
             # no active repulsion: F depends on a only through F_att_a (18); closed form
-            f_rest, _ = force_of(target.acc)
+            f_rest = force_of(target.acc)[0]
             a = _attraction_only_acc(f_rest, target.acc, c.mass, c.alpha_a, c.k)
             return a, c.mass * a, active, True
-        a, converged = _newton_acc(force_of, self._acc, c)
-        force, active = force_of(a)
+        jac = self._jacobian(q, bnd, case1) if c.k == 2.0 else None
+        a, force, converged = _newton_acc(force_of, self._acc, f_prev, jac, c)
         return a, force, active, converged
+
+    def _jacobian(self, q: np.ndarray, bnd: _Boundary, case1: np.ndarray) -> np.ndarray:
+        """d/da of ``a - F(a)/m`` for k = 2 with the cases of (19) held: F_att_a (18)
+        gives ``2 alpha_a / m``, each case-1 obstacle's F_rep_q3 (31) ``-eta_3 / (m rho)``
+        times the projector across the line to it (27)."""
+        c, n = self.config, self.ndim
+        jac = (1.0 + 2.0 * c.alpha_a / c.mass) * np.eye(n)
+        for idx in np.flatnonzero(case1):
+            w = bnd.points[idx] - q
+            rho = float(np.linalg.norm(w))
+            if rho == 0.0:
+                continue
+            e = w / rho
+            jac -= c.eta_3 / (c.mass * max(rho, self._rep.min_distance_m)) * (
+                np.eye(n) - np.outer(e, e))
+        return jac
 
 
 def _validated_obstacles(obs: Obstacles, n: int) -> Obstacles:
@@ -409,47 +429,78 @@ def _scalar_root(b_norm: float, mass: float, alpha_a: float, k: float) -> float:
     return 0.5 * (lo + hi)
 
 
-def _newton_acc(force_of: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
-                a_prev: np.ndarray, c: PlannerConfig) -> tuple[np.ndarray, bool]:
+def _newton_acc(force_of: ForceOf, a_prev: np.ndarray, f_prev: np.ndarray,
+                jac0: np.ndarray | None, c: PlannerConfig
+                ) -> tuple[np.ndarray, np.ndarray, bool]:
     """Solve ``r(a) = a - F(a)/m = 0`` by Newton's method with a finite-difference Jacobian.
 
-    Starts from the previous tick's acceleration (warm start); backtracks when a step
-    does not reduce |r|. Returns the best iterate and whether |r| <= tol * max(1, |a|).
-    The repulsion changes case where ``a_ro`` crosses 0 (eq. 30), a jump in F; no root
-    may exist there, which is reported as not converged.
+    Starts from the previous tick's acceleration (warm start, ``f_prev`` = F there). The
+    field is piecewise affine in ``a`` for k = 2 (eqs. 18, 31, 33), so the Jacobian
+    (``jac0``, analytic, or by finite differences when None) is kept between iterations
+    (chord method) and refreshed by finite differences only when a step fails; a step
+    is halved (up to 8 times) until it does. Stops on convergence, when a fresh Jacobian's
+    step fails, or after 3 iterations that did not halve |r| (a kink: the repulsion's
+    case switch where ``a_ro`` crosses 0, eq. 30, is a jump in F and no root may exist).
+
+    Returns
+    -------
+    (a, force, converged)
+        The iterate with the smallest |r|, the force there (``m (a - r)``, so no extra
+        evaluation) and whether |r| <= tol * max(1, |a|). Which repulsions are active
+        does not depend on ``a`` (eq. 19: distance and v_ro only).
     """
-    n = a_prev.shape[0]
 
     def resid(a: np.ndarray) -> np.ndarray:
         return a - force_of(a)[0] / c.mass
 
+    def done(a: np.ndarray, norm: float) -> bool:
+        return norm <= c.implicit_tol_m_s2 * max(1.0, float(np.linalg.norm(a)))
+
     a = a_prev.copy()
-    r = resid(a)
-    best_a, best_norm = a, float(np.linalg.norm(r))
+    r = a - f_prev / c.mass
+    best_a, best_r, best_norm = a, r, float(np.linalg.norm(r))
+    jac, stalls = (jac0 if jac0 is not None else _fd_jacobian(resid, a, r)), 0
     for _ in range(c.implicit_max_iter):
-        if best_norm <= c.implicit_tol_m_s2 * max(1.0, float(np.linalg.norm(best_a))):
-            return best_a, True
-        h = 1e-7 * max(1.0, float(np.linalg.norm(a)))
-        jac = np.empty((n, n))
-        for col in range(n):
-            e = np.zeros(n)
-            e[col] = h
-            jac[:, col] = (resid(a + e) - r) / h
-        try:
-            delta = -np.linalg.solve(jac, r)
-        except np.linalg.LinAlgError:
+        if done(best_a, best_norm) or stalls >= 3:
             break
-        step_ok = False
-        for _ in range(12):
-            cand = a + delta
-            r_cand = resid(cand)
-            if np.all(np.isfinite(r_cand)) and np.linalg.norm(r_cand) < np.linalg.norm(r):
-                a, r, step_ok = cand, r_cand, True
+        step = _backtrack(resid, a, r, jac)
+        if step is None:
+            jac = _fd_jacobian(resid, a, r)
+            step = _backtrack(resid, a, r, jac)
+            if step is None:
                 break
-            delta = 0.5 * delta
-        if not step_ok:
-            break
-        if float(np.linalg.norm(r)) < best_norm:
-            best_a, best_norm = a, float(np.linalg.norm(r))
-    converged = best_norm <= c.implicit_tol_m_s2 * max(1.0, float(np.linalg.norm(best_a)))
-    return best_a, converged
+        a, r = step
+        norm = float(np.linalg.norm(r))
+        stalls = stalls + 1 if norm > 0.5 * best_norm else 0
+        if norm < best_norm:
+            best_a, best_r, best_norm = a, r, norm
+    return best_a, c.mass * (best_a - best_r), done(best_a, best_norm)
+
+
+def _fd_jacobian(resid: Callable[[np.ndarray], np.ndarray], a: np.ndarray,
+                 r: np.ndarray) -> np.ndarray:
+    n = a.shape[0]
+    h = 1e-7 * max(1.0, float(np.linalg.norm(a)))
+    jac = np.empty((n, n))
+    for col in range(n):
+        e = np.zeros(n)
+        e[col] = h
+        jac[:, col] = (resid(a + e) - r) / h
+    return jac
+
+
+def _backtrack(resid: Callable[[np.ndarray], np.ndarray], a: np.ndarray, r: np.ndarray,
+               jac: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """A Newton step ``-J^-1 r``, halved until |r| falls; None if it never does."""
+    try:
+        delta = -np.linalg.solve(jac, r)
+    except np.linalg.LinAlgError:
+        return None
+    norm = float(np.linalg.norm(r))
+    for _ in range(8):
+        cand = a + delta
+        r_cand = resid(cand)
+        if np.all(np.isfinite(r_cand)) and float(np.linalg.norm(r_cand)) < norm:
+            return cand, r_cand
+        delta = 0.5 * delta
+    return None
