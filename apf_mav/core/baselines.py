@@ -53,13 +53,19 @@ from apf_mav.core.field import (
     DEFAULT_MAX_FORCE,
     DEFAULT_MIN_DISTANCE_M,
     DEFAULT_REG_RADIUS,
+    DISTANCE_RANGE,
+    EXPONENT_RANGE,
+    GAIN_RANGE,
+    MAX_FORCE_RANGE,
+    MIN_DISTANCE_RANGE,
+    REG_RADIUS_RANGE,
     AttractionTerms,
     ObstacleFrame,
     as_radius,
     as_rows,
     as_vector,
     check_obstacle_inputs,
-    check_positive,
+    check_range,
     norm_rows,
     obstacle_frame,
     power_force,
@@ -83,7 +89,10 @@ class KhatibParams:
     max_force: float = DEFAULT_MAX_FORCE
 
     def __post_init__(self) -> None:
-        check_positive(self, ("xi", "eta", "rho_0", "min_distance_m", "max_force"))
+        check_range(self, ("xi", "eta"), GAIN_RANGE)
+        check_range(self, ("rho_0",), DISTANCE_RANGE)
+        check_range(self, ("min_distance_m",), MIN_DISTANCE_RANGE)
+        check_range(self, ("max_force",), MAX_FORCE_RANGE)
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,8 +126,12 @@ class GeCuiParams:
     max_force: float = DEFAULT_MAX_FORCE
 
     def __post_init__(self) -> None:
-        check_positive(self, ("alpha_p", "alpha_v", "m", "n", "eta", "rho_0", "a_max",
-                               "reg_radius", "min_distance_m", "max_force"))
+        check_range(self, ("alpha_p", "alpha_v", "eta"), GAIN_RANGE)
+        check_range(self, ("m", "n"), EXPONENT_RANGE)
+        check_range(self, ("rho_0", "a_max"), DISTANCE_RANGE)
+        check_range(self, ("reg_radius",), REG_RADIUS_RANGE)
+        check_range(self, ("min_distance_m",), MIN_DISTANCE_RANGE)
+        check_range(self, ("max_force",), MAX_FORCE_RANGE)
 
 
 @dataclass(frozen=True, slots=True)

@@ -11,6 +11,10 @@ Safety contract: every force returned here is finite for any finite input.
   exact, so clipping never acts on physical states.
 - Every force term's magnitude is capped at the parameter set's ``max_force`` (default
   ``DEFAULT_MAX_FORCE`` = 1e9); the sums of capped terms are finite.
+- Parameters are range-checked (``GAIN_RANGE`` etc. below: gains in [1e-12, 1e12],
+  exponents in [1e-6, 100], distances in [1e-9, 1e9]) so that no intermediate product of a
+  gain, a clamped distance and a clipped vector can be ``0 * inf``; with parameters in
+  range, any finite state (positions, velocities, accelerations, radii) gives finite forces.
 - Attraction with an exponent ``<= 1`` is not differentiable at zero relative vector (the
   paper's remark after eq. (14)): the force is exactly 0 there and, inside the
   regularisation radius ``reg_radius`` (default 1e-6 in the vector's units), its
@@ -56,13 +60,26 @@ DEFAULT_REG_RADIUS = 1e-6
 DEFAULT_MIN_DISTANCE_M = 1e-3
 
 
-def check_positive(owner: object, names: tuple[str, ...]) -> None:
+#: Accepted ranges of the parameters (inclusive). Bounded so that no intermediate
+#: product of a gain, a clamped distance and a clipped relative vector can be 0 * inf.
+GAIN_RANGE = (1e-12, 1e12)
+EXPONENT_RANGE = (1e-6, 100.0)
+DISTANCE_RANGE = (1e-9, 1e9)
+MIN_DISTANCE_RANGE = (1e-12, 1.0)
+REG_RADIUS_RANGE = (1e-15, 1.0)
+MAX_FORCE_RANGE = (1e-9, 1e15)
+
+
+def check_range(owner: object, names: tuple[str, ...], bounds: tuple[float, float]) -> None:
+    """ValueError naming ``type(owner).name`` unless each is a finite number in bounds."""
+    lo, hi = bounds
     for name in names:
         value = getattr(owner, name)
         ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
-        if not (ok and math.isfinite(value) and value > 0):
+        if not (ok and math.isfinite(value) and lo <= value <= hi):
             raise ValueError(
-                f"{type(owner).__name__}.{name} must be a finite number > 0, got {value!r}"
+                f"{type(owner).__name__}.{name} must be a finite number in [{lo:g}, {hi:g}], "
+                f"got {value!r}"
             )
 
 
@@ -92,9 +109,10 @@ class AttractionParams:
     max_force: float = DEFAULT_MAX_FORCE
 
     def __post_init__(self) -> None:
-        check_positive(
-            self, ("alpha_q", "alpha_v", "alpha_a", "i", "j", "k", "reg_radius", "max_force")
-        )
+        check_range(self, ("alpha_q", "alpha_v", "alpha_a"), GAIN_RANGE)
+        check_range(self, ("i", "j", "k"), EXPONENT_RANGE)
+        check_range(self, ("reg_radius",), REG_RADIUS_RANGE)
+        check_range(self, ("max_force",), MAX_FORCE_RANGE)
 
 
 @dataclass(frozen=True, slots=True)
@@ -122,7 +140,10 @@ class RepulsionParams:
     max_force: float = DEFAULT_MAX_FORCE
 
     def __post_init__(self) -> None:
-        check_positive(self, ("eta_1", "eta_2", "eta_3", "rho_0", "min_distance_m", "max_force"))
+        check_range(self, ("eta_1", "eta_2", "eta_3"), GAIN_RANGE)
+        check_range(self, ("rho_0",), DISTANCE_RANGE)
+        check_range(self, ("min_distance_m",), MIN_DISTANCE_RANGE)
+        check_range(self, ("max_force",), MAX_FORCE_RANGE)
 
 
 @dataclass(frozen=True, slots=True)
@@ -209,13 +230,17 @@ def relative(a: Array, b: Array) -> Array:
     half = 0.5 * np.asarray(a) - 0.5 * np.asarray(b)
     scale = np.max(np.abs(half), axis=-1, keepdims=True)
     u = half / np.where(scale > 0.0, scale, 1.0)
-    u = u / np.linalg.norm(u, axis=-1, keepdims=True)
+    un = np.linalg.norm(u, axis=-1, keepdims=True)
+    u = u / np.where(un > 0.0, un, 1.0)
     return np.where(ok, np.where(np.isfinite(d), d, 0.0), u * MAX_RELATIVE)
 
 
 def norm_rows(d: Array) -> Array:
-    """Euclidean norm along the last axis (inputs from ``relative`` never overflow)."""
-    return np.asarray(np.linalg.norm(d, axis=-1))
+    """Euclidean norm along the last axis, scaled so that tiny vectors do not underflow."""
+    d = np.asarray(d, dtype=np.float64)
+    scale = np.max(np.abs(d), axis=-1, keepdims=True)
+    safe = np.where(scale > 0.0, scale, 1.0)
+    return np.asarray((scale * np.linalg.norm(d / safe, axis=-1, keepdims=True))[..., 0])
 
 
 def unit_rows(d: Array, r: Array) -> Array:
@@ -236,21 +261,21 @@ def power_force(d: Array, alpha: float, exponent: float, reg_radius: float,
     Eqs. (16)-(18): ``alpha * exponent * ||d||^(exponent-1)`` along ``-d``; 0 at ``d = 0``;
     linear ramp inside ``reg_radius`` when ``exponent <= 1``; magnitude capped.
     """
-    r = float(np.linalg.norm(d))
+    r = float(norm_rows(d))
     if r == 0.0:
         return np.zeros_like(d)
+    log_mag = math.log(alpha) + math.log(exponent)
     if exponent <= 1.0 and r < reg_radius:
-        log_mag = (math.log(alpha) + math.log(exponent) + (exponent - 1.0) * math.log(reg_radius)
-                   + math.log(r / reg_radius))
+        log_mag += (exponent - 1.0) * math.log(reg_radius) + math.log(r) - math.log(reg_radius)
     else:
-        log_mag = math.log(alpha) + math.log(exponent) + (exponent - 1.0) * math.log(r)
+        log_mag += (exponent - 1.0) * math.log(r)
     mag = math.exp(min(log_mag, math.log(max_force)))
-    return -(mag / r) * d
+    return -mag * (d / r)
 
 
 def power_potential(d: Array, alpha: float, exponent: float) -> float:
     """``alpha ||d||^exponent`` (unregularised; may be inf for huge arguments)."""
-    r = float(np.linalg.norm(d))
+    r = float(norm_rows(d))
     if r == 0.0:
         return 0.0
     with np.errstate(over="ignore"):

@@ -128,3 +128,14 @@ def test_rejects_wrong_shapes_and_non_finite_input() -> None:
         attraction(Z2, Z2, Z2, Z2, Z3, Z2, p)
     with pytest.raises(ValueError, match="q must be finite"):
         attraction([math.nan, 0.0], Z2, Z2, Z2, Z2, Z2, p)
+
+
+def test_extreme_finite_inputs_stay_finite_and_keep_direction() -> None:
+    p = AttractionParams(1.0, 1.0, 1.0, 3.0, 0.5, 2.0)
+    big = np.array([1e308, -1e308])
+    t = attraction(big, -big, Z2, -big, big, [5e-324, 0.0], p)
+    assert np.all(np.isfinite(t.total))
+    # f_q along q_g - q = (-2e308, 2e308) (clipped), capped at max_force
+    np.testing.assert_allclose(t.f_q, 1e9 * np.array([-1.0, 1.0]) / math.sqrt(2.0))
+    # a subnormal relative acceleration still gives a (tiny) force toward a_g
+    assert t.f_a[0] > 0.0 and t.f_a[1] == 0.0

@@ -175,3 +175,13 @@ def test_rejects_bad_shapes_and_radius() -> None:
         repulsion(Q, V, Q, np.zeros((1, 3)), Z, Z, R_ROB, P)
     with pytest.raises(ValueError, match="r_rob"):
         repulsion(Q, V, Q, QOBS, Z, Z, math.nan, P)
+
+
+def test_extreme_finite_inputs_stay_finite() -> None:
+    # Relative vectors that overflow a plain subtraction (1e308 - (-1e308)) are formed from
+    # halves and clipped to 1e100 keeping their direction; magnitudes are capped.
+    big = np.array([1e308, -1e308])
+    t = repulsion(big, -big, big, [-big], [big], [-big], 1e300, P)
+    assert all(np.all(np.isfinite(getattr(t, k))) for k in ("f_q1", "f_q2", "f_v", "total"))
+    t = repulsion(Q, big, -big, [[5e-324, 0.0]], Z, Z, 0.0, P)
+    assert np.all(np.isfinite(t.total)) and t.active.tolist() == [True]
