@@ -26,8 +26,8 @@ paper's policy, implemented here as a small state machine driven once per planne
     stays on. The escape ends, back to ``field``, when the line of sight to the goal is
     clear of the obstacle, or after ``lm_escape_timeout_s``.
 
-Circling is done in the x-y plane (north-east); in 3-D the carrot keeps the robot's height
-relative to the obstacle. Times are the planner's ``t`` in seconds; the monitor is
+Circling is done in the x-y plane (north-east); in 3-D the carrot is at the robot's own
+height (z). Times are the planner's ``t`` in seconds; the monitor is
 deterministic and holds only the recent goal distances and its mode.
 """
 

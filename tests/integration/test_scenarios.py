@@ -197,3 +197,34 @@ def test_cli_bad_scenario_exits_2_with_a_clear_message(tmp_path: Path) -> None:
     proc = _cli(str(tmp_path / "missing.toml"), "--out", str(tmp_path / "o"))
     assert proc.returncode == 2 and "no scenario file" in proc.stderr
     assert not (tmp_path / "o").exists()
+
+
+def _generated(ndim: int, shape: dict) -> Scenario:
+    z = [0.0] * (ndim - 2)
+    return Scenario.from_dict({
+        "name": f"gen{ndim}", "ndim": ndim, "duration_s": 40.0, "dt_s": 0.1,
+        "robot": {"position": [0.0, 0.2, *z], "radius_m": 0.5},
+        "planner": {"name": "yin2009", "max_speed_m_s": 1.0, "max_accel_m_s2": 5.0},
+        "goal": {"motion": "waypoints", "waypoints": [[12.0, 0.0, *z]], "speed_m_s": 1.0},
+        "obstacles": [{"id": "o", "motion": "circle", "center": [6.0, 0.0, *z],
+                       "radius_m": 0.5, "angular_rate_rad_s": 0.2, "shape": shape}]})
+
+
+@pytest.mark.parametrize("ndim", [2, 3])
+@pytest.mark.parametrize("shape", [
+    {"type": "sphere", "radius": 1.0},
+    {"type": "polygon", "vertices": [[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]},
+])
+def test_generated_scenarios_in_2d_and_3d_with_spheres_and_polygons(ndim: int,
+                                                                    shape: dict) -> None:
+    r = run_scenario(_generated(ndim, shape))
+    assert r.columns == trajectory_columns(1) and len(r.rows) == 401
+    assert np.all(np.isfinite(r.rows))
+    if ndim == 2:
+        assert np.all(r.column("robot_z") == 0.0) and np.all(r.column("obs1_z") == 0.0)
+    s = r.summary
+    assert s["collisions"] == 0 and s["min_clearance_m"] > 0.0
+    assert np.any(r.active[:, 0])
+    assert s["max_speed_m_s"] <= 1.0 + 1e-9
+    # the flat face of the square traps the robot (waiting, escape); the sphere does not
+    assert s["captured"] and (("escape" in r.modes) == (shape["type"] == "polygon"))
