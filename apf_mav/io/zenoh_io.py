@@ -379,12 +379,12 @@ class TrackPublisher:
         self._matched = threading.Event()
         self._pub: Any = session.declare_publisher(key, congestion_control=congestion)
         self._listener = self._pub.declare_matching_listener(self._on_matching)
-        if self._pub.matching_status:
+        if _is_matching(self._pub.matching_status):
             self._matched.set()
 
     def _on_matching(self, status: zenoh.MatchingStatus) -> None:
         # Runs on a Zenoh thread: only set or clear a flag.
-        if status.matching:
+        if _is_matching(status):
             self._matched.set()
         else:
             self._matched.clear()
@@ -416,6 +416,12 @@ class TrackPublisher:
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
         self.close()
+
+
+def _is_matching(status: Any) -> bool:
+    """``Publisher.matching_status`` is a ``MatchingStatus`` in zenoh 1.10 (a bool in its
+    stub); accept both."""
+    return bool(status if isinstance(status, bool) else status.matching)
 
 
 def publish(session: zenoh.Session, key: str, payload: bytes) -> None:

@@ -1,0 +1,132 @@
+"""`apf-mav tracks echo|publish` as real processes over real Zenoh on 127.0.0.1."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+import pytest
+
+from apf_mav.cli import main
+from apf_mav.io.codec import encode_batch, encode_track, track_object
+from apf_mav.io.zenoh_io import (
+    TrackPublisher,
+    key_goal,
+    key_obstacle,
+    loopback_settings,
+    open_session,
+)
+
+pytestmark = pytest.mark.integration
+
+CLI = [sys.executable, "-m", "apf_mav", "-q", "tracks"]
+LINE_KEYS = {"key", "accepted", "reason", "track"}
+
+
+def _start(args: list[str]) -> subprocess.Popen[str]:
+    return subprocess.Popen([*CLI, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+
+
+def _finish(proc: subprocess.Popen[str], timeout_s: float) -> tuple[str, str]:
+    """Wait for the process to exit by itself; stop it if it does not. Returns its output."""
+    try:
+        return proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.terminate()
+        try:
+            out, err = proc.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, err = proc.communicate(timeout=10)
+        pytest.fail(f"process did not finish in {timeout_s} s; stderr:\n{err}\nstdout:\n{out}")
+
+
+def _stop(proc: subprocess.Popen[str]) -> None:
+    """Stop a process we started (if still running) and close its pipes."""
+    if proc.poll() is None:
+        proc.terminate()
+    try:
+        proc.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate(timeout=10)
+
+
+def test_echo_json_lines_for_single_batch_and_rejected_samples(zenoh_endpoint):
+    echo = _start(["echo", "--listen", zenoh_endpoint, "--json", "--count", "6"])
+    try:
+        with open_session(loopback_settings(connect=zenoh_endpoint)) as session, \
+                TrackPublisher(session, key_obstacle("apf", "o1"), block=True) as pub, \
+                TrackPublisher(session, key_goal("apf", "v1"), block=True) as goal_pub:
+            assert pub.wait_matched(60.0), "echo never subscribed"
+            now = time.time()
+            pub.put(encode_track("o1", "obstacle", [1, 2, 3], velocity=[0.5, 0, 0], stamp=now,
+                                 position_std=0.2, shape={"type": "sphere", "radius": 0.5}))
+            batch = [track_object(f"b{i}", "obstacle", [i, 0, 0], stamp=now) for i in range(3)]
+            batch[1]["position"] = [1, 2]
+            pub.put(encode_batch(batch))
+            pub.put(b'{"oops"')
+            assert goal_pub.wait_matched(60.0)
+            goal_pub.put(encode_track("g", "goal", [9, 9, 0], stamp=now))
+            out, err = _finish(echo, 60.0)
+    finally:
+        _stop(echo)
+    assert echo.returncode == 0, err
+    lines = [json.loads(line) for line in out.splitlines()]
+    assert len(lines) == 6 and all(set(line) == LINE_KEYS for line in lines)
+    first = lines[0]
+    assert first["key"] == "apf/world/obstacles/o1" and first["accepted"] is True
+    assert first["reason"] is None
+    assert first["track"] == {"schema": "apf-mav/track/1", "id": "o1", "role": "obstacle",
+                              "frame": "local_ned", "position": [1.0, 2.0, 3.0],
+                              "velocity": [0.5, 0.0, 0.0], "stamp": now,
+                              "position_std": 0.2, "shape": {"type": "sphere", "radius": 0.5}}
+    assert [line["accepted"] for line in lines[1:4]] == [True, False, True]
+    assert [line["track"]["id"] for line in lines[1:4]] == ["b0", "b1", "b2"]
+    assert lines[2]["reason"] == "tracks[1]: position: expected 3 numbers, got 2"
+    assert lines[2]["track"]["position"] == [1, 2]  # a rejected track is shown as received
+    assert lines[4]["accepted"] is False and lines[4]["track"] is None
+    assert lines[4]["reason"].startswith("invalid JSON: ")
+    assert lines[5]["key"] == "apf/v1/goal" and lines[5]["track"]["role"] == "goal"
+
+
+def test_echo_estimate_with_a_publisher_process(zenoh_endpoint):
+    """`tracks publish` (50 Hz, noisy, constant velocity) into `tracks echo --json
+    --estimate`: every track line is accepted and estimate lines follow about once a
+    second with a confirmed state near the true velocity."""
+    echo = _start(["echo", "--listen", zenoh_endpoint, "--json", "--estimate", "--ndim", "2",
+                   "--count", "150"])
+    pub = _start(["publish", "--connect", zenoh_endpoint, "--id", "walker", "--rate-hz", "50",
+                  "--velocity", "1.0", "-0.5", "0", "--noise-std", "0.05", "--count", "2000",
+                  "--wait-matched", "60"])
+    try:
+        out, err = _finish(echo, 90.0)
+    finally:
+        _stop(pub)
+        _stop(echo)
+    assert echo.returncode == 0, err
+    lines = [json.loads(line) for line in out.splitlines()]
+    tracks = [line for line in lines if "estimate" not in line]
+    estimates = [line["estimate"] for line in lines if "estimate" in line]
+    assert len(tracks) == 150
+    assert all(t["accepted"] and t["track"]["id"] == "walker" for t in tracks)
+    assert all(t["key"] == "apf/world/obstacles/walker" for t in tracks)
+    assert estimates, "no estimate line in 3 s of tracks"
+    last = estimates[-1]
+    assert {"id", "role", "status", "stamp", "position", "velocity", "acceleration",
+            "position_sigma_m", "radius_m", "age_s", "key"} <= set(last)
+    assert last["id"] == "walker" and last["status"] == "confirmed"
+    assert abs(last["velocity"][0] - 1.0) < 0.3 and abs(last["velocity"][1] + 0.5) < 0.3
+
+
+@pytest.mark.parametrize(("args", "words"), [
+    (["echo", "--connect", "127.0.0.1:7447"], "is not of the form <protocol>/<address>"),
+    (["publish", "--listen", "nowhere"], "is not of the form <protocol>/<address>"),
+    (["echo", "--prefix", "a/*"], "prefix 'a/*'"),
+])
+def test_bad_settings_exit_2_with_the_reason(args, words, capsys):
+    assert main(["-q", "tracks", *args]) == 2
+    assert words in capsys.readouterr().err
