@@ -311,7 +311,10 @@ class Planner:
             a = self._acc.copy()  # (5) a = F_last / m
             force, active, _ = force_of(a)
             return a, force, active, True
-        f_prev, active, case1 = force_of(self._acc)
+        if len(obs) == 0:
+            f_prev, active, case1 = np.zeros(self.ndim), np.zeros(0, bool), np.zeros(0, bool)
+        else:
+            f_prev, active, case1 = force_of(self._acc)
         if not np.any(active):
             # no active repulsion: F depends on a only through F_att_a (18); closed form
             f_rest = force_of(target.acc)[0]

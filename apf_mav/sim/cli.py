@@ -2,8 +2,8 @@
 
 Runs the scenario faster than real time (:func:`apf_mav.sim.runner.run_scenario`), writes
 ``summary.json``, ``trajectory.csv`` and ``trajectory.png`` into ``DIR`` and prints a short
-summary. Exit codes: 0 done, 2 unusable scenario file or planner settings (the message
-says what and where).
+summary. Exit codes: 0 done, 1 the outputs could not be written, 2 unusable scenario
+file or planner settings (the message says what and where).
 """
 
 from __future__ import annotations
@@ -41,7 +41,12 @@ def run_run(args: argparse.Namespace) -> int:
     except ScenarioError as exc:
         print(f"apf-mav scenario run: {exc}", file=sys.stderr)
         return 2
-    paths = write_outputs(result, args.out)
+    try:
+        paths = write_outputs(result, args.out)
+    except OSError as exc:
+        print(f"apf-mav scenario run: cannot write the outputs into {args.out}: {exc}",
+              file=sys.stderr)
+        return 1
     s = result.summary
     print(f"{s['scenario']} with {s['planner']}: {s['duration_s']:.1f} s simulated, "
           f"{len(result.rows)} steps")

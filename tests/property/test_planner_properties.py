@@ -23,12 +23,18 @@ def vec(n: int, elem: st.SearchStrategy[float]) -> st.SearchStrategy[np.ndarray]
 @st.composite
 def world(draw: st.DrawFn, n: int) -> tuple:
     m = draw(st.integers(0, 4))
+    polys = tuple(draw(st.one_of(st.none(), st.floats(0.1, 5.0).map(
+        lambda h: np.array([[-h, -h], [h, -h], [h, h], [-h, h]])))) for _ in range(m))
     obs = Obstacles(
         np.array([draw(vec(n, coord)) for _ in range(m)]).reshape(m, n),
         np.array([draw(vec(n, speed)) for _ in range(m)]).reshape(m, n),
         np.array([draw(vec(n, speed)) for _ in range(m)]).reshape(m, n),
-        np.array([draw(st.floats(0.0, 5.0)) for _ in range(m)]))
-    robot = RobotState(draw(vec(n, coord)), draw(vec(n, speed)))
+        np.array([draw(st.floats(0.0, 5.0)) for _ in range(m)]),
+        polygons=polys if m else None)
+    if m and draw(st.booleans()):  # sometimes right at (or inside) an obstacle
+        robot = RobotState(obs.pos[0] + draw(vec(n, st.floats(-1.0, 1.0))), draw(vec(n, speed)))
+    else:
+        robot = RobotState(draw(vec(n, coord)), draw(vec(n, speed)))
     goal = TargetState(draw(vec(n, coord)), draw(vec(n, speed)), draw(vec(n, speed)))
     return robot, goal, obs
 
