@@ -228,3 +228,14 @@ def test_generated_scenarios_in_2d_and_3d_with_spheres_and_polygons(ndim: int,
     assert s["max_speed_m_s"] <= 1.0 + 1e-9
     # the flat face of the square traps the robot (waiting, escape); the sphere does not
     assert s["captured"] and (("escape" in r.modes) == (shape["type"] == "polygon"))
+
+
+def test_cli_planner_override_in_process(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from apf_mav.cli import main
+
+    rc = main(["-q", "scenario", "run", "yin2009_fig9", "--out", str(tmp_path / "o"),
+               "--planner", "ge_cui2002"])
+    assert rc == 0
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["planner"] == "ge_cui2002" and summary["scenario"] == "yin2009_fig9"
+    assert "yin2009_fig9 with ge_cui2002" in capsys.readouterr().out
