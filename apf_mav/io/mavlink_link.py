@@ -277,6 +277,7 @@ class Telemetry:
     sysid, compid: the autopilot's ids (always the pinned ones).
     heartbeat_age_s: seconds since the last accepted heartbeat, at the ``telemetry()`` call.
     position_age_s: seconds since ``time_s``, at the ``telemetry()`` call.
+    home_alt_amsl_m: home altitude AMSL (m) from HOME_POSITION, None until heard.
     """
 
     time_s: float
@@ -293,6 +294,7 @@ class Telemetry:
     compid: int
     heartbeat_age_s: float
     position_age_s: float
+    home_alt_amsl_m: float | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -363,7 +363,11 @@ class MavsdkLink:
         p = list(params) + [0.0] * (7 - len(params))
         fields = {"target_system": self.settings.target_sysid,
                   "target_component": self.settings.target_compid, "command": command,
-                  "confirmation": 0, **{f"param{i + 1}": p[i] for i in range(7)}}
+                  "confirmation": 0,
+                  # libmav reads JSON null as NaN (PX4's "unset"); NaN is not JSON, and the
+                  # string "nan" would silently become 0.0 (lat/lon 0!)
+                  **{f"param{i + 1}": p[i] if math.isfinite(p[i]) else None
+                     for i in range(7)}}
         msg = MavlinkMessage("COMMAND_LONG", self.settings.own_sysid,
                              self.settings.resolved_own_compid, self.settings.target_sysid,
                              self.settings.target_compid, json.dumps(fields))
@@ -482,7 +486,7 @@ class MavsdkLink:
                 custom_mode=s.custom_mode, landed=s.landed, dialect=dialect, vehicle=vehicle,
                 mav_type=s.mav_type, sysid=self.settings.target_sysid,
                 compid=self.settings.target_compid, heartbeat_age_s=now - s.hb_time_s,
-                position_age_s=now - s.pos_time_s)
+                position_age_s=now - s.pos_time_s, home_alt_amsl_m=s.home_alt_amsl_m)
 
     def wait_autopilot(self, timeout_s: float) -> bool:
         with self._lock:

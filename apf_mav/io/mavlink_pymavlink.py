@@ -468,7 +468,7 @@ class PymavlinkLink:
                 custom_mode=s.custom_mode, landed=s.landed, dialect=dialect, vehicle=vehicle,
                 mav_type=s.mav_type, sysid=self.settings.target_sysid,
                 compid=self.settings.target_compid, heartbeat_age_s=now - s.hb_time_s,
-                position_age_s=now - s.pos_time_s)
+                position_age_s=now - s.pos_time_s, home_alt_amsl_m=s.home_alt_amsl_m)
 
     def wait_autopilot(self, timeout_s: float) -> bool:
         with self._cond:

@@ -190,3 +190,22 @@ def test_watchdog_stops_the_mock_vehicle() -> None:
     finally:
         link.close()
         ap.stop()
+
+
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
+def test_px4_takeoff_params_arrive_as_nan_not_zero(backend: str) -> None:
+    """PX4 reads NaN lat/lon as "here": a 0 would mean 0 deg N 0 deg E. MAVSDK's JSON path
+    must carry NaN (as null), not 0. Without HOME_POSITION param7 is NaN too."""
+    import math
+
+    port = free_udp_port()
+    link = connect_link(LinkSettings(backend=backend, url=f"udpin://127.0.0.1:{port}"))
+    peer = PeerAutopilot(PeerConfig(port)).start()
+    try:
+        assert link.wait_autopilot(15.0)
+        assert link.takeoff(3.0).accepted
+        cmd = [r.msg for r in peer.messages("COMMAND_LONG") if r.msg.command == 22][-1]
+        assert all(math.isnan(x) for x in (cmd.param4, cmd.param5, cmd.param6, cmd.param7))
+    finally:
+        link.close()
+        peer.stop()

@@ -219,3 +219,29 @@ def test_commands_survive_loss_and_delay() -> None:
     finally:
         link.close()
         ap.stop()
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_px4_takeoff_altitude_is_sent_amsl(backend: str) -> None:
+    """PX4 reads NAV_TAKEOFF param7 as AMSL: the link adds the home altitude, so the
+    vehicle climbs to the 3 m asked, not to MIS_TAKEOFF_ALT (set to 8 m here)."""
+    port = free_udp_port()
+    link = connect_link(LinkSettings(backend=backend, url=f"udpin://127.0.0.1:{port}"))
+    ap = MockAutopilot(AutopilotConfig.model_validate({
+        "links": [f"udpout://127.0.0.1:{port}"], "params": {"MIS_TAKEOFF_ALT": 8.0}})).start()
+    try:
+        assert isinstance(link, VehicleLink)
+        assert link.wait_autopilot(15.0)
+        assert wait(lambda: (link.telemetry() is not None
+                             and link.telemetry().home_alt_amsl_m is not None))  # type: ignore[union-attr]
+        tel = link.telemetry()
+        assert tel is not None and tel.home_alt_amsl_m == pytest.approx(488.0, abs=0.01)
+        assert link.arm().accepted
+        assert link.takeoff(3.0).accepted
+        assert wait(lambda: mode_of(link) == "TAKEOFF")
+        assert wait(lambda: ap.truth().pos_ned_m[2] < -2.8, 20.0)
+        assert wait(lambda: abs(ap.truth().vel_ned_m_s[2]) < 0.05, 20.0)
+        assert ap.truth().pos_ned_m[2] == pytest.approx(-3.0, abs=0.2)
+    finally:
+        link.close()
+        ap.stop()
