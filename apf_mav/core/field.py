@@ -223,6 +223,10 @@ def relative(a: Array, b: Array) -> Array:
     """
     with np.errstate(over="ignore", invalid="ignore"):
         d = np.subtract(a, b)
+        if d.ndim == 1:  # fast path for one vector (the attraction's hot path)
+            r = math.hypot(*d.tolist())
+            if r <= MAX_RELATIVE:  # False for inf
+                return d
         n = np.linalg.norm(d, axis=-1, keepdims=True)
     ok = np.isfinite(n) & (n <= MAX_RELATIVE)
     if np.all(ok):
@@ -261,7 +265,7 @@ def power_force(d: Array, alpha: float, exponent: float, reg_radius: float,
     Eqs. (16)-(18): ``alpha * exponent * ||d||^(exponent-1)`` along ``-d``; 0 at ``d = 0``;
     linear ramp inside ``reg_radius`` when ``exponent <= 1``; magnitude capped.
     """
-    r = float(norm_rows(d))
+    r = math.hypot(*d.tolist())  # scaled internally: no overflow or underflow
     if r == 0.0:
         return np.zeros_like(d)
     log_mag = math.log(alpha) + math.log(exponent)
