@@ -223,3 +223,11 @@ def test_encode_refuses_what_decode_would_reject(kwargs, words):
 ])
 def test_is_convex(vertices, convex):
     assert is_convex(np.asarray(vertices, float)) is convex
+
+
+def test_docs_show_the_shipped_schema_and_the_secure_example():
+    root = schemas_dir().parents[1]
+    doc = (root / "docs" / "tracks.md").read_text()
+    assert (schemas_dir() / "track-v1.json").read_text().strip() in doc
+    example = (root / "config" / "zenoh-secure-example.toml").read_text()
+    assert example[example.index("[zenoh]"):].strip() in doc
