@@ -90,8 +90,8 @@ class TrackInput:
     """Zenoh samples -> codec -> track table, with the key/role policy and counters.
 
     Goal tracks are accepted only on this vehicle's goal key; fleet keys carry obstacles
-    only and our own fleet key is ignored. ``last_goal_s`` is the receive time (UNIX s)
-    of the last goal measurement the table accepted.
+    only and our own fleet key is ignored. ``last_goal_s`` is the stamp (UNIX s) of the
+    newest goal measurement the table accepted.
     """
 
     def __init__(self, table: TrackTable, goal_key: str, own_fleet_key: str,
@@ -124,7 +124,9 @@ class TrackInput:
                 if not accepted:
                     self._reject("table", key, reason or "not accepted")
                 elif m.role == "goal":
-                    self.last_goal_s = recv_s
+                    # the goal's age is that of its newest measurement (its stamp), so a
+                    # stale goal brakes within goal_stale_s + one tick of its last sample
+                    self.last_goal_s = max(self.last_goal_s or -math.inf, m.stamp_s)
 
     def _reject(self, kind: str, key: str, reason: str) -> None:
         self.rejected[kind] += 1
@@ -404,6 +406,7 @@ class Companion:
         shown = plan or (self._last_plan if decision.state in _OWNING else None)
         return StatusInputs(
             vehicle=self.vehicle, stamp_s=now_w, state=decision.state.value,
+            state_since_s=now_w - (time.monotonic() - self._machine.state.since_s),
             failsafe_reason=decision.reason, mode=tel.mode if tel else None,
             armed=bool(tel.armed) if tel else False, target_rate_hz=self.cfg.loop.rate_hz,
             measured_rate_hz=self._rate.rate_hz(), ticks=self._scheduler.index,

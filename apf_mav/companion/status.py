@@ -79,6 +79,7 @@ class StatusInputs:
     vehicle: str
     stamp_s: float
     state: str
+    state_since_s: float
     failsafe_reason: str | None
     mode: str | None
     armed: bool
@@ -114,6 +115,7 @@ def status_message(s: StatusInputs) -> bytes:
         "vehicle": s.vehicle,
         "stamp": s.stamp_s,
         "state": s.state,
+        "state_since": s.state_since_s,
         "failsafe_reason": s.failsafe_reason,
         "mode": s.mode,
         "armed": s.armed,
