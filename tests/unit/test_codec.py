@@ -230,4 +230,4 @@ def test_docs_show_the_shipped_schema_and_the_secure_example():
     doc = (root / "docs" / "tracks.md").read_text()
     assert (schemas_dir() / "track-v1.json").read_text().strip() in doc
     example = (root / "config" / "zenoh-secure-example.toml").read_text()
-    assert example[example.index("[zenoh]"):].strip() in doc
+    assert example[example.index("\n[zenoh]\n"):].strip() in doc
