@@ -36,7 +36,10 @@ Sign conventions (checked against ``-grad U`` by central finite differences in t
 ``e_ro`` is the unit vector from the robot centre toward the obstacle point ``q_obs``,
 ``e_or = -e_ro``; ``v_ro = (v - v_obs)^T e_ro > 0`` means closing. The paper's printed
 (31)-(33) agree with ``-grad U`` of (19) when ``q_obs`` is held fixed (as the paper does):
-no sign discrepancy was found.
+no sign discrepancy was found. Note that the closest point moves with ``q``: for a sphere
+the exact gradient of ``v_ro`` has ``1/||q - centre||`` in place of (28)'s
+``1/||q - q_obs||``, and for a polygon edge (constant normal) it is zero; F_rep_q2 and
+F_rep_q3 follow the paper's fixed-point form. F_rep_q1 is exact either way.
 """
 
 from __future__ import annotations

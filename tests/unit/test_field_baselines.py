@@ -119,3 +119,24 @@ def test_ge_cui_params_validation(field: str) -> None:
     kw[field] = -1.0
     with pytest.raises(ValueError, match=field):
         GeCuiParams(**kw)
+
+
+def test_baselines_superpose_and_honour_inside() -> None:
+    rng = np.random.default_rng(2)
+    q, v = rng.normal(size=3), rng.normal(size=3)
+    q_obs, v_obs = q + rng.uniform(-3, 3, (8, 3)), rng.normal(size=(8, 3))
+    gc = ge_cui_repulsion(q, v, q_obs, v_obs, 0.2, G)
+    kh = khatib_repulsion(q, q_obs, 0.2, K)
+    assert gc.active.any() and (~gc.active).any() and kh.active.any()
+    np.testing.assert_allclose(
+        gc.total, sum(ge_cui_repulsion(q, v, q_obs[i:i + 1], v_obs[i:i + 1], 0.2, G).total
+                      for i in range(8)), rtol=1e-12)
+    np.testing.assert_allclose(
+        kh.total, sum(khatib_repulsion(q, q_obs[i:i + 1], 0.2, K).total for i in range(8)),
+        rtol=1e-12)
+    # Centre inside an obstacle whose nearest boundary point is (1, 0): the push is toward
+    # that point (the way out), i.e. +x, for both baselines.
+    inside = np.array([True])
+    assert khatib_repulsion(Z2, [[1.0, 0.0]], 0.1, K, inside=inside).total[0] > 0.0
+    t = ge_cui_repulsion(Z2, [-1.0, 0.0], [[1.0, 0.0]], [[0.0, 0.0]], 0.1, G, inside=inside)
+    assert t.active.tolist() == [True] and t.total[0] > 0.0
