@@ -56,6 +56,7 @@ from apf_mav.io.signing import (
 log = logging.getLogger(__name__)
 
 POLL_S = 0.05  # receive thread wake-up: bounds command-retry timing jitter
+RECONNECT_S = 1.0  # tcpout: one reconnect attempt per second after the autopilot left
 _MAX_READS_PER_WAKE = 256
 
 
@@ -225,6 +226,12 @@ class PymavlinkLink:
         self._commands = CommandTracker(self._send_command_long, settings.command_timeout_s,
                                         settings.command_retries,
                                         settings.in_progress_timeout_s)
+        self._down_since: float | None = None  # tcpout: when the stream was lost
+        self._last_reconnect_s = 0.0
+        if settings.connection.scheme in ("tcpout", "tcpin"):
+            # mavtcp print()s on EOF/reset; this link logs and reconnects itself
+            self._conn.handle_eof = lambda: None
+            self._conn.handle_disconnect = lambda: None
         self._stop = threading.Event()
         self._closed = False
         self._thread = threading.Thread(target=self._run, name="mavlink-rx", daemon=True)
@@ -378,27 +385,85 @@ class PymavlinkLink:
 
     # ---------------------------------------------------------------- receiving
     def _run(self) -> None:
-        fd = self._conn.fd
         while not self._stop.is_set():
             try:
-                readable = fd is None or bool(select.select([fd], [], [], POLL_S)[0])
-                if readable:
-                    self._drain()
+                self._receive_once()
                 self._commands.poll()
             except (OSError, ValueError) as e:
                 if self._stop.is_set():
                     break
-                log.warning("MAVLink receive error: %s", e)
+                if self._down_since is None:
+                    log.warning("MAVLink receive error on %s: %s", self.settings.url, e)
+                if self.settings.connection.scheme == "tcpout":
+                    self._mark_down()
                 self._stop.wait(POLL_S)
 
-    def _drain(self) -> None:
+    def _receive_once(self) -> None:
+        if self._down_since is not None:
+            self._try_reconnect()
+            return
+        port = getattr(self._conn, "port", None)
+        fd = port.fileno() if port is not None and hasattr(port, "fileno") else self._conn.fd
+        if fd is None:  # nothing to select on (e.g. some serial ports): poll
+            self._stop.wait(POLL_S)
+            self._drain()
+            return
+        if select.select([fd], [], [], POLL_S)[0] and self._drain() == 0 \
+                and self.settings.connection.scheme != "udpin" \
+                and self.settings.connection.scheme != "udpout":
+            # readable yet no bytes: the stream's other end closed
+            if self.settings.connection.scheme == "tcpout":
+                log.warning("the autopilot closed %s; reconnecting every %.0f s",
+                            self.settings.url, RECONNECT_S)
+                self._mark_down()
+            elif self.settings.connection.scheme == "tcpin":
+                log.warning("the autopilot left %s; waiting for it to connect again",
+                            self.settings.url)
+                with self._send_lock:
+                    self._conn.port.close()
+                    self._conn.port = None  # mavtcpin accepts the next client
+                    self._conn.fd = self._conn.listen.fileno()
+            else:
+                self._stop.wait(10 * POLL_S)  # never spin on a dead stream
+
+    def _mark_down(self) -> None:
+        if self._down_since is None:
+            self._down_since = time.monotonic()
+            self._last_reconnect_s = self._down_since
+        port = getattr(self._conn, "port", None)
+        if port is not None:
+            with self._send_lock:
+                port.close()
+                self._conn.port = None  # mavtcp.write then drops packets quietly
+
+    def _try_reconnect(self) -> None:
+        if time.monotonic() - self._last_reconnect_s < RECONNECT_S:
+            self._stop.wait(POLL_S)
+            return
+        self._last_reconnect_s = time.monotonic()
+        try:
+            with self._send_lock:
+                self._conn.do_connect()  # one attempt (retries=0)
+        except OSError as e:
+            log.debug("reconnect to %s failed: %s", self.settings.url, e)
+            return
+        self._mav.buf = bytearray()  # drop a partial packet from the old stream
+        self._mav.buf_index = 0
+        self._down_since = None
+        log.info("reconnected to %s", self.settings.url)
+
+    def _drain(self) -> int:
+        """Read and handle what is there; returns the number of bytes read."""
+        total = 0
+        stream = self.settings.connection.scheme in ("tcpout", "tcpin", "serial")
         for _ in range(_MAX_READS_PER_WAKE):
-            data = self._conn.recv(4096) if self.settings.connection.scheme in (
-                "tcpout", "tcpin", "serial") else self._conn.recv()
+            data = self._conn.recv(4096) if stream else self._conn.recv()
             if not data:
-                return
+                break
+            total += len(data)
             for msg in self._mav.parse_buffer(bytearray(data)) or ():
                 self._handle(msg)
+        return total
 
     def _handle(self, msg: Any) -> None:
         mtype = msg.get_type()
@@ -502,7 +567,8 @@ class PymavlinkLink:
         self._thread.join(timeout=2.0)
         self._commands.close()
         try:
-            self._conn.close()
+            if not (self.settings.connection.scheme == "tcpout" and self._conn.port is None):
+                self._conn.close()
         except OSError as e:
             log.debug("closing transport: %s", e)
 

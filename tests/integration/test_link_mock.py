@@ -245,3 +245,25 @@ def test_px4_takeoff_altitude_is_sent_amsl(backend: str) -> None:
     finally:
         link.close()
         ap.stop()
+
+
+def test_tcp_link_reconnects_when_the_autopilot_restarts() -> None:
+    """ArduPilot SITL restarts: the tcp link notices EOF, reconnects, hears it again."""
+    from conftest import free_port
+
+    port = free_port()
+    cfg = AutopilotConfig(dialect="ardupilot", vehicle="rover",
+                          links=[f"tcpin://127.0.0.1:{port}"])
+    ap = MockAutopilot(cfg).start()
+    link = connect_link(LinkSettings(url=f"tcp://127.0.0.1:{port}"))
+    try:
+        assert link.wait_autopilot(15.0)
+        ap.stop()
+        assert wait(lambda: not link.autopilot_alive(), 15.0)
+        ap = MockAutopilot(cfg).start()
+        assert wait(link.autopilot_alive, 15.0)
+        assert link.arm().accepted
+        assert ap.truth().armed
+    finally:
+        link.close()
+        ap.stop()
