@@ -248,3 +248,31 @@ def test_missing_serial_device_is_a_clear_error() -> None:
     with pytest.raises(LinkError, match=r"cannot open serial:///dev/nonexistent-apf:57600: "
                                         r"(serial links need pyserial|.*No such file)"):
         connect_link(LinkSettings(url="serial:///dev/nonexistent-apf:57600"))
+
+
+def test_garbage_on_the_link_is_counted_and_harmless(px4: tuple[VehicleLink, PeerAutopilot],
+                                                     port: int) -> None:
+    import random
+    import socket
+
+    link, _peer = px4
+    assert link.wait_autopilot(10.0)
+    rng = random.Random(7)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for i in range(300):
+            blob = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300)))
+            if i % 3 == 0:
+                blob = b"\xfd" + blob  # looks like MAVLink 2: exercises the header/CRC path
+            s.sendto(blob, ("127.0.0.1", port))
+    deadline = time.monotonic() + 10
+    while link.stats.bad_data < 100 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert link.stats.bad_data >= 100
+    t0 = link.telemetry()
+    assert t0 is not None
+    deadline = time.monotonic() + 10
+    while (link.telemetry() or t0).time_s <= t0.time_s + 0.5 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    t1 = link.telemetry()
+    assert t1 is not None and t1.time_s > t0.time_s + 0.5  # still hearing the autopilot
+    assert link.arm().accepted
