@@ -16,6 +16,7 @@ from __future__ import annotations
 import logging
 import math
 import select
+import socket
 import threading
 import time
 from concurrent.futures import Future
@@ -61,7 +62,13 @@ _MAX_READS_PER_WAKE = 256
 
 
 def open_transport(spec: ConnectionSpec, sysid: int, compid: int) -> Any:
-    """A mavutil transport for ``spec``; LinkError with the reason on failure."""
+    """A mavutil transport for ``spec``; LinkError with the reason on failure.
+
+    mavutil binds udpin ports with SO_REUSEADDR, so a second companion on the same port
+    would bind too and silently share (or steal) the autopilot's packets: a probe bind
+    without it refuses that first."""
+    if spec.scheme == "udpin":
+        _probe_udp_port(spec)
     try:
         if spec.scheme == "serial":
             return mavutil.mavlink_connection(spec.mavutil_device(), baud=spec.port,
@@ -73,6 +80,15 @@ def open_transport(spec: ConnectionSpec, sysid: int, compid: int) -> Any:
                         f"(pip install pyserial): {e}") from e
     except OSError as e:
         raise LinkError(f"cannot open {spec.mavsdk_url()}: {e.strerror or e}") from e
+
+
+def _probe_udp_port(spec: ConnectionSpec) -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        try:
+            probe.bind((spec.host, spec.port))
+        except OSError as e:
+            raise LinkError(f"cannot open {spec.mavsdk_url()}: {e.strerror or e} (another "
+                            "companion or ground station already listening there?)") from e
 
 
 # --------------------------------------------------------------------------------------

@@ -276,3 +276,15 @@ def test_garbage_on_the_link_is_counted_and_harmless(px4: tuple[VehicleLink, Pee
     t1 = link.telemetry()
     assert t1 is not None and t1.time_s > t0.time_s + 0.5  # still hearing the autopilot
     assert link.arm().accepted
+
+
+def test_udpin_port_already_in_use_is_refused(port: int) -> None:
+    from apf_mav.io.mavlink_link import LinkError
+
+    first = connect_link(LinkSettings(url=f"udpin://127.0.0.1:{port}"))
+    try:
+        with pytest.raises(LinkError, match="already listening there"):
+            connect_link(LinkSettings(url=f"udpin://127.0.0.1:{port}"))
+    finally:
+        first.close()
+    connect_link(LinkSettings(url=f"udpin://127.0.0.1:{port}")).close()  # free again
