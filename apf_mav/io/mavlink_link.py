@@ -16,6 +16,23 @@ Threading contract (both backends)
   (about ``command_timeout_s * (1 + command_retries)`` plus any IN_PROGRESS wait).
 - All public methods are thread-safe.
 
+Commands (decided here)
+-----------------------
+- pymavlink: COMMAND_LONG to (target_sysid, target_compid); the ACK is matched on the
+  command id *and* the sender being the pinned autopilot. No ACK within
+  ``command_timeout_s`` -> resent with ``confirmation`` + 1, up to ``command_retries``
+  times (0.5 s, 3: MAVSDK's figures), then a result with ``result=None`` ("no ACK").
+  IN_PROGRESS stops the resends and waits up to ``in_progress_timeout_s`` for the final
+  ACK. One outstanding command per command id: sending the same id again supersedes the
+  first (its future resolves with ``result=None``, "superseded"), so a hold request is
+  never queued behind a stuck mode change. Retries are driven by the receive thread
+  (50 ms granularity); done-callbacks run on that thread: keep them short.
+- MAVSDK: its own retries (0.5 s, 3) inside its blocking calls, run on a 2-thread pool.
+- Every ``*_async`` returns a Future that always resolves (close() resolves what is left
+  with "link closed"); ``result()`` never raises.
+- PX4 may answer OFFBOARD with TEMPORARILY_REJECTED until setpoints have streamed long
+  enough: the caller keeps streaming and asks again.
+
 Safety contracts
 ----------------
 - ``send_velocity`` refuses non-finite values and wrong shapes with ``ValueError`` and
