@@ -204,11 +204,33 @@ def step_rover_heading_speed(state: VehicleState, cmd: MotionCommand, dt: float,
     return VehicleState(p, v_new, (v_new - v) / dt, yaw)
 
 
+def sqrt_controller_speed(distance_m: float, gain_1_s: float, accel_m_s2: float) -> float:
+    """Approach speed for a distance (ArduPilot's AC_PosControl ``sqrt_controller``):
+    linear ``k d`` near the target, ``sqrt(2 a (d - a / (2 k^2)))`` beyond ``a / k^2``,
+    so the vehicle can always stop at ``accel_m_s2``."""
+    if accel_m_s2 <= 0.0:
+        return gain_1_s * distance_m
+    linear_m = accel_m_s2 / (gain_1_s * gain_1_s)
+    if distance_m <= linear_m:
+        return gain_1_s * distance_m
+    return math.sqrt(2.0 * accel_m_s2 * (distance_m - 0.5 * linear_m))
+
+
 def position_hold_velocity(target_ned_m: Vec, pos_ned_m: Vec, gain_1_s: float,
                            limits: VehicleLimits, vel_ff_ned_m_s: Vec | None = None) -> Vec:
-    """Velocity command of a proportional position loop: ``v = v_ff + k (p* - p)``,
-    clipped to the speed limits."""
-    v = gain_1_s * (target_ned_m - pos_ned_m)
+    """Velocity command of the position loop: ``v = v_ff + s(|e|) e / |e|`` with ``s`` the
+    sqrt controller (horizontal and vertical separately), clipped to the speed limits."""
+    err = target_ned_m - pos_ned_m
+    v = np.zeros(3)
+    d_xy = float(np.hypot(err[0], err[1]))
+    if d_xy > 0.0:
+        v[:2] = err[:2] / d_xy * sqrt_controller_speed(d_xy, gain_1_s,
+                                                       0.5 * limits.max_accel_xy_m_s2)
+    d_z = abs(float(err[2]))
+    if d_z > 0.0:
+        v[2] = math.copysign(sqrt_controller_speed(
+            d_z, gain_1_s, 0.5 * min(limits.max_accel_up_m_s2, limits.max_accel_down_m_s2)),
+            err[2])
     if vel_ff_ned_m_s is not None:
         v = v + vel_ff_ned_m_s
     return limit_velocity(v, limits)

@@ -75,6 +75,7 @@ class Setpoint:
     yaw_rad: float | None
     received_s: float
     hold_pos_ned_m: Vec  # where the vehicle was: axes with nothing given hold this
+    expires: bool = True  # False for the stop target GUID_TIMEOUT installs
 
     @property
     def has_vel_or_acc(self) -> bool:
@@ -334,11 +335,11 @@ class FlightLogic:
             if age > self.params.get("COM_OF_LOSS_T"):
                 self._offboard_lost(now_s)
         if self.dialect == "ardupilot" and self.mode == "GUIDED" and self.setpoint \
-                and self.setpoint.has_vel_or_acc \
+                and self.setpoint.has_vel_or_acc and self.setpoint.expires \
                 and now_s - self.setpoint.received_s > self.params.get("GUID_TIMEOUT"):
             timeout = self.params.get("GUID_TIMEOUT")
             self.setpoint = Setpoint(np.full(3, math.nan), np.zeros(3), np.full(3, math.nan),
-                                     None, now_s, self.state.pos_ned_m.copy())
+                                     None, now_s, self.state.pos_ned_m.copy(), expires=False)
             self.failsafe_events.append((now_s, "guided_timeout", self.mode))
             if not self.is_copter:
                 self._say(SEV_WARNING, f"target not received last {timeout:g}secs, stopping")
@@ -371,11 +372,15 @@ class FlightLogic:
             self._auto_disarm(now_s)
 
     def _takeoff_done(self, now_s: float) -> None:
+        alt_m = self.takeoff.alt_m if self.takeoff is not None else -self.state.pos_ned_m[2]
         self.takeoff = None
         if self.dialect == "px4":
             self._enter_mode("LOITER", now_s)
-        else:
+            assert self.hold_target is not None
+            self.hold_target[2] = -alt_m
+        elif self.setpoint is None:  # no target arrived during the climb: hold there
             p = self.state.pos_ned_m.copy()
+            p[2] = -alt_m
             self.setpoint = Setpoint(p, np.full(3, math.nan), np.full(3, math.nan), None,
                                      now_s, p)
         self._say(SEV_INFO, "Takeoff complete")
@@ -408,7 +413,9 @@ class FlightLogic:
         if self.takeoff is not None:
             target = np.array([self._hold()[0], self._hold()[1], -self.takeoff.alt_m])
             v = dyn.position_hold_velocity(target, p, k, lim)
-            v[2] = -min(lim.takeoff_speed_m_s, max(0.3, k * (self.takeoff.alt_m + p[2])))
+            to_go = self.takeoff.alt_m + p[2]
+            brake = 0.5 * lim.max_accel_down_m_s2  # stops the climb at the altitude
+            v[2] = -min(lim.takeoff_speed_m_s, max(0.2, math.sqrt(2.0 * brake * max(to_go, 0.0))))
             return MotionCommand(v, np.zeros(3))
         b = self.behaviour
         if b == "offboard":
@@ -437,20 +444,15 @@ class FlightLogic:
         if sp is None:
             return MotionCommand(dyn.position_hold_velocity(self._hold(), p, k, lim),
                                  np.zeros(3))
-        vel = np.zeros(3)
-        acc = np.zeros(3)
-        for i in range(3):
-            if math.isfinite(sp.pos_ned_m[i]):
-                ff = sp.vel_ned_m_s[i] if math.isfinite(sp.vel_ned_m_s[i]) else 0.0
-                vel[i] = ff + k * (sp.pos_ned_m[i] - p[i])
-            elif math.isfinite(sp.vel_ned_m_s[i]):
-                vel[i] = sp.vel_ned_m_s[i]
-            elif math.isfinite(sp.acc_ned_m_s2[i]):
-                vel[i] = v_now[i]
-            else:
-                vel[i] = k * (sp.hold_pos_ned_m[i] - p[i])
-            if math.isfinite(sp.acc_ned_m_s2[i]):
-                acc[i] = sp.acc_ned_m_s2[i]
+        has_pos = np.isfinite(sp.pos_ned_m)
+        has_vel = np.isfinite(sp.vel_ned_m_s)
+        has_acc = np.isfinite(sp.acc_ned_m_s2)
+        hold = ~has_pos & ~has_vel & ~has_acc  # nothing given on this axis: hold it
+        target = np.where(has_pos, sp.pos_ned_m, np.where(hold, sp.hold_pos_ned_m, p))
+        v_pos = dyn.position_hold_velocity(target, p, k, lim)
+        ff = np.where(has_vel, sp.vel_ned_m_s, 0.0)
+        vel = np.where(has_pos | hold, v_pos + ff, np.where(has_vel, sp.vel_ned_m_s, v_now))
+        acc = np.where(has_acc, sp.acc_ned_m_s2, 0.0)
         return MotionCommand(dyn.limit_velocity(vel, lim), acc, sp.yaw_rad)
 
     def _rtl(self, lim: dyn.VehicleLimits, k: float) -> MotionCommand:

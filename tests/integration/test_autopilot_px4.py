@@ -30,7 +30,10 @@ ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 def _config(port: int, **over: object) -> AutopilotConfig:
     base: dict[str, object] = {"links": [f"udpout://127.0.0.1:{port}"],
                                "offboard_stream_required_s": 0.5,
-                               "params": {"COM_OF_LOSS_T": 0.5, "COM_OBL_RC_ACT": 5}}
+                               "stream_rates_hz": {"HEARTBEAT": 10.0},  # quicker checks
+                               "params": {"COM_OF_LOSS_T": 0.5, "COM_OBL_RC_ACT": 5,
+                                          "MIS_TAKEOFF_ALT": 1.5, "MPC_TKO_SPEED": 3.0,
+                                          "MPC_LAND_SPEED": 2.0, "COM_DISARM_LAND": 0.5}}
     base.update(over)
     return AutopilotConfig.model_validate(base)
 
@@ -142,13 +145,14 @@ def test_disarm_rules_and_preflight_auto_disarm(px4: tuple[MockAutopilot, ApClie
     c.wait("HEARTBEAT", lambda m: not m.base_mode & modes.MAV_MODE_FLAG_SAFETY_ARMED,
            timeout=5.0)
     waited = time.monotonic() - armed_at
-    assert 0.45 <= waited <= 2.5, f"auto-disarmed after {waited:.2f} s"  # 1 Hz heartbeat
+    assert 0.45 <= waited <= 1.2, f"auto-disarmed after {waited:.2f} s"  # 10 Hz heartbeat
     assert not ap.truth().armed
     assert c.set_param("COM_DISARM_PRFLT", 10.0).param_value == pytest.approx(10.0)
     assert c.arm() == ACCEPTED
     assert c.command(22, *[math.nan] * 7) == ACCEPTED  # takeoff to MIS_TAKEOFF_ALT
     c.wait("EXTENDED_SYS_STATE", lambda m: m.landed_state == 3)  # TAKEOFF
     c.wait("LOCAL_POSITION_NED", lambda m: m.z < -1.0, timeout=10.0)
+    assert ap.truth().mode == "TAKEOFF"
     assert c.command(400, 0.0) == DENIED  # in the air
     assert ap.truth().armed
     assert c.command(400, 0.0, 21196.0) == ACCEPTED  # forced
@@ -164,11 +168,11 @@ def test_takeoff_then_loiter_at_mis_takeoff_alt(px4: tuple[MockAutopilot, ApClie
     c.wait_mode("TAKEOFF")
     c.wait_mode("LOITER", timeout=10.0)
     pos = c.position()
-    assert -pos.z == pytest.approx(2.5, abs=0.1)  # MIS_TAKEOFF_ALT default
+    assert -pos.z == pytest.approx(1.5, abs=0.1)  # MIS_TAKEOFF_ALT
     c.wait("EXTENDED_SYS_STATE", lambda m: m.landed_state == 2)  # IN_AIR
     assert c.command(21) == ACCEPTED  # land
     c.wait_mode("LAND")
     c.wait("EXTENDED_SYS_STATE", lambda m: m.landed_state == 1, timeout=15.0)
     c.wait("HEARTBEAT", lambda m: not m.base_mode & modes.MAV_MODE_FLAG_SAFETY_ARMED,
-           timeout=10.0)  # COM_DISARM_LAND 2 s
+           timeout=10.0)  # COM_DISARM_LAND
     assert ap.truth().landed
