@@ -15,6 +15,7 @@ Lifecycle of a track::
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -28,8 +29,8 @@ from apf_mav.estimation.types import FloatArray, Measurement, Role, Shape, Statu
 log = logging.getLogger(__name__)
 
 COUNTER_NAMES = ("accepted", "rejected_gate", "dropped_old", "dropped_duplicate",
-                 "rejected_skew", "rejected_full", "created", "confirmed", "deleted",
-                 "reinitialised")
+                 "rejected_skew", "rejected_full", "rejected_invalid", "created", "confirmed",
+                 "deleted", "reinitialised")
 
 TrackKey = tuple[str | None, str, str]
 
@@ -79,7 +80,10 @@ class TrackTable:
         ``accepted``, ``rejected_gate``, ``dropped_old`` (older than the track's last
         update), ``dropped_duplicate`` (same stamp as the last update), ``rejected_skew``
         (stamp outside [now - max_age_s, now + skew_budget_s]), ``rejected_full`` (table
-        at ``max_tracks``), ``created``, ``confirmed``, ``deleted``, ``reinitialised``.
+        at ``max_tracks``), ``rejected_invalid`` (non-finite or wrongly shaped values: the
+        codec never lets those through, this guards other callers), ``created``,
+        ``confirmed``, ``deleted``, ``reinitialised``. Every ingest increments exactly one
+        of ``accepted``, ``rejected_*`` or ``dropped_*``.
     """
 
     def __init__(self, config: EstimationConfig | None = None) -> None:
@@ -107,6 +111,9 @@ class TrackTable:
         why the measurement was not used (and the matching counter was incremented).
         """
         cfg = self.config
+        invalid = _invalid(m)
+        if invalid is not None:
+            return self._reject("rejected_invalid", invalid)
         skew = m.stamp_s - now_s
         if skew > cfg.skew_budget_s:
             return self._reject("rejected_skew", f"stamp {skew:.3f} s in the future "
@@ -281,6 +288,25 @@ class TrackTable:
                 polygon=polygon if isinstance(polygon, np.ndarray) else None, age_s=age,
                 source_key=tr.source_key))
         return out
+
+
+def _finite_vector(v: FloatArray | None) -> bool:
+    return v is None or (isinstance(v, np.ndarray) and v.shape == (3,)
+                         and bool(np.isfinite(v).all()))
+
+
+def _invalid(m: Measurement) -> str | None:
+    """Why a measurement cannot enter a filter (non-finite, wrong shape), or None."""
+    if not math.isfinite(m.stamp_s):
+        return "stamp is not finite"
+    if m.pos_ned_m is None or not _finite_vector(m.pos_ned_m):
+        return "position must be 3 finite numbers"
+    if not (_finite_vector(m.vel_ned_m_s) and _finite_vector(m.acc_ned_m_s2)):
+        return "velocity and acceleration must be 3 finite numbers when given"
+    for name, std in (("position_std", m.pos_std_m), ("velocity_std", m.vel_std_m_s)):
+        if std is not None and not (math.isfinite(std) and std > 0.0):
+            return f"{name} must be finite and > 0"
+    return None
 
 
 def _base_radius(shape: Shape) -> float:

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from apf_mav.estimation.config import EstimationConfig
 from apf_mav.estimation.types import FloatArray, Measurement, Role, Shape
 
 SCHEMA_V1 = "apf-mav/track/1"
@@ -58,6 +59,11 @@ class CodecLimits:
     max_vertices: int = 64
     skew_budget_s: float = 0.5
     max_age_s: float = 5.0
+
+    @classmethod
+    def for_estimation(cls, config: EstimationConfig) -> CodecLimits:
+        """Limits whose skew budget and maximum age are the estimation config's."""
+        return cls(skew_budget_s=config.skew_budget_s, max_age_s=config.max_age_s)
 
 
 @dataclass(frozen=True, slots=True)

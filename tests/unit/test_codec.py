@@ -231,3 +231,12 @@ def test_docs_show_the_shipped_schema_and_the_secure_example():
     assert (schemas_dir() / "track-v1.json").read_text().strip() in doc
     example = (root / "config" / "zenoh-secure-example.toml").read_text()
     assert example[example.index("\n[zenoh]\n"):].strip() in doc
+
+
+def test_limits_follow_the_estimation_config():
+    from apf_mav.estimation import EstimationConfig
+
+    limits = CodecLimits.for_estimation(EstimationConfig(skew_budget_s=0.2, max_age_s=1.0))
+    assert (limits.skew_budget_s, limits.max_age_s) == (0.2, 1.0)
+    (d,) = decode(json.dumps(good(stamp=NOW - 1.5)).encode(), NOW, limits)
+    assert d.reason == "stamp 1.5 s in the past (max age 1.0 s)"

@@ -201,3 +201,59 @@ def test_to_target_and_to_obstacles():
     assert len(to_obstacles([goal], 3)) == 0
     with pytest.raises(ValueError, match="ndim"):
         to_target(goal, 4)
+
+
+@pytest.mark.parametrize(("changes", "reason"), [
+    ({"stamp_s": float("nan")}, "stamp is not finite"),
+    ({"pos_ned_m": np.array([0.0, np.inf, 0.0])}, "position must be 3 finite numbers"),
+    ({"pos_ned_m": np.zeros(2)}, "position must be 3 finite numbers"),
+    ({"vel_ned_m_s": np.array([np.nan, 0.0, 0.0])},
+     "velocity and acceleration must be 3 finite numbers when given"),
+    ({"pos_std_m": 0.0}, "position_std must be finite and > 0"),
+    ({"vel_std_m_s": float("inf")}, "velocity_std must be finite and > 0"),
+])
+def test_invalid_measurements_never_reach_a_filter(changes, reason):
+    """The codec never builds these; the table still refuses them from any other caller."""
+    import dataclasses
+
+    table = TrackTable()
+    table.ingest(meas(0.0), T0)
+    bad = dataclasses.replace(meas(0.05), **changes)
+    assert table.ingest(bad, T0 + 0.05) == (False, reason)
+    assert table.counters["rejected_invalid"] == 1 and table.counters["accepted"] == 1
+    (est,) = table.estimates(T0 + 0.1)
+    assert np.isfinite(est.pos_ned_m).all() and np.isfinite(est.pos_cov).all()
+
+
+def test_random_stream_keeps_every_estimate_finite_and_the_counters_balanced():
+    """2,000 measurements of 20 tracks with jittered, reordered, repeated stamps, outliers
+    and skewed clocks: estimates stay finite with symmetric positive semi-definite
+    covariances, and each ingest lands in exactly one outcome counter."""
+    rng = np.random.default_rng(11)
+    table = TrackTable(EstimationConfig(ndim=3, max_consecutive_gated=4))
+    outcomes = ("accepted", "rejected_gate", "dropped_old", "dropped_duplicate",
+                "rejected_skew", "rejected_full", "rejected_invalid")
+    t, last = 0.0, {}
+    for k in range(2000):
+        t += rng.exponential(0.01)
+        i = int(rng.integers(20))
+        stamp = t + rng.normal(0.0, 0.02)
+        if rng.random() < 0.05 and i in last:
+            stamp = last[i]  # an exact repeat
+        if rng.random() < 0.01:
+            stamp = t + rng.choice([-100.0, 100.0])  # a wild clock
+        last[i] = stamp
+        pos = np.array([i * 10.0 + stamp, np.sin(stamp), 0.5 * i])
+        if rng.random() < 0.03:
+            pos = pos + rng.normal(0.0, 100.0, 3)  # an outlier
+        table.ingest(Measurement(f"o{i}", "obstacle", T0 + stamp, pos,
+                                 pos_std_m=float(rng.uniform(0.05, 0.5))), T0 + t)
+        if k % 50 == 0:
+            for e in table.estimates(T0 + t):
+                assert np.isfinite(e.pos_ned_m).all() and np.isfinite(e.vel_ned_m_s).all()
+                np.testing.assert_allclose(e.pos_cov, e.pos_cov.T, atol=1e-12)
+                assert np.linalg.eigvalsh(e.pos_cov).min() >= -1e-12
+                assert np.isfinite(e.radius_m) and e.radius_m >= 0
+    assert sum(table.counters[c] for c in outcomes) == 2000
+    assert table.counters["rejected_skew"] > 0 and table.counters["dropped_duplicate"] > 0
+    assert table.counters["rejected_gate"] > 0 and table.counters["dropped_old"] > 0
