@@ -108,14 +108,25 @@ def _settings(args: argparse.Namespace) -> ZenohSettings | None:
 
 
 class _StopFlag:
-    """Set by SIGINT/SIGTERM (the handler only sets the flag)."""
+    """Set by SIGINT/SIGTERM while in the ``with`` block (the handler only sets the flag);
+    the previous handlers are restored on exit."""
 
     def __init__(self) -> None:
+        self.stop = False
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> _StopFlag:
         import signal
 
-        self.stop = False
         for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, self._handle)
+            self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        import signal
+
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
 
     def _handle(self, signum: int, frame: object) -> None:
         self.stop = True
@@ -172,12 +183,12 @@ def run_echo(args: argparse.Namespace) -> int:
     if settings is None:
         return 2
     keyexpr = args.keyexpr or f"{settings.prefix}/**"
-    flag = _StopFlag()
     table = TrackTable(EstimationConfig(ndim=args.ndim)) if args.estimate else None
     limits = CodecLimits()
     start = last_estimate = time.monotonic()
     printed = 0
-    with open_session(settings) as session, TrackSubscriber(session, [keyexpr]) as sub:
+    with _StopFlag() as flag, open_session(settings) as session, \
+            TrackSubscriber(session, [keyexpr]) as sub:
         while not flag.stop:
             received = sub.drain()
             for key, payload, recv_s in received:
@@ -237,9 +248,9 @@ def run_publish(args: argparse.Namespace) -> int:
     epoch = time.time() if args.epoch is None else args.epoch
     shape = None if args.sphere_radius is None else {"type": "sphere",
                                                      "radius": args.sphere_radius}
-    flag = _StopFlag()
     sent, period, start = 0, 1.0 / args.rate_hz, time.monotonic()
-    with open_session(settings) as session, TrackPublisher(session, key) as pub:
+    with _StopFlag() as flag, open_session(settings) as session, \
+            TrackPublisher(session, key) as pub:
         if args.wait_matched > 0 and not pub.wait_matched(args.wait_matched):
             log.warning("no subscriber on %s after %.1f s; publishing anyway", key,
                         args.wait_matched)

@@ -130,3 +130,32 @@ def test_echo_estimate_with_a_publisher_process(zenoh_endpoint):
 def test_bad_settings_exit_2_with_the_reason(args, words, capsys):
     assert main(["-q", "tracks", *args]) == 2
     assert words in capsys.readouterr().err
+
+
+def test_publish_circle_in_process(zenoh_endpoint):
+    """`tracks publish --motion circle` (run in this process through the dispatcher): the
+    received positions lie on the circle within 4 sigma of the noise, velocities tangent
+    with speed r w."""
+    import numpy as np
+
+    from apf_mav.io.codec import decode
+    from apf_mav.io.zenoh_io import TrackSubscriber, key_obstacles
+
+    with open_session(loopback_settings(connect=zenoh_endpoint)) as session, \
+            TrackSubscriber(session, [key_obstacles("apf")], capacity=64) as sub:
+        rc = main(["-q", "tracks", "publish", "--listen", zenoh_endpoint, "--motion", "circle",
+                   "--center", "10", "-5", "-2", "--radius-m", "4", "--angular-rate", "0.8",
+                   "--noise-std", "0.01", "--send-velocity", "--rate-hz", "100",
+                   "--count", "30", "--wait-matched", "60", "--id", "c1"])
+        assert rc == 0
+        got = []
+        deadline = time.monotonic() + 20.0
+        while len(got) < 30 and time.monotonic() < deadline:
+            got += [d.measurement for _, p, r in sub.drain() for d in decode(p, r)]
+            time.sleep(0.01)
+    assert len(got) == 30 and all(m is not None for m in got)
+    for m in got:
+        rel = m.pos_ned_m - np.array([10.0, -5.0, -2.0])
+        assert abs(np.hypot(rel[0], rel[1]) - 4.0) < 0.04 and abs(rel[2]) < 0.04
+        assert np.linalg.norm(m.vel_ned_m_s) == pytest.approx(3.2)
+        assert abs(np.dot(m.vel_ned_m_s[:2], rel[:2])) < 0.2  # tangent (noisy position)
