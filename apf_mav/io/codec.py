@@ -183,13 +183,12 @@ def _optional_std(obj: dict[str, Any], name: str) -> float | None:
     return std
 
 
-def _string_choice(obj: dict[str, Any], name: str, choices: Sequence[str]) -> str:
-    value = obj[name]
+def _choice(value: Any, where: str, noun: str, choices: Sequence[str]) -> str:
     if not isinstance(value, str):
-        raise _Reject(f"{name}: expected a string, got {_json_type(value)}")
+        raise _Reject(f"{where}: expected a string, got {_json_type(value)}")
     if value not in choices:
         allowed = " or ".join(repr(c) for c in choices)
-        raise _Reject(f"{name}: unknown {name} {value[:40]!r} (expected {allowed})")
+        raise _Reject(f"{where}: unknown {noun} {value[:40]!r} (expected {allowed})")
     return value
 
 
@@ -211,7 +210,7 @@ def _check_header(obj: dict[str, Any]) -> tuple[str, Role]:
         raise _Reject(f"id: expected a string, got {_json_type(track_id)}")
     if not 1 <= len(track_id) <= ID_MAX_CHARS:
         raise _Reject(f"id: expected 1-{ID_MAX_CHARS} characters, got {len(track_id)}")
-    role: Role = "goal" if _string_choice(obj, "role", ROLES) == "goal" else "obstacle"
+    role: Role = "goal" if _choice(obj["role"], "role", "role", ROLES) == "goal" else "obstacle"
     if obj.get("frame") is not None:
         frame = obj["frame"]
         if not isinstance(frame, str):
@@ -273,7 +272,7 @@ def _shape(obj: dict[str, Any], limits: CodecLimits) -> Shape:
         raise _Reject(f"shape: expected an object, got {_json_type(shape)}")
     if "type" not in shape:
         raise _Reject("shape: missing required field 'type'")
-    kind = _string_choice_nested(shape.get("type"), "shape.type", ("sphere", "polygon"))
+    kind = _choice(shape["type"], "shape.type", "shape type", ("sphere", "polygon"))
     allowed = ("type", "radius") if kind == "sphere" else ("type", "vertices")
     extra = [k for k in shape if k not in allowed]
     if extra:
@@ -287,15 +286,6 @@ def _shape(obj: dict[str, Any], limits: CodecLimits) -> Shape:
             raise _Reject(f"shape.radius: must be >= 0, got {radius}")
         return ("sphere", radius)
     return ("polygon", _polygon(shape.get("vertices"), limits))
-
-
-def _string_choice_nested(value: Any, where: str, choices: Sequence[str]) -> str:
-    if not isinstance(value, str):
-        raise _Reject(f"{where}: expected a string, got {_json_type(value)}")
-    if value not in choices:
-        allowed = " or ".join(repr(c) for c in choices)
-        raise _Reject(f"{where}: unknown shape type {value[:40]!r} (expected {allowed})")
-    return value
 
 
 def _polygon(value: Any, limits: CodecLimits) -> FloatArray:

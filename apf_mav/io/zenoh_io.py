@@ -196,12 +196,15 @@ def to_zenoh_config(settings: ZenohSettings) -> zenoh.Config:
     Raises
     ------
     ValueError
-        A password environment variable is unset, or Zenoh refuses a value (the message
-        names the key).
+        A password environment variable is unset, the native config file cannot be read,
+        or Zenoh refuses a value (the message names the key).
     """
     from_file = settings.zenoh_config_file is not None
-    conf = (zenoh.Config.from_file(str(settings.zenoh_config_file)) if from_file
-            else zenoh.Config())
+    try:
+        conf = (zenoh.Config.from_file(str(settings.zenoh_config_file)) if from_file
+                else zenoh.Config())
+    except zenoh.ZError as exc:
+        raise ValueError(f"zenoh config file {settings.zenoh_config_file}: {exc}") from None
     given = settings.model_fields_set
     values: list[tuple[str, Any]] = []
     if not from_file or "mode" in given:

@@ -175,3 +175,10 @@ def test_wrong_password_is_refused(tmp_path, zenoh_endpoint):
     accept = AuthSettings(dictionary_file=str(users))
     assert _exchange(accept, AuthSettings(user="perception", password="wrong"),
                      zenoh_endpoint, wait_s=3.0) == []
+
+
+def test_unreadable_native_config_file_is_a_clear_error(tmp_path):
+    bad = tmp_path / "broken.json5"
+    bad.write_text("{ mode: ")
+    with pytest.raises(ValueError, match=r"zenoh config file .*broken.json5"):
+        to_zenoh_config(ZenohSettings(zenoh_config_file=bad))
