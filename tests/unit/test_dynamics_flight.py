@@ -1,0 +1,193 @@
+"""Flight rules of the mock autopilot without a network (sitl/flight.py), on an explicit
+clock, so the timings are exact: the failsafes fire on the first tick after the limit."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import numpy as np
+import pytest
+
+from apf_mav.io import modes
+from sitl.autopilot_config import AutopilotConfig
+from sitl.dynamics import VehicleState
+from sitl.flight import ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED, FlightLogic
+from sitl.params import MAV_PARAM_TYPE_INT32, ParamStore
+
+pytestmark = pytest.mark.unit
+
+DT = 0.02
+NAN3 = np.full(3, math.nan)
+
+
+def _logic(dialect: str = "px4", vehicle: str = "multicopter", **params: float) -> FlightLogic:
+    cfg = AutopilotConfig(dialect=dialect, vehicle=vehicle,  # type: ignore[arg-type]
+                          params=params, offboard_stream_required_s=1.0)
+    return FlightLogic(cfg, ParamStore(dialect, vehicle, cfg.params), VehicleState.at_rest())
+
+
+class Clock:
+    """Runs the logic at 50 Hz, sending a setpoint every ``period`` s while ``streaming``."""
+
+    def __init__(self, logic: FlightLogic) -> None:
+        self.logic, self.t = logic, 0.0
+
+    def run(self, seconds: float, vel: tuple[float, float, float] | None = None,
+            period: float = 0.05, mask: int = modes.MASK_VELOCITY) -> None:
+        next_sp = self.t
+        for _ in range(round(seconds / DT)):
+            if vel is not None and self.t >= next_sp - 1e-9:
+                assert self.logic.position_target(mask, modes.MAV_FRAME_LOCAL_NED, NAN3,
+                                                  np.array(vel), np.zeros(3), 0.0,
+                                                  self.t) is None
+                next_sp += period
+            self.t = round(self.t + DT, 9)
+            self.logic.step(DT, self.t)
+
+
+def test_px4_offboard_needs_one_second_of_stream_faster_than_2_hz() -> None:
+    lg = _logic()
+    clk = Clock(lg)
+    assert lg.arm(True, False, 0.0) == ACCEPTED
+    clk.run(0.9, vel=(0.0, 0.0, 0.0))
+    assert lg.set_mode("OFFBOARD", clk.t) == TEMPORARILY_REJECTED
+    clk.run(0.2, vel=(0.0, 0.0, 0.0))
+    assert lg.set_mode("OFFBOARD", clk.t) == ACCEPTED
+    # a 1.5 Hz stream never qualifies, however long it runs
+    lg2 = _logic()
+    clk2 = Clock(lg2)
+    clk2.run(3.0, vel=(0.0, 0.0, 0.0), period=1 / 1.5)
+    assert lg2.set_mode("OFFBOARD", clk2.t) == TEMPORARILY_REJECTED
+
+
+@pytest.mark.parametrize(("action", "mode"), [(0, "POSCTL"), (3, "RTL"), (4, "LAND"),
+                                              (5, "LOITER")])
+def test_px4_offboard_loss_fires_on_the_first_tick_after_com_of_loss_t(action: int,
+                                                                       mode: str) -> None:
+    lg = _logic(COM_OF_LOSS_T=0.5, COM_OBL_RC_ACT=action)
+    clk = Clock(lg)
+    lg.arm(True, False, 0.0)
+    clk.run(1.2, vel=(0.0, 0.0, -1.0))
+    assert lg.set_mode("OFFBOARD", clk.t) == ACCEPTED
+    clk.run(0.8, vel=(0.0, 0.0, -1.0))
+    last = lg.last_setpoint_s
+    assert last is not None
+    clk.run(1.0)
+    (when, kind, after), = lg.failsafe_events
+    assert kind == "offboard_loss" and after == mode == lg.mode
+    assert 0.5 < when - last <= 0.5 + DT + 1e-9
+
+
+def test_px4_loss_action_disarm() -> None:
+    lg = _logic(COM_OF_LOSS_T=0.2, COM_OBL_RC_ACT=7)
+    clk = Clock(lg)
+    lg.arm(True, False, 0.0)
+    clk.run(1.2, vel=(0.0, 0.0, 0.0))
+    lg.set_mode("OFFBOARD", clk.t)
+    clk.run(0.5)
+    assert not lg.armed
+
+
+def test_px4_preflight_auto_disarm_after_com_disarm_prflt() -> None:
+    lg = _logic(COM_DISARM_PRFLT=1.0)
+    clk = Clock(lg)
+    lg.arm(True, False, 0.0)
+    clk.run(0.98)
+    assert lg.armed
+    clk.run(0.06)
+    assert not lg.armed
+
+
+def test_px4_disarm_in_air_refused_unless_forced() -> None:
+    lg = _logic()
+    clk = Clock(lg)
+    lg.arm(True, False, 0.0)
+    assert lg.nav_takeoff(math.nan, clk.t) == ACCEPTED
+    clk.run(1.0)
+    assert not lg.landed()
+    assert lg.arm(False, False, clk.t) == DENIED and lg.armed
+    assert lg.arm(False, True, clk.t) == ACCEPTED and not lg.armed
+
+
+def test_body_ned_setpoints_are_rotated_by_the_heading() -> None:
+    lg = _logic()
+    lg.state = VehicleState(np.array([0.0, 0.0, -5.0]), np.zeros(3), np.zeros(3),
+                            yaw_rad=math.pi / 2)  # facing east
+    assert lg.position_target(modes.MASK_VELOCITY, modes.MAV_FRAME_BODY_NED, NAN3,
+                              np.array([1.0, 0.0, 0.0]), np.zeros(3), 0.0, 0.0) is None
+    assert lg.setpoint is not None
+    np.testing.assert_allclose(lg.setpoint.vel_ned_m_s, [0.0, 1.0, 0.0], atol=1e-12)
+
+
+def test_unsupported_frames_and_force_with_acceleration_are_dropped() -> None:
+    lg = _logic()
+    why = lg.position_target(modes.MASK_VELOCITY, 5, NAN3, np.ones(3), np.zeros(3), 0.0, 0.0)
+    assert why is not None and "frame 5" in why
+    force_acc = modes.MASK_VELOCITY_ACCEL | modes.TypeMask.FORCE
+    why = lg.position_target(force_acc, 1, NAN3, np.ones(3), np.ones(3), 0.0, 0.0)
+    assert why is not None and "FORCE" in why
+    assert lg.setpoint is None and lg.last_setpoint_s is None  # not counted as a stream
+    assert lg.setpoints_rejected == 2
+
+
+def test_ardupilot_copter_takeoff_rules_and_guid_timeout() -> None:
+    lg = _logic("ardupilot", GUID_TIMEOUT=1.0)
+    clk = Clock(lg)
+    assert lg.set_mode("GUIDED", 0.0) == ACCEPTED
+    assert lg.nav_takeoff(2.0, 0.0) == FAILED  # disarmed
+    lg.arm(True, False, 0.0)
+    clk.run(1.0, vel=(0.0, 0.0, -1.0))
+    assert lg.landed()  # velocity does not take an ArduCopter off
+    assert lg.nav_takeoff(2.0, clk.t) == ACCEPTED
+    clk.run(5.0)
+    assert -lg.state.pos_ned_m[2] == pytest.approx(2.0, abs=0.06)
+    clk.run(1.0, vel=(1.0, 0.0, 0.0))
+    last = lg.last_setpoint_s
+    assert last is not None
+    clk.run(3.0)
+    (when, kind, mode), = lg.failsafe_events
+    assert kind == "guided_timeout" and mode == "GUIDED" == lg.mode
+    assert 1.0 < when - last <= 1.0 + DT + 1e-9
+    assert np.linalg.norm(lg.state.vel_ned_m_s) < 0.01
+
+
+def test_ardupilot_copter_coarse_mask_vs_px4_per_axis() -> None:
+    mask = modes.MASK_VELOCITY | modes.TypeMask.IGNORE_VZ
+    for dialect, expect_vel in (("px4", [1.0, 2.0, math.nan]),
+                                ("ardupilot", [math.nan] * 3)):
+        lg = _logic(dialect)
+        if dialect == "ardupilot":
+            lg.set_mode("GUIDED", 0.0)
+        why = lg.position_target(mask, 1, NAN3, np.array([1.0, 2.0, 3.0]), np.zeros(3), 0.0,
+                                 0.0)
+        if dialect == "px4":
+            assert why is None and lg.setpoint is not None
+            np.testing.assert_array_equal(lg.setpoint.vel_ned_m_s, expect_vel)
+        else:
+            assert why is not None and "ignored" in why
+
+
+def test_ardupilot_rover_rejects_acceleration_and_says_so() -> None:
+    lg = _logic("ardupilot", "rover")
+    lg.set_mode("GUIDED", 0.0)
+    why = lg.position_target(modes.MASK_VELOCITY_ACCEL, 1, NAN3, np.ones(3), np.ones(3), 0.0,
+                             0.0)
+    assert why is not None and "acceleration" in why
+    assert any("accel" in text for _, text in lg.statustexts)
+    assert lg.setpoint is None
+
+
+def test_px4_int_parameters_travel_bytewise_ardupilot_cast() -> None:
+    px4 = ParamStore("px4", "multicopter")
+    wire, ptype = px4.encode("COM_OBL_RC_ACT")
+    assert ptype == MAV_PARAM_TYPE_INT32
+    assert struct.unpack("<i", struct.pack("<f", wire))[0] == 0
+    five = struct.unpack("<f", struct.pack("<i", 5))[0]
+    assert px4.decode("COM_OBL_RC_ACT", five, MAV_PARAM_TYPE_INT32) == 5.0
+    ap = ParamStore("ardupilot", "multicopter")
+    assert ap.encode("DISARM_DELAY") == (10.0, MAV_PARAM_TYPE_INT32)
+    with pytest.raises(ValueError, match=r"GUID_TIMEOUT: 9 s outside \[0.1, 5\]"):
+        ap.set("GUID_TIMEOUT", 9.0)
+    with pytest.raises(ValueError, match="unknown parameter 'NOPE'"):
+        ap.get("NOPE")
