@@ -152,3 +152,32 @@ def test_burst_of_10000_messages_in_a_second_is_absorbed(listener, zenoh_endpoin
     assert received <= n and table.counters["accepted"] >= 1
     if tick_s >= 0.2:  # 10,000/s x 0.2 s = 2,000 per tick > 500: the ring must drop
         assert received < n
+
+
+def test_subscriber_over_several_keys_skips_deletes_and_closes_idempotently(listener,
+                                                                             zenoh_endpoint):
+    from apf_mav.io.zenoh_io import key_goal
+
+    with open_session(loopback_settings(connect=zenoh_endpoint)) as pub_session:
+        sub = TrackSubscriber(listener, [key_goal("apf", "v1"), key_obstacles("apf")],
+                              capacity=16)
+        try:
+            with TrackPublisher(pub_session, key_goal("apf", "v1"), block=True) as goal, \
+                    TrackPublisher(pub_session, key_obstacle("apf", "o1"), block=True) as obs:
+                assert goal.wait_matched(20.0) and obs.wait_matched(20.0)
+                goal.put(b"goal-1")
+                pub_session.delete(key_obstacle("apf", "o1"))  # a DELETE sample
+                obs.put(b"obstacle-1")
+                got: list[tuple[str, bytes]] = []
+                deadline = time.monotonic() + 20.0
+                while len(got) < 2 and time.monotonic() < deadline:
+                    got += [(k, p) for k, p, _ in sub.drain()]
+                    time.sleep(0.01)
+            assert sorted(got) == [("apf/v1/goal", b"goal-1"),
+                                   ("apf/world/obstacles/o1", b"obstacle-1")]
+        finally:
+            sub.close()
+        sub.close()  # idempotent
+        assert sub.drain() == []
+    with pytest.raises(ValueError, match="capacity"):
+        TrackSubscriber(listener, [key_obstacles("apf")], capacity=0)
