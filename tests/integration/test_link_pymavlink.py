@@ -288,3 +288,35 @@ def test_udpin_port_already_in_use_is_refused(port: int) -> None:
     finally:
         first.close()
     connect_link(LinkSettings(url=f"udpin://127.0.0.1:{port}")).close()  # free again
+
+
+def test_the_same_command_again_supersedes_the_first(port: int) -> None:
+    link, peer = open_pair(port, ack_policy="never")
+    try:
+        assert link.wait_autopilot(10.0)
+        first = link.set_mode_async("OFFBOARD")
+        second = link.set_mode_async("LOITER")  # e.g. a failsafe's hold request
+        res1 = first.result(timeout=5)
+        assert res1.timed_out and "superseded" in res1.detail
+        res2 = second.result(timeout=20)
+        assert res2.timed_out and res2.attempts == 4
+        sent = [(c[0], c[1]) for c in peer.commands]
+        assert sent[0] == (176, 0) and len(sent) == 5  # 1 OFFBOARD + 4 LOITER attempts
+    finally:
+        link.close()
+        peer.stop()
+
+
+def test_in_progress_without_a_final_ack_times_out(port: int) -> None:
+    link = connect_link(LinkSettings(url=f"udpin://127.0.0.1:{port}",
+                                     in_progress_timeout_s=0.5))
+    peer = PeerAutopilot(PeerConfig(port, ack_policy="in_progress",
+                                    in_progress_delay_s=30.0)).start()
+    try:
+        assert link.wait_autopilot(10.0)
+        res = link.arm()
+        assert res.timed_out and "no final ACK after IN_PROGRESS" in res.detail
+        assert res.attempts == 1 and len(peer.commands) == 1
+    finally:
+        link.close()
+        peer.stop()
