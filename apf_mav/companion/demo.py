@@ -39,7 +39,7 @@ DEFAULT_SCENARIO = "yin2009_fig12"
 START_TIMEOUT_S = 90.0  # engage (take-off included) must finish within this
 # The paper's goal accelerates to about 6 m/s by t = 12 s: the demo's rover is a fast one
 # (the mock's defaults are 2 m/s and 1 m/s^2), with the planner's limits of 8 m/s, 4 m/s^2.
-ROVER_MARGIN_M = 0.8
+MARGIN_M = {"multicopter": 0.5, "rover": 0.8}
 # No acceleration feed-forward reaches an ArduPilot rover, nor any vehicle through MAVSDK
 # (its offboard API has no velocity + acceleration setpoint): a longer moving interval
 # makes the velocity command lead by more, so the vehicle keeps up with the goal.
@@ -186,9 +186,9 @@ def companion_config(opts: DemoOptions, scenario: Any, name: str, index: int,
     planner["max_speed_m_s"] = min(float(planner.get("max_speed_m_s", 8.0)), 8.0)
     planner["max_accel_m_s2"] = min(float(planner.get("max_accel_m_s2", 4.0)), 4.0)
     planner["acceleration_scheme"] = "implicit"
-    # a margin for a rover: it turns through its heading, so it swerves later than the field
-    planner["robot_radius_m"] = float(scenario.spec.robot.radius_m) + (
-        ROVER_MARGIN_M if opts.vehicle == "rover" else 0.0)
+    # a safety margin on the robot's radius: the real-time loop sees the world through
+    # noisy tracks and a lagging vehicle (a rover turns through its heading, later still)
+    planner["robot_radius_m"] = float(scenario.spec.robot.radius_m) + MARGIN_M[opts.vehicle]
     own = peer_ports[index]
     return {
         "vehicle": {"name": name, "dialect": opts.dialect, "type": opts.vehicle, "ndim": 2},

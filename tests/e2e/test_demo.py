@@ -1,0 +1,72 @@
+"""``apf-mav demo`` end to end: real processes (``apf-mav sitl`` and ``apf-mav run``), real
+Zenoh on loopback and real MAVLink over UDP. The paper's two moving obstacles (Fig. 12),
+shortened to 10 s of scenario time: the goal is captured with zero collisions with both
+MAVLink backends, on a PX4 multicopter and on an ArduPilot rover, and again with 10 %
+loss and 50 ms delay injected on the MAVLink link (both directions)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]
+
+DURATION_S = "10"
+
+MATRIX = [
+    ("pymavlink", "px4", "multicopter", 0.0, 0.0),
+    ("mavsdk", "px4", "multicopter", 0.0, 0.0),
+    ("pymavlink", "ardupilot", "rover", 0.0, 0.0),
+    ("mavsdk", "ardupilot", "rover", 0.0, 0.0),
+    ("pymavlink", "px4", "multicopter", 0.1, 50.0),
+    ("mavsdk", "ardupilot", "rover", 0.1, 50.0),
+]
+
+
+def _demo(out: Path, *extra: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "apf_mav", "demo", "--out", str(out), "--duration",
+         DURATION_S, *extra], capture_output=True, text=True, timeout=200, check=False)
+
+
+@pytest.mark.parametrize(("backend", "dialect", "vehicle", "loss", "delay_ms"), MATRIX,
+                         ids=[f"{b}-{d}-{v}" + (f"-loss{lo:g}-delay{de:g}ms" if lo else "")
+                              for b, d, v, lo, de in MATRIX])
+def test_demo_captures_without_collision(tmp_path: Path, backend: str, dialect: str,
+                                         vehicle: str, loss: float, delay_ms: float) -> None:
+    res = _demo(tmp_path, "--backend", backend, "--dialect", dialect, "--vehicle", vehicle,
+                "--loss", str(loss), "--delay-ms", str(delay_ms))
+    logs = {p.name: p.read_text(errors="replace")[-3000:] for p in tmp_path.glob("*.log")}
+    assert res.returncode == 0, (res.stdout[-3000:], res.stderr[-2000:], logs)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["captured"] is True
+    assert summary["collisions"] == 0
+    assert summary["min_clearance_m"] > 0.0
+    assert summary["duration_s"] == pytest.approx(float(DURATION_S), abs=0.1)
+    assert (tmp_path / "trajectory.png").stat().st_size > 10_000
+    assert "goal captured, no collision" in res.stdout
+    assert "companion uav1 exited with status 0" in res.stdout
+    # the live progress showed the companion engaged while the scenario clock ran
+    assert any(line.startswith("t=") and "ENGAGED" in line for line in res.stdout.splitlines())
+    # the generated configs carried the options (faults on the autopilot's links)
+    sitl = tomllib.loads((tmp_path / "config" / "sitl.toml").read_text())
+    assert sitl["autopilot"]["dialect"] == dialect and sitl["autopilot"]["vehicle"] == vehicle
+    if loss:
+        assert sitl["autopilot"]["faults"]["both"] == {"loss_probability": loss,
+                                                      "delay_ms": delay_ms}
+    comp = tomllib.loads((tmp_path / "config" / "companion_uav1.toml").read_text())
+    assert comp["mavlink"]["backend"] == backend
+    # the companion went through its engage sequence and shut down braking to a hold
+    log = (tmp_path / "companion_uav1.log").read_text()
+    assert "-> ENGAGED" in log and "-> STOPPED" in log
+
+
+def test_demo_bad_options_exit_2(tmp_path: Path) -> None:
+    res = _demo(tmp_path, "--loss", "0.9")
+    assert res.returncode == 2
+    assert "--loss must be within 0..0.5" in res.stderr
