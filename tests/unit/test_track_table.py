@@ -257,3 +257,16 @@ def test_random_stream_keeps_every_estimate_finite_and_the_counters_balanced():
     assert sum(table.counters[c] for c in outcomes) == 2000
     assert table.counters["rejected_skew"] > 0 and table.counters["dropped_duplicate"] > 0
     assert table.counters["rejected_gate"] > 0 and table.counters["dropped_old"] > 0
+
+
+def test_polygon_track_updates_and_the_latest_shape_wins():
+    """Regression: a polygon track's second update used to raise (arrays compared with
+    !=). The newest message's shape is the one reported."""
+    square = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+    table = TrackTable(EstimationConfig(k_sigma=0.0))
+    for k in range(3):
+        assert table.ingest(meas(0.05 * k, shape=("polygon", square * (k + 1))), T0 + 0.05 * k)[0]
+    np.testing.assert_array_equal(table.estimates(T0 + 0.1)[0].polygon, square * 3)
+    table.ingest(meas(0.15, shape=("sphere", 2.5)), T0 + 0.15)
+    est = table.estimates(T0 + 0.15)[0]
+    assert est.polygon is None and est.radius_m == pytest.approx(2.5)
