@@ -20,7 +20,8 @@ MavlinkDirect), not the old gRPC API.
   velocity, so this backend has its own **watchdog**: when ``send_velocity`` has not
   been called for ``setpoint_watchdog_s`` it sets zero velocity (a brake), and after
   another ``setpoint_watchdog_s`` without a setpoint it hands over to the hold mode if
-  offboard is active (``Offboard.stop()``), or else stops MAVSDK's re-sending.
+  the vehicle is still in the offboard mode (``Offboard.stop()``), or else only stops
+  MAVSDK's re-sending (it never takes the mode from a pilot who took it).
 - :meth:`MavsdkLink.stop_setpoints` stops MAVSDK's re-sending without a mode change (the
   Offboard plugin is destroyed and a fresh one made): the daemon calls it when someone
   else changed the mode, since ``Offboard.stop()`` would take the mode back to hold.
@@ -213,10 +214,21 @@ class MavsdkLink:
             self._set_velocity(np.zeros(3))
         elif braked and now - last > 2 * wd:
             offboard = self._plugins["offboard"]
-            if offboard.is_active():
+            if offboard.is_active() and self._in_offboard_mode():
                 log.warning("still no setpoint: watchdog hands over to hold (offboard stop)")
                 self._call(offboard.stop)
-            self.stop_setpoints()
+            self.stop_setpoints()  # never a mode change when someone else has the mode
+
+    def _in_offboard_mode(self) -> bool:
+        """Is the vehicle (last heartbeat) in OFFBOARD (PX4) / GUIDED (ArduPilot)?"""
+        with self._lock:
+            s = self._state
+            dialect, vehicle = dialect_of(s.autopilot), vehicle_of(s.mav_type)
+            custom = s.custom_mode
+        if dialect == "unknown":
+            return False
+        kind = "rover" if vehicle == "rover" else "multicopter"
+        return custom == modes.mode_table(dialect, kind)[modes.OFFBOARD_MODE[dialect]]
 
     # ---------------------------------------------------------------- callbacks (MAVSDK)
     def _on_heartbeat(self, msg: Any, _ud: Any) -> None:

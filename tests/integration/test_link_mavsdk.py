@@ -209,3 +209,22 @@ def test_px4_takeoff_params_arrive_as_nan_not_zero(backend: str) -> None:
     finally:
         link.close()
         peer.stop()
+
+
+@pytest.mark.parametrize("engaged", [WATCHDOG_S], indirect=True)
+def test_watchdog_never_takes_the_mode_from_a_pilot(
+        engaged: tuple[VehicleLink, PeerAutopilot]) -> None:
+    """The pilot switched to POSCTL and the planner went quiet: the watchdog stops the
+    setpoints but sends no mode change (MAVSDK's Offboard.stop() would send Hold)."""
+    link, peer = engaged
+    t_last = stream_for(link, VEL, 0.3)
+    with peer.lock:
+        peer.custom_mode = modes.PX4_MODES["POSCTL"]  # the pilot's switch
+    n_cmds = len(peer.commands)
+    assert wait(lambda: time.monotonic() > t_last + 3 * WATCHDOG_S + 1.0)
+    assert peer.custom_mode == modes.PX4_MODES["POSCTL"]
+    assert [c for c in peer.commands[n_cmds:] if c[0] == 176] == []
+    t_check = time.monotonic()
+    assert wait(lambda: time.monotonic() > t_check + 1.0)
+    assert [dt for dt, _ in setpoints_after(peer, t_check) if dt > 0.2] == []
+    assert link.stats.watchdog_trips == 1
