@@ -159,3 +159,23 @@ def test_publish_circle_in_process(zenoh_endpoint):
         assert abs(np.hypot(rel[0], rel[1]) - 4.0) < 0.04 and abs(rel[2]) < 0.04
         assert np.linalg.norm(m.vel_ned_m_s) == pytest.approx(3.2)
         assert abs(np.dot(m.vel_ned_m_s[:2], rel[:2])) < 0.2  # tangent (noisy position)
+
+
+def test_human_readable_lines():
+    from apf_mav.estimation import EstimationConfig, TrackTable
+    from apf_mav.io.codec import decode
+    from apf_mav.io.tracks_cli import _echo_line, _estimate_line
+
+    now = time.time()
+    (ok,) = decode(encode_track("o1", "obstacle", [1, 2, 3], velocity=[0.5, 0, 0], stamp=now),
+                   now)
+    (bad,) = decode(b"[1]", now)
+    assert _echo_line("apf/world/obstacles/o1", ok, as_json=False) == (
+        f"apf/world/obstacles/o1  accepted  o1 (obstacle) stamp={now:.3f} "
+        "pos=[1.000, 2.000, 3.000] vel=[0.500, 0.000, 0.000]")
+    assert _echo_line("k", bad, as_json=False) == "k  REJECTED  expected a JSON object, got array"
+    table = TrackTable(EstimationConfig(ndim=2))
+    table.ingest(ok.measurement, now)
+    (e,) = table.estimates(now)
+    assert _estimate_line(e, as_json=False).startswith(
+        "estimate  o1 (obstacle, tentative) pos=[1.000, 2.000, 3.000] vel=[0.500, 0.000, 0.000]")
