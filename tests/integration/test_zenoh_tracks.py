@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from apf_mav.estimation import EstimationConfig, TrackTable
-from apf_mav.io.codec import decode, encode_track
+from apf_mav.io.codec import CodecLimits, decode, encode_track
 from apf_mav.io.zenoh_io import (
     TrackPublisher,
     TrackSubscriber,
@@ -27,6 +27,12 @@ from apf_mav.io.zenoh_io import (
 )
 
 pytestmark = pytest.mark.integration
+
+# These tests are about convergence and back-pressure, not stamp skew: a generous maximum
+# age keeps a heavily loaded CI machine (the process starved for seconds) from turning
+# them into skew tests.
+PATIENT = EstimationConfig(ndim=2, max_age_s=60.0, delete_after_s=60.0)
+PATIENT_LIMITS = CodecLimits.for_estimation(PATIENT)
 
 
 @pytest.fixture
@@ -59,7 +65,7 @@ def test_publisher_process_at_50hz_estimates_converge(listener, zenoh_endpoint):
            "--id", "t1", "--rate-hz", "50", "--noise-std", "0.1", "--seed", "1",
            "--position", *map(str, p0), "--velocity", *map(str, v0),
            "--acceleration", *map(str, a0), "--epoch", repr(epoch), "--count", "1000"]
-    table = TrackTable(EstimationConfig(ndim=2))
+    table = TrackTable(PATIENT)
     vel_err, acc_err = [], []
     with TrackSubscriber(listener, [key_obstacles("apf")], capacity=256) as sub:
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
@@ -68,7 +74,7 @@ def test_publisher_process_at_50hz_estimates_converge(listener, zenoh_endpoint):
             while table.counters["accepted"] < 300 and time.monotonic() < deadline:
                 assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
                 for key, payload, recv_s in sub.drain():
-                    for d in decode(payload, recv_s, source_key=key):
+                    for d in decode(payload, recv_s, PATIENT_LIMITS, source_key=key):
                         assert d.measurement is not None, d.reason
                         ok, _ = table.ingest(d.measurement, recv_s)
                         if ok and table.counters["accepted"] > 200:
@@ -101,7 +107,7 @@ def test_burst_of_10000_messages_in_a_second_is_absorbed(listener, zenoh_endpoin
     stamps = base + np.arange(n) * (burst_s / n)
     payloads = [encode_track("b1", "obstacle", [s - base, 0.0, 0.0], stamp=float(s),
                              position_std=0.05) for s in stamps]
-    table = TrackTable(EstimationConfig(ndim=2))
+    table = TrackTable(PATIENT)
     received, ticks, decode_rejects = 0, [], 0
     with open_session(loopback_settings(connect=zenoh_endpoint)) as pub_session, \
             TrackSubscriber(listener, [key_obstacles("apf")], capacity=500) as sub, \
@@ -129,14 +135,15 @@ def test_burst_of_10000_messages_in_a_second_is_absorbed(listener, zenoh_endpoin
                 samples = sub.drain()
                 received += len(samples)
                 for key, payload, _ in samples:
-                    for d in decode(payload, time.time(), source_key=key):
+                    for d in decode(payload, time.time(), PATIENT_LIMITS, source_key=key):
                         if d.measurement is None:
                             decode_rejects += 1
                             continue
                         table.ingest(d.measurement, time.time())
                 ticks.append(time.monotonic() - tick)
-                est = table.estimates(time.time())
-                if done.is_set() and est and est[0].stamp_s - est[0].age_s == last_stamp:
+                table.estimates(time.time())  # the planner's tick
+                newest = table.estimates(last_stamp)  # age 0 once the last message is in
+                if done.is_set() and newest and newest[0].age_s == 0.0:
                     break
                 time.sleep(max(0.0, tick + tick_s - time.monotonic()))
         finally:
