@@ -193,7 +193,7 @@ def companion_config(opts: DemoOptions, scenario: Any, name: str, index: int,
     return {
         "vehicle": {"name": name, "dialect": opts.dialect, "type": opts.vehicle, "ndim": 2},
         "mavlink": {"backend": opts.backend, "url": f"udpin://127.0.0.1:{mav_port}",
-                    "target_sysid": index + 1 if len(peer_ports) > 1 else 1},
+                    "target_sysid": index + 1, "own_sysid": index + 1},
         "zenoh": {"mode": "peer", "listen": [f"tcp/127.0.0.1:{own}"],
                   "connect": [f"tcp/127.0.0.1:{zenoh_port}"]
                   + [f"tcp/127.0.0.1:{p}" for p in peer_ports[:index]],
@@ -371,6 +371,9 @@ def run_demo(opts: DemoOptions, out: IO[str]) -> dict[str, Any] | None:
         progress = Progress(session, names, out)
         stack.callback(progress.close)
         _follow(progress, sitl, procs, out)
+        # the companions' last status messages, for the record
+        (opts.out / "companions.json").write_text(json.dumps(progress.companions, indent=2)
+                                                  + "\n")
         for n, proc in procs.items():
             code = stop_process(proc)
             print(f"companion {n} exited with status {code}", file=out, flush=True)
@@ -433,8 +436,12 @@ def plot_demo(out: Path, names: list[str]) -> Path:
         if not rows:
             continue
         col = {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
-        ax.plot(col["robot_x"], col["robot_y"], "-", label=f"{name} robot")
-        ax.plot(col["goal_x"], col["goal_y"], "--", label=f"{name} goal")
+        line = ax.plot(col["robot_x"], col["robot_y"], "-", label=f"{name} robot")[0]
+        ax.plot(col["robot_x"][:1], col["robot_y"][:1], "o", color=line.get_color())
+        ax.plot(col["goal_x"], col["goal_y"], "--", color=line.get_color(), alpha=0.6,
+                label=f"{name} goal")
+        ax.plot(col["goal_x"][-1:], col["goal_y"][-1:], "x", color=line.get_color(),
+                markersize=9)
         k = 1
         while f"obs{k}_x" in col and name == names[0]:
             ax.plot(col[f"obs{k}_x"], col[f"obs{k}_y"], ":", label=f"obstacle {k}")

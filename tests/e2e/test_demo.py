@@ -70,3 +70,29 @@ def test_demo_bad_options_exit_2(tmp_path: Path) -> None:
     res = _demo(tmp_path, "--loss", "0.9")
     assert res.returncode == 2
     assert "--loss must be within 0..0.5" in res.stderr
+
+
+def test_three_vehicles_cross_without_collision(tmp_path: Path) -> None:
+    res = subprocess.run(
+        [sys.executable, "-m", "apf_mav", "demo", "--scenario", "crossing3", "--out",
+         str(tmp_path), "--duration", "14"], capture_output=True, text=True, timeout=200,
+        check=False)
+    logs = {p.name: p.read_text(errors="replace")[-2000:] for p in tmp_path.glob("*.log")}
+    assert res.returncode == 0, (res.stdout[-3000:], logs)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert set(summary["vehicles"]) == {"uav1", "uav2", "uav3"}
+    assert summary["collisions"] == 0  # vehicle-vehicle contacts count (vehicle_clearance)
+    assert summary["min_clearance_m"] > 0.0
+    for name, per in summary["vehicles"].items():
+        assert per["captured"] is True, name
+        assert per["collisions"] == 0, name
+    # each companion avoided the others only through their fleet states
+    statuses = json.loads((tmp_path / "companions.json").read_text())
+    for name in ("uav1", "uav2", "uav3"):
+        assert statuses[name]["tracks"]["fleet"] == 2, statuses[name]
+        assert statuses[name]["tracks"]["obstacles"] == 0
+        comp = tomllib.loads((tmp_path / "config" / f"companion_{name}.toml").read_text())
+        assert comp["status"].get("fleet_publish", True) and comp["vehicle"]["name"] == name
+        assert f"companion {name} exited with status 0" in res.stdout
+    sitl = tomllib.loads((tmp_path / "config" / "sitl.toml").read_text())
+    assert [v["name"] for v in sitl["vehicles"]] == ["uav1", "uav2", "uav3"]
