@@ -24,7 +24,7 @@ from scipy.stats import chi2
 
 from apf_mav.estimation import kalman
 from apf_mav.estimation.config import EstimationConfig
-from apf_mav.estimation.types import FloatArray, Measurement, Role, Shape, Status, TrackEstimate
+from apf_mav.estimation.types import FloatArray, Measurement, Role, Shape, TrackEstimate
 
 log = logging.getLogger(__name__)
 
@@ -275,19 +275,23 @@ class TrackTable:
             pos[:, 2] = [tr.down_m for tr in tracks]
             cov[:, 2, 2] = [tr.down_var_m2 for tr in tracks]
         sigma = np.sqrt(np.maximum(np.linalg.eigvalsh(cov[:, :n, :n])[:, -1], 0.0))
-        out = []
-        for i, tr in enumerate(tracks):
-            age = float(ages[i])
-            status: Status = ("coasting" if age > cfg.coast_after_s
-                              else "confirmed" if tr.confirmed else "tentative")
-            polygon = tr.shape[1] if tr.shape is not None and tr.shape[0] == "polygon" else None
-            out.append(TrackEstimate(
-                track_id=tr.track_id, role=tr.role, stamp_s=t_s, pos_ned_m=pos[i],
-                vel_ned_m_s=vel[i], acc_ned_m_s2=acc[i], pos_cov=cov[i], status=status,
-                radius_m=tr.base_radius_m + cfg.k_sigma * float(sigma[i]),
-                polygon=polygon if isinstance(polygon, np.ndarray) else None, age_s=age,
-                source_key=tr.source_key))
-        return out
+        radius = (np.array([tr.base_radius_m for tr in tracks]) + cfg.k_sigma * sigma).tolist()
+        coast = cfg.coast_after_s
+        return [TrackEstimate(
+                    track_id=tr.track_id, role=tr.role, stamp_s=t_s, pos_ned_m=p_, vel_ned_m_s=v_,
+                    acc_ned_m_s2=a_, pos_cov=c_,
+                    status=("coasting" if age > coast else
+                            "confirmed" if tr.confirmed else "tentative"),
+                    radius_m=r_, polygon=_polygon_of(tr.shape), age_s=age,
+                    source_key=tr.source_key)
+                for tr, p_, v_, a_, c_, age, r_ in zip(tracks, pos, vel, acc, cov, ages.tolist(),
+                                                       radius, strict=True)]
+
+
+def _polygon_of(shape: Shape) -> FloatArray | None:
+    if shape is not None and shape[0] == "polygon" and isinstance(shape[1], np.ndarray):
+        return shape[1]
+    return None
 
 
 def _finite_vector(v: FloatArray | None) -> bool:
