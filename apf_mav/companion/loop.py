@@ -3,8 +3,9 @@
 The loop does not ``sleep(period)`` after each tick (that drifts by the tick's own run
 time). It keeps an absolute deadline on the monotonic clock and advances it by exactly
 one period per tick: ``next_deadline += period``. A tick that ends past its deadline is an
-*overrun*: it is counted, and the deadlines missed meanwhile are skipped (the loop never
-bursts to catch up, which would send several setpoints back to back).
+*overrun*: it is counted, the next tick runs at once (late) and the deadlines missed
+before it are skipped (the loop never bursts to catch up, which would send several
+setpoints back to back); the tick after it is on the grid again.
 """
 
 from __future__ import annotations
@@ -59,7 +60,9 @@ class DeadlineScheduler:
         if self._next_s is None:
             self._next_s = now
         skipped = 0
-        if now > self._next_s + self.period_s:  # the previous tick overran
+        if now > self._next_s:  # the previous tick ran past this tick's deadline: overrun
+            # run this tick at once (late), on the latest deadline already passed; the
+            # deadlines before it are skipped, never burst through
             skipped = int((now - self._next_s) // self.period_s)
             self._next_s += skipped * self.period_s
             self.overruns += 1
