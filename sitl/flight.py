@@ -35,6 +35,7 @@ SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 4, 5, 6
 
 STREAM_GAP_S = 0.5  # a gap longer than this (i.e. < 2 Hz) restarts the stream
 TOOK_OFF_ALT_M = 0.3
+TAKEOFF_DONE_M = 0.1  # takeoff complete this close to the altitude (then hold at it)
 FORCE_DISARM_MAGIC = 21196
 
 PX4_LOSS_ACTIONS = {0: "POSCTL", 1: "ALTCTL", 2: "STABILIZED", 3: "RTL", 4: "LAND",
@@ -361,7 +362,7 @@ class FlightLogic:
         z = self.state.pos_ned_m[2]
         if self.armed and z < -TOOK_OFF_ALT_M:
             self.took_off = True
-        if self.takeoff is not None and -z >= self.takeoff.alt_m - 0.05:
+        if self.takeoff is not None and -z >= self.takeoff.alt_m - TAKEOFF_DONE_M:
             self._takeoff_done(now_s)
         on_ground = self.state.on_ground
         if not on_ground:
@@ -413,9 +414,9 @@ class FlightLogic:
         if self.takeoff is not None:
             target = np.array([self._hold()[0], self._hold()[1], -self.takeoff.alt_m])
             v = dyn.position_hold_velocity(target, p, k, lim)
-            to_go = self.takeoff.alt_m + p[2]
+            to_go = max(self.takeoff.alt_m + p[2], 0.0)
             brake = 0.5 * lim.max_accel_down_m_s2  # stops the climb at the altitude
-            v[2] = -min(lim.takeoff_speed_m_s, max(0.2, math.sqrt(2.0 * brake * max(to_go, 0.0))))
+            v[2] = -min(lim.takeoff_speed_m_s, dyn.sqrt_controller_speed(to_go, k, brake))
             return MotionCommand(v, np.zeros(3))
         b = self.behaviour
         if b == "offboard":

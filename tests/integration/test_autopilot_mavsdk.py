@@ -40,8 +40,18 @@ def _until(pred: Callable[[], Any], timeout_s: float, what: str) -> Any:
 
 @pytest.fixture
 def mavsdk_px4() -> Iterator[tuple[MockAutopilot, Any]]:
+    yield from _connected("px4")
+
+
+@pytest.fixture
+def mavsdk_ardupilot() -> Iterator[tuple[MockAutopilot, Any]]:
+    yield from _connected("ardupilot")
+
+
+def _connected(dialect: str) -> Iterator[tuple[MockAutopilot, Any]]:
     port = free_udp_port()
-    ap = MockAutopilot(AutopilotConfig(links=[f"udpout://127.0.0.1:{port}"]))
+    ap = MockAutopilot(AutopilotConfig(dialect=dialect,  # type: ignore[arg-type]
+                                       links=[f"udpout://127.0.0.1:{port}"]))
     ap.start()
     m = None
     try:
@@ -85,7 +95,18 @@ def test_mavsdk_arms_takes_off_and_flies_an_offboard_velocity_leg(
     offboard.start()
     _until(lambda: tel.flight_mode() == FlightMode.OFFBOARD, 5.0, "OFFBOARD")
 
-    vel = (1.0, -0.5, -0.3)  # north, east, down (0.3 m/s up)
+    _fly_leg(tel, offboard, (1.0, -0.5, -0.3))  # north, east, down (0.3 m/s up)
+    truth = ap.truth()
+    assert truth.mode == "OFFBOARD" and truth.armed and not truth.landed
+
+    offboard.stop()  # MAVSDK puts PX4 into Hold
+    _until(lambda: tel.flight_mode() == FlightMode.HOLD, 5.0, "HOLD after offboard stop")
+    action.land()
+    _until(lambda: tel.landed_state() == LandedState.ON_GROUND, 20.0, "landed")
+
+
+def _fly_leg(tel: Any, offboard: Any, vel: tuple[float, float, float]) -> None:
+    """Command ``vel`` and check the velocity and the displacement MAVSDK reports."""
     offboard.set_velocity_ned(VelocityNedYaw(*vel, 0.0))
     time.sleep(2.0)  # > 5 time constants
     t1, pv1 = time.monotonic(), tel.position_velocity_ned()
@@ -98,10 +119,22 @@ def test_mavsdk_arms_takes_off_and_flies_an_offboard_velocity_leg(
     p2 = (pv2.position.north_m, pv2.position.east_m, pv2.position.down_m)
     for a, b, want in zip(p1, p2, vel, strict=True):
         assert b - a == pytest.approx(want * (t2 - t1), rel=0.05, abs=0.1)
-    truth = ap.truth()
-    assert truth.mode == "OFFBOARD" and truth.armed and not truth.landed
 
-    offboard.stop()  # MAVSDK puts PX4 into Hold
-    _until(lambda: tel.flight_mode() == FlightMode.HOLD, 5.0, "HOLD after offboard stop")
-    action.land()
-    _until(lambda: tel.landed_state() == LandedState.ON_GROUND, 20.0, "landed")
+
+def test_mavsdk_flies_the_ardupilot_copter_in_guided(
+        mavsdk_ardupilot: tuple[MockAutopilot, Any]) -> None:
+    ap, system = mavsdk_ardupilot
+    tel, action, offboard = Telemetry(system), Action(system), Offboard(system)
+    _until(lambda: (h := tel.health()).is_global_position_ok and h.is_home_position_ok
+           and h.is_armable, 10.0, "healthy")
+    assert tel.flight_mode() == FlightMode.STABILIZED  # MAVSDK's name for STABILIZE
+    action.set_takeoff_altitude(2.0)
+    action.arm()
+    action.takeoff()  # MAVSDK switches to GUIDED, then MAV_CMD_NAV_TAKEOFF
+    _until(lambda: -tel.position_velocity_ned().position.down_m > 1.9, 15.0, "at 2 m")
+    assert ap.truth().mode == "GUIDED"
+    offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+    offboard.start()  # GUIDED needs no prior stream
+    _fly_leg(tel, offboard, (-0.8, 0.6, 0.0))
+    truth = ap.truth()
+    assert truth.mode == "GUIDED" and truth.armed and not truth.landed
