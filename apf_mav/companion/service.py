@@ -420,7 +420,8 @@ class Companion:
             setpoints_sent=self._setpoints_sent,
             position_ned_m=[round(float(x), 3) for x in tel.pos_ned_m] if tel else None,
             velocity_ned_m_s=[round(float(x), 3) for x in tel.vel_ned_m_s] if tel else None,
-            planner_mode=shown.mode if shown is not None else None)
+            planner_mode=shown.mode if shown is not None else None,
+            link=_link_counts(self._require_link()))
 
     def _note_state(self, decision: Decision) -> None:
         if decision.state != self._last_state:
@@ -441,6 +442,15 @@ class Companion:
             link.set_mode_async(self._machine.params.hold_mode)
         except (ValueError, RuntimeError, OSError) as exc:
             log.error("emergency release failed: %s", exc)
+
+
+def _link_counts(link: VehicleLink) -> dict[str, int]:
+    st = link.stats
+    return {"sent": st.sent, "received": st.received, "setpoints_sent": st.setpoints_sent,
+            "heartbeats_sent": st.heartbeats_sent, "commands_sent": st.commands_sent,
+            "command_timeouts": st.command_timeouts, "foreign": st.foreign,
+            "bad_data": st.bad_data, "signed_bad": st.signed_bad,
+            "unsigned_rejected": st.unsigned_rejected}
 
 
 def _newest_goal(estimates: list[TrackEstimate], goal_key: str) -> TrackEstimate | None:

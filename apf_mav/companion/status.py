@@ -100,6 +100,7 @@ class StatusInputs:
     position_ned_m: list[float] | None
     velocity_ned_m_s: list[float] | None
     planner_mode: str | None
+    link: dict[str, int] | None = None
 
 
 def _finite_or_none(x: float | None) -> float | None:
@@ -132,6 +133,7 @@ def status_message(s: StatusInputs) -> bytes:
         "setpoints_sent": s.setpoints_sent,
         "position_ned_m": s.position_ned_m,
         "velocity_ned_m_s": s.velocity_ned_m_s,
+        "link": s.link,
     }
     return json.dumps(body, separators=(",", ":"), allow_nan=False).encode()
 
