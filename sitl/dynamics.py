@@ -139,8 +139,15 @@ def step_multicopter(state: VehicleState, cmd: MotionCommand, dt: float, tau: fl
                             limits.max_accel_up_m_s2, norm=False)
     v_new = np.concatenate([v_xy, v_z])
     p_new = p + np.concatenate([d_xy, d_z])
-    yaw = state.yaw_rad if cmd.yaw_rad is None else wrap_pi(cmd.yaw_rad)
+    yaw = state.yaw_rad if cmd.yaw_rad is None else turn_toward(
+        state.yaw_rad, cmd.yaw_rad, limits.max_turn_rate_rad_s * dt)
     return _ground_contact(p_new, v_new, (v_new - v) / dt, yaw)
+
+
+def turn_toward(yaw_rad: float, target_rad: float, max_step_rad: float) -> float:
+    """Heading moved toward ``target_rad`` the short way, by at most ``max_step_rad``."""
+    return wrap_pi(yaw_rad + min(max(wrap_pi(target_rad - yaw_rad), -max_step_rad),
+                                 max_step_rad))
 
 
 def _ground_contact(p: Vec, v: Vec, a: Vec, yaw: float) -> VehicleState:
@@ -184,13 +191,11 @@ def step_rover_heading_speed(state: VehicleState, cmd: MotionCommand, dt: float,
     speed = max(float(v[:2] @ heading), 0.0)
     speed_cmd = min(float(np.linalg.norm(cmd.vel_ned_m_s[:2])), limits.max_speed_xy_m_s)
     yaw = state.yaw_rad
+    max_turn = limits.max_turn_rate_rad_s * dt
     if armed and speed_cmd > 1e-3:
-        desired = math.atan2(cmd.vel_ned_m_s[1], cmd.vel_ned_m_s[0])
-        max_turn = limits.max_turn_rate_rad_s * dt
-        yaw = wrap_pi(yaw + min(max(wrap_pi(desired - yaw), -max_turn), max_turn))
+        yaw = turn_toward(yaw, math.atan2(cmd.vel_ned_m_s[1], cmd.vel_ned_m_s[0]), max_turn)
     elif armed and cmd.yaw_rad is not None:
-        max_turn = limits.max_turn_rate_rad_s * dt
-        yaw = wrap_pi(yaw + min(max(wrap_pi(cmd.yaw_rad - yaw), -max_turn), max_turn))
+        yaw = turn_toward(yaw, cmd.yaw_rad, max_turn)
     if not armed:
         speed_cmd = 0.0
     s_new, ds = _first_order(np.array([speed]), np.array([speed_cmd]), dt, tau,

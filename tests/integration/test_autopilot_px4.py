@@ -176,3 +176,57 @@ def test_takeoff_then_loiter_at_mis_takeoff_alt(px4: tuple[MockAutopilot, ApClie
     c.wait("HEARTBEAT", lambda m: not m.base_mode & modes.MAV_MODE_FLAG_SAFETY_ARMED,
            timeout=10.0)  # COM_DISARM_LAND
     assert ap.truth().landed
+
+
+def test_health_landed_state_and_flat_earth_global_position() -> None:
+    port = free_udp_port()
+    north, east = 100.0, -50.0
+    with MockAutopilot(_config(port), initial_position_ned=(north, east, 0.0)) as ap:
+        c = ApClient(port)
+        try:
+            st = c.wait("SYS_STATUS")
+            m = mavutil.mavlink
+            for bit in (m.MAV_SYS_STATUS_SENSOR_GPS, m.MAV_SYS_STATUS_PREARM_CHECK):
+                assert st.onboard_control_sensors_present & bit
+                assert st.onboard_control_sensors_enabled & bit
+                assert st.onboard_control_sensors_health & bit
+            assert c.wait("EXTENDED_SYS_STATE").landed_state == m.MAV_LANDED_STATE_ON_GROUND
+            g = c.wait("GLOBAL_POSITION_INT")
+            home = ap.config.home
+            r = 6_378_137.0  # flat earth around home: dlat = n / R, dlon = e / (R cos lat0)
+            lat = home.lat_deg + math.degrees(north / r)
+            lon = home.lon_deg + math.degrees(east / (r * math.cos(math.radians(home.lat_deg))))
+            assert g.lat == round(lat * 1e7) and g.lon == round(lon * 1e7)
+            assert g.alt == round(home.alt_m * 1000) and g.relative_alt == 0
+            hp = c.wait("HOME_POSITION")
+            assert (hp.latitude, hp.longitude) == (round(home.lat_deg * 1e7),
+                                                   round(home.lon_deg * 1e7))
+            c.wait("ATTITUDE")
+            c.wait("SYSTEM_TIME")
+        finally:
+            c.close()
+
+
+def test_position_and_body_frame_setpoints_and_command_int(
+        px4: tuple[MockAutopilot, ApClient]) -> None:
+    ap, c = px4
+    assert c.arm() == ACCEPTED
+    target = (2.0, 1.0, -3.0)
+    mask = modes.MASK_POSITION & ~modes.TypeMask.IGNORE_YAW  # position + yaw
+    with c.stream((0.0, 0.0, 0.0), mask=mask, pos=target, yaw=math.pi / 2):
+        time.sleep(0.8)
+        # DO_SET_MODE as COMMAND_INT this time
+        c.send("command_int_send", 1, 1, 1, 176, 0, 0,
+               float(modes.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), 6.0, 0.0, 0.0, 0, 0, 0.0)
+        assert c.wait("COMMAND_ACK", lambda m: m.command == 176).result == ACCEPTED
+        c.wait("LOCAL_POSITION_NED",
+               lambda m: math.dist((m.x, m.y, m.z), target) < 0.1, timeout=15.0)
+    assert ap.truth().yaw_rad == pytest.approx(math.pi / 2)  # facing east
+    # BODY_NED forward = east now
+    with c.stream((1.0, 0.0, 0.0), frame=modes.MAV_FRAME_BODY_NED):
+        time.sleep(2.0)
+        pos = c.position()
+    assert (pos.vx, pos.vy) == pytest.approx((0.0, 1.0), abs=0.05)
+    # an unsupported frame is dropped: the offboard stream is lost, the failsafe holds
+    with c.stream((1.0, 0.0, 0.0), frame=mavutil.mavlink.MAV_FRAME_GLOBAL_INT):
+        c.wait_mode("LOITER", timeout=5.0)

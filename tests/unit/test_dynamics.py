@@ -157,3 +157,13 @@ def test_vec3_refuses_wrong_shapes_and_nan() -> None:
         dyn.vec3([1.0, 2.0])
     with pytest.raises(ValueError, match="finite"):
         dyn.vec3([1.0, math.nan, 0.0])
+
+
+def test_multicopter_yaw_turns_the_short_way_at_the_rate_limit() -> None:
+    start = VehicleState(np.array([0.0, 0.0, -10.0]), np.zeros(3), np.zeros(3),
+                         yaw_rad=math.radians(170.0))
+    cmd = MotionCommand(np.zeros(3), np.zeros(3), yaw_rad=math.radians(-170.0))
+    s = dyn.step_multicopter(start, cmd, 0.05, TAU, WIDE, True)  # 90 deg/s * 0.05 s = 4.5
+    assert math.degrees(s.yaw_rad) == pytest.approx(174.5)
+    s = _fly(start, cmd, 1.0)
+    assert math.degrees(s.yaw_rad) == pytest.approx(-170.0)
