@@ -191,3 +191,45 @@ def test_px4_int_parameters_travel_bytewise_ardupilot_cast() -> None:
         ap.set("GUID_TIMEOUT", 9.0)
     with pytest.raises(ValueError, match="unknown parameter 'NOPE'"):
         ap.get("NOPE")
+
+
+def test_px4_rtl_climbs_returns_lands_and_disarms() -> None:
+    lg = _logic(RTL_RETURN_ALT=8.0, MPC_LAND_SPEED=2.0)
+    lg.state = VehicleState(np.array([20.0, -10.0, -3.0]), np.zeros(3), np.zeros(3))
+    lg.arm(True, False, 0.0)
+    lg.took_off = True
+    clk = Clock(lg)
+    assert lg.nav_rtl(0.0) == ACCEPTED
+    clk.run(3.0)
+    assert -lg.state.pos_ned_m[2] > 6.0  # climbed first
+    assert np.hypot(*lg.state.pos_ned_m[:2]) > 20.0  # ... before going home
+    clk.run(60.0)
+    assert np.hypot(*lg.state.pos_ned_m[:2]) < 0.5
+    assert lg.landed() and not lg.armed  # landed at home, COM_DISARM_LAND
+
+
+@pytest.mark.parametrize(("dialect", "mode"), [("px4", "LOITER"), ("ardupilot", "BRAKE"),
+                                               ("ardupilot", "LOITER")])
+def test_hold_modes_stop_and_hold_position_in_the_air(dialect: str, mode: str) -> None:
+    lg = _logic(dialect)
+    lg.state = VehicleState(np.array([0.0, 0.0, -5.0]), np.array([2.0, 0.0, 0.0]), np.zeros(3))
+    lg.arm(True, False, 0.0)
+    lg.took_off = True
+    assert lg.set_mode(mode, 0.0) == ACCEPTED
+    Clock(lg).run(8.0)
+    assert np.linalg.norm(lg.state.vel_ned_m_s) < 0.02
+    assert lg.state.pos_ned_m[2] == pytest.approx(-5.0, abs=0.05)
+    assert lg.state.pos_ned_m[0] < 1.5  # braked near where the mode was entered
+    assert lg.armed and not lg.landed()
+
+
+def test_px4_rover_uses_only_vx_vy() -> None:
+    lg = _logic("px4", "rover")
+    clk = Clock(lg)
+    lg.arm(True, False, 0.0)
+    clk.run(1.2, vel=(1.0, 0.0, -3.0), mask=modes.MASK_VELOCITY_ACCEL)
+    assert lg.set_mode("OFFBOARD", clk.t) == ACCEPTED
+    clk.run(4.0, vel=(1.0, 0.0, -3.0), mask=modes.MASK_VELOCITY_ACCEL)
+    assert lg.setpoint is not None and np.all(np.isnan(lg.setpoint.acc_ned_m_s2))
+    np.testing.assert_allclose(lg.state.vel_ned_m_s, [1.0, 0.0, 0.0], atol=0.02)
+    assert lg.state.pos_ned_m[2] == 0.0
