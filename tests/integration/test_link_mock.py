@@ -110,6 +110,9 @@ def mode_of(link: VehicleLink) -> str:
 def test_px4_multicopter_offboard(rig: tuple[VehicleLink, MockAutopilot]) -> None:
     link, ap = rig
     assert link.wait_autopilot(15.0)
+    # landed comes from EXTENDED_SYS_STATE (2 Hz), which may follow heartbeat and position
+    assert wait(lambda: link.telemetry() is not None
+                and link.telemetry().landed is not None)  # type: ignore[union-attr]
     t = link.telemetry()
     assert t is not None
     assert (t.dialect, t.vehicle, t.mode, t.armed, t.landed) == (

@@ -57,6 +57,9 @@ def stream_until(link: VehicleLink, vel: np.ndarray, cond, timeout_s: float = 20
 def test_telemetry_arm_offboard_and_motion_px4(px4: tuple[VehicleLink, PeerAutopilot]) -> None:
     link, peer = px4
     assert link.wait_autopilot(10.0)
+    # landed comes from EXTENDED_SYS_STATE, which may follow the first heartbeat/position
+    assert stream_until(link, np.zeros(3), lambda: (link.telemetry() is not None
+                                                    and link.telemetry().landed is not None))  # type: ignore[union-attr]
     t = link.telemetry()
     assert t is not None
     assert (t.dialect, t.vehicle, t.sysid, t.compid) == ("px4", "multicopter", 1, 1)
