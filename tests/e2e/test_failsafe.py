@@ -250,6 +250,7 @@ def test_goal_stale_brakes_within_timeout_plus_one_tick(flight: Flight) -> None:
     brake = flight.wait_status(lambda s: s["state"] == "BRAKE", 5.0)
     delay = brake["state_since"] - last_stamp
     assert brake["failsafe_reason"] == "goal_stale"
+    print(f"goal stale: brake {delay:.3f} s after the last goal stamp (timeout {GOAL_STALE_S})")
     assert GOAL_STALE_S <= delay <= GOAL_STALE_S + PERIOD_S + SLACK_S, delay
     hold = flight.wait_status(lambda s: s["state"] == "HOLD", BRAKE_S + 4.0)
     assert hold["mode"] == "LOITER" and flight.ap.truth().mode == "LOITER"
@@ -265,6 +266,8 @@ def test_telemetry_stopped_brakes(flight: Flight) -> None:
     assert brake["failsafe_reason"] == "telemetry_stale"
     last_pos = max(t for t, _ in flight.tap.received("LOCAL_POSITION_NED"))
     delay = brake["state_since"] - last_pos
+    print(f"telemetry stale: brake {delay:.3f} s after the last LOCAL_POSITION_NED "
+          f"(timeout {TELEMETRY_STALE_S})")
     assert TELEMETRY_STALE_S <= delay <= TELEMETRY_STALE_S + PERIOD_S + SLACK_S, delay
     hold = flight.wait_status(lambda s: s["state"] == "HOLD", BRAKE_S + 4.0)
     assert flight.ap.truth().mode == "LOITER"
@@ -286,6 +289,8 @@ def test_mode_changed_by_ground_station_is_never_taken_back(flight: Flight) -> N
     pre = flight.wait_status(lambda s: s["state"] == "PREEMPTED", 3.0)
     assert pre["failsafe_reason"] == "mode_changed:POSCTL"
     time.sleep(3.0)  # ample time for a companion that would fight back
+    last_sp = max(t for t, _ in flight.tap.sent("SET_POSITION_TARGET_LOCAL_NED"))
+    print(f"mode change: last setpoint {last_sp - t_seen:+.3f} s after the POSCTL heartbeat")
     late = flight.tap.sent("SET_POSITION_TARGET_LOCAL_NED", after=t_seen + PERIOD_S + SLACK_S)
     assert late == [], f"{len(late)} setpoints after the mode change was seen"
     commands = [m for _, m in flight.tap.sent("COMMAND_LONG", after=t_seen)]
@@ -299,6 +304,7 @@ def test_sigterm_holds_and_exits_within_two_seconds(flight: Flight) -> None:
     flight.proc.send_signal(signal.SIGTERM)
     code = flight.proc.wait(5.0)
     elapsed = time.monotonic() - t_sig
+    print(f"SIGTERM: exited {elapsed:.3f} s after the signal, mode {flight.ap.truth().mode}")
     assert code == 0
     assert elapsed < 2.0, elapsed
     assert flight.ap.truth().mode == "LOITER"
@@ -316,5 +322,7 @@ def test_sigkill_lets_the_autopilot_offboard_failsafe_fire(flight: Flight) -> No
         time.sleep(0.02)
     assert events, "the offboard-loss failsafe did not fire"
     t_event, _, mode_after = events[0]
+    print(f"SIGKILL: offboard-loss failsafe {t_event - t_kill:.3f} s after the kill "
+          f"(COM_OF_LOSS_T {loss_t}), mode after {mode_after}")
     assert loss_t - PERIOD_S <= t_event - t_kill <= loss_t + 0.3
     assert mode_after != "OFFBOARD" and flight.ap.truth().mode == mode_after
