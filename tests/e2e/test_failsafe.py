@@ -162,10 +162,10 @@ class Flight:
         self.gcs.mav.command_long_send(1, 1, command, 0, *p)
 
 
-def _companion_config(tmp: Path, mav_port: int, zenoh_port: int) -> Path:
+def _companion_config(tmp: Path, mav_port: int, zenoh_port: int, backend: str) -> Path:
     cfg = {
         "vehicle": {"name": "uav1", "dialect": "px4", "type": "multicopter"},
-        "mavlink": {"url": f"udpin://127.0.0.1:{mav_port}"},
+        "mavlink": {"url": f"udpin://127.0.0.1:{mav_port}", "backend": backend},
         "zenoh": {"connect": [f"tcp/127.0.0.1:{zenoh_port}"]},
         "planner": {"max_speed_m_s": 3.0, "max_accel_m_s2": 3.0},
         "engage": {"mode": "auto", "takeoff_altitude_m": 2.0},
@@ -180,7 +180,12 @@ def _companion_config(tmp: Path, mav_port: int, zenoh_port: int) -> Path:
 
 
 @pytest.fixture
-def flight(tmp_path: Path) -> Iterator[Flight]:
+def backend() -> str:
+    return "pymavlink"
+
+
+@pytest.fixture
+def flight(tmp_path: Path, backend: str) -> Iterator[Flight]:
     zport, cport, gport = free_port(), free_udp_port(), free_udp_port()
     with open_session(loopback_settings(listen=str(zport))) as session:
         tap = MavlinkTap(cport)
@@ -196,7 +201,7 @@ def flight(tmp_path: Path) -> Iterator[Flight]:
         log = open(tmp_path / "companion.log", "wb")
         proc = subprocess.Popen(
             [sys.executable, "-m", "apf_mav", "run", "--config",
-             str(_companion_config(tmp_path, cport, zport))],
+             str(_companion_config(tmp_path, cport, zport, backend))],
             stdout=log, stderr=subprocess.STDOUT)
         stop = threading.Event()
 
@@ -274,6 +279,7 @@ def test_telemetry_stopped_brakes(flight: Flight) -> None:
     _assert_braked(flight, brake["state_since"], hold["state_since"])
 
 
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
 def test_mode_changed_by_ground_station_is_never_taken_back(flight: Flight) -> None:
     t_cmd = time.time()
     flight.gcs_command(mavlink.MAV_CMD_DO_SET_MODE, 1, 3, 0)  # POSCTL
@@ -326,3 +332,20 @@ def test_sigkill_lets_the_autopilot_offboard_failsafe_fire(flight: Flight) -> No
           f"(COM_OF_LOSS_T {loss_t}), mode after {mode_after}")
     assert loss_t - PERIOD_S <= t_event - t_kill <= loss_t + 0.3
     assert mode_after != "OFFBOARD" and flight.ap.truth().mode == mode_after
+
+
+def test_second_sigint_forces_exit(flight: Flight) -> None:
+    t_sig = time.monotonic()
+    flight.proc.send_signal(signal.SIGINT)
+    time.sleep(0.05)
+    flight.proc.send_signal(signal.SIGINT)  # a second Ctrl-C: no waiting for the hold
+    code = flight.proc.wait(5.0)
+    elapsed = time.monotonic() - t_sig
+    print(f"double SIGINT: exited {elapsed:.3f} s after the first signal, status {code}")
+    assert elapsed < 1.0, elapsed
+    assert code == 130
+    # on the way out it still asked for the hold mode (it owned the vehicle)
+    deadline = time.monotonic() + 3.0
+    while flight.ap.truth().mode != "LOITER" and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert flight.ap.truth().mode == "LOITER"
