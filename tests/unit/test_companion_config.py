@@ -153,3 +153,12 @@ def test_config_check_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert "not valid TOML" in capsys.readouterr().err
     assert main(["config", "check", str(tmp_path / "missing.toml")]) == 2
     assert "no such config file" in capsys.readouterr().err
+
+
+def test_run_refuses_a_bad_config_with_exit_2(tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[vehicle]\nname = "x"\n[failsafe]\ngoal_stale_s = "soon"\n')
+    assert main(["run", "--config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "failsafe.goal_stale_s" in err and "valid number" in err
