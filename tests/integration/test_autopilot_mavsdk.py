@@ -50,8 +50,10 @@ def mavsdk_ardupilot() -> Iterator[tuple[MockAutopilot, Any]]:
 
 def _connected(dialect: str) -> Iterator[tuple[MockAutopilot, Any]]:
     port = free_udp_port()
+    quick = ({"MPC_TKO_SPEED": 3.0, "MPC_LAND_SPEED": 2.0} if dialect == "px4"
+             else {"WPNAV_SPEED_UP": 500.0})
     ap = MockAutopilot(AutopilotConfig(dialect=dialect,  # type: ignore[arg-type]
-                                       links=[f"udpout://127.0.0.1:{port}"]))
+                                       links=[f"udpout://127.0.0.1:{port}"], params=quick))
     ap.start()
     m = None
     try:
@@ -78,13 +80,13 @@ def test_mavsdk_arms_takes_off_and_flies_an_offboard_velocity_leg(
     assert tel.flight_mode() == FlightMode.POSCTL
     assert tel.landed_state() == LandedState.ON_GROUND
 
-    action.set_takeoff_altitude(3.0)
+    action.set_takeoff_altitude(2.0)
     action.arm()
     _until(tel.armed, 5.0, "armed")
     action.takeoff()
     _until(lambda: tel.flight_mode() == FlightMode.HOLD, 15.0, "takeoff done (HOLD)")
     assert tel.in_air()
-    assert -tel.position_velocity_ned().position.down_m == pytest.approx(3.0, abs=0.15)
+    assert -tel.position_velocity_ned().position.down_m == pytest.approx(2.0, abs=0.15)
 
     offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
     # The mock wants ~1 s of stream (PROTOCOL.md: > 2 Hz for about 1 s); MAVSDK re-sends
@@ -108,9 +110,9 @@ def test_mavsdk_arms_takes_off_and_flies_an_offboard_velocity_leg(
 def _fly_leg(tel: Any, offboard: Any, vel: tuple[float, float, float]) -> None:
     """Command ``vel`` and check the velocity and the displacement MAVSDK reports."""
     offboard.set_velocity_ned(VelocityNedYaw(*vel, 0.0))
-    time.sleep(2.0)  # > 5 time constants
+    time.sleep(1.6)  # > 5 time constants
     t1, pv1 = time.monotonic(), tel.position_velocity_ned()
-    time.sleep(2.0)
+    time.sleep(1.5)
     t2, pv2 = time.monotonic(), tel.position_velocity_ned()
     got_v = (pv2.velocity.north_m_s, pv2.velocity.east_m_s, pv2.velocity.down_m_s)
     for got, want in zip(got_v, vel, strict=True):
