@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import signal
 import socket
 import subprocess
@@ -316,8 +315,6 @@ def _options(args: argparse.Namespace) -> DemoOptions:
         raise ValueError(f"--delay-ms must be within 0..500, got {args.delay_ms}")
     if args.duration is not None and not 1.0 <= args.duration <= 600.0:
         raise ValueError(f"--duration must be within 1..600 s, got {args.duration}")
-    if args.dialect == "px4" and args.vehicle == "rover" and args.backend == "mavsdk":
-        pass  # allowed; listed for clarity
     return DemoOptions(scenario=args.scenario, out=args.out, backend=args.backend,
                        dialect=args.dialect, vehicle=args.vehicle, loss=args.loss,
                        delay_ms=args.delay_ms, duration_s=args.duration,
@@ -454,7 +451,3 @@ def plot_demo(out: Path, names: list[str]) -> Path:
     target = out / "trajectory.png"
     fig.savefig(target, dpi=100)
     return target
-
-
-if __name__ == "__main__":  # pragma: no cover
-    os.environ.setdefault("PYTHONUNBUFFERED", "1")
