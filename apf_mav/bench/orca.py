@@ -35,10 +35,10 @@ class OrcaParams:
     """ORCA's settings: pursuit gain, horizons, neighbourhood, radius margin."""
 
     k_p_per_s: float = 1.0
-    time_horizon_s: float = 2.0
+    time_horizon_s: float = 4.0
     neighbor_dist_m: float = 15.0
     max_neighbors: int = 10
-    safety_margin_m: float = 0.3
+    safety_margin_m: float = 0.1
 
 
 def available() -> tuple[bool, str]:

@@ -1,11 +1,19 @@
-"""The planner settings the benchmark runs, chosen by the tuning search (see ``tune.py``).
+"""The planner settings the benchmark runs, chosen by the tuning search (``tune.py``).
 
-Every planner gets the same vehicle: mass 10 (the paper's), speed limit 4 m/s, acceleration
-limit 4 m/s^2, robot radius 0.5 m (from the scenario), the same local-minimum monitor
-settings. Each planner's own gains were then chosen by the same grid search on a tuning
-suite (seed 1001, disjoint from the evaluation suite): the grid point with the highest
-success rate, ties broken by the lower collision rate and then the lower median capture
-time. ``docs/benchmarks.md`` lists the grids and the winners.
+Every planner flies the same vehicle: mass 10 (the paper's), speed limit 4 m/s,
+acceleration limit 4 m/s^2, robot radius 0.5 m (from the scenario), the default
+local-minimum monitor. Each planner's own gains were chosen by the same two-round search
+(``apf-mav bench --tune``) on a tuning suite (seed 1001, 32 scenarios, disjoint from the
+evaluation suite): round 1 scales the defaults' attraction gains by {0.5, 1, 2, 4}, the
+repulsion gains by {1, 2, 4} and takes rho_0 in {3, 5} m; round 2 scales the round-1
+winner's attraction and repulsion by {0.5, 1, 2}. The winner has the highest success rate,
+then the lowest collision rate, then the shortest median capture time. ORCA's grid: pursuit
+gain {0.5, 1, 2} /s, time horizon {1, 2, 4} s, radius margin {0.1, 0.3, 0.6} m.
+
+Results of the search (tuning suite): yin2009 success 0.69, collisions 0.06 (attraction
+x4, repulsion x4, rho_0 5 m); ge_cui2002 0.88 / 0.12 (x4, x2, 3 m); khatib1986 0.00 /
+0.12 (xi x0.25, eta x8, 5 m: no gain setting captures, the field has no damping);
+ORCA 1.00 / 0.00.
 """
 
 from __future__ import annotations
@@ -15,16 +23,19 @@ from typing import Any
 VEHICLE: dict[str, Any] = {"mass": 10.0, "max_speed_m_s": 4.0, "max_accel_m_s2": 4.0}
 
 PLANNER_TABLES: dict[str, dict[str, Any]] = {
+    # the paper's Fig. 12 gains (3, 5, 4; 12, 15, 15; rho_0 4) scaled x4, x4; rho_0 5
     "yin2009": {"name": "yin2009", **VEHICLE,
-                "alpha_q": 3.0, "alpha_v": 5.0, "alpha_a": 4.0,
-                "eta_1": 12.0, "eta_2": 15.0, "eta_3": 15.0, "rho_0": 4.0},
+                "alpha_q": 12.0, "alpha_v": 20.0, "alpha_a": 16.0,
+                "eta_1": 48.0, "eta_2": 60.0, "eta_3": 60.0, "rho_0": 5.0},
+    # defaults (2, 4; 12; rho_0 4) scaled x4, x2; rho_0 3
     "ge_cui2002": {"name": "ge_cui2002", **VEHICLE,
-                   "gecui_alpha_p": 2.0, "gecui_alpha_v": 4.0, "gecui_eta": 12.0,
-                   "gecui_rho_0": 4.0},
+                   "gecui_alpha_p": 8.0, "gecui_alpha_v": 16.0, "gecui_eta": 24.0,
+                   "gecui_rho_0": 3.0},
+    # defaults (1; 10; rho_0 4) scaled x0.25, x8; rho_0 5
     "khatib1986": {"name": "khatib1986", **VEHICLE,
-                   "khatib_xi": 1.0, "khatib_eta": 10.0, "khatib_rho_0": 4.0},
+                   "khatib_xi": 0.25, "khatib_eta": 80.0, "khatib_rho_0": 5.0},
 }
 
 #: ORCA's settings (``apf_mav.bench.orca.OrcaParams`` fields).
-ORCA: dict[str, Any] = {"k_p_per_s": 1.0, "time_horizon_s": 2.0, "neighbor_dist_m": 15.0,
-                        "max_neighbors": 10, "safety_margin_m": 0.3}
+ORCA: dict[str, Any] = {"k_p_per_s": 1.0, "time_horizon_s": 4.0, "neighbor_dist_m": 15.0,
+                        "max_neighbors": 10, "safety_margin_m": 0.1}

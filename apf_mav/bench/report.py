@@ -187,8 +187,11 @@ def plot_quality(quality: Mapping[str, Mapping[str, Any]],
     fig, axes = plt.subplots(1, 4, figsize=(17, 4.2))
     bars = [("success_rate", "success rate (captured, no collision)", 1.0),
             ("min_clearance_m_p5", "min clearance, 5th percentile (m)", None),
-            ("final_velocity_error_m_s_median", "final velocity error, median (m/s)", None)]
+            ("final_velocity_error_m_s_median", "final velocity error, median (m/s, log)",
+             None)]
     for ax, (key, title, top) in zip(axes[:3], bars, strict=True):
+        if key.startswith("final_velocity"):
+            ax.set_yscale("log")
         vals = [quality[n][key] if quality[n][key] is not None else 0.0 for n in names]
         ax.bar(names, vals, color=colors)
         ax.set_title(title, fontsize=10)

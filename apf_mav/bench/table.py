@@ -8,13 +8,13 @@ from typing import Any
 _QUALITY_COLUMNS = (
     ("success_rate", "success", "pct"),
     ("collision_rate", "collision", "pct"),
-    ("min_clearance_m_median", "clearance med (m)", "2f"),
-    ("min_clearance_m_p5", "clearance p5 (m)", "2f"),
-    ("time_to_capture_s_median", "capture time med (s)", "1f"),
-    ("final_velocity_error_m_s_median", "final vel err (m/s)", "3f"),
-    ("final_acceleration_error_m_s2_median", "final acc err (m/s²)", "3f"),
-    ("path_length_m_median", "path (m)", "1f"),
-    ("control_effort_median", "effort (m²/s³)", "1f"),
+    ("min_clearance_m_median", "clearance med (m)", ".2f"),
+    ("min_clearance_m_p5", "clearance p5 (m)", ".2f"),
+    ("time_to_capture_s_median", "capture time med (s)", ".1f"),
+    ("final_velocity_error_m_s_median", "final vel err (m/s)", ".3f"),
+    ("final_acceleration_error_m_s2_median", "final acc err (m/s²)", ".3f"),
+    ("path_length_m_median", "path (m)", ".1f"),
+    ("control_effort_median", "effort (m²/s³)", ".1f"),
     ("n_runs", "runs", "d"),
 )
 
@@ -39,7 +39,7 @@ def quality_table(quality: Mapping[str, Mapping[str, Any]]) -> str:
     return "\n".join([head, rule, *rows])
 
 
-def _pq(block: Mapping[str, Any] | None, kind: str = "1f") -> tuple[str, str]:
+def _pq(block: Mapping[str, Any] | None, kind: str = ".1f") -> tuple[str, str]:
     if not block:
         return "–", "–"
     return _fmt(block.get("p50"), kind), _fmt(block.get("p99"), kind)
@@ -61,14 +61,14 @@ def compute_table(compute: Mapping[str, Any]) -> str:
 
 def latency_table(data: Mapping[str, Any]) -> str:
     """Daemon latency, loop jitter and resident memory."""
-    lat50, lat99 = _pq(data.get("latency_ms"), "2f")
-    jit50, jit99 = _pq(data.get("jitter_ms"), "2f")
+    lat50, lat99 = _pq(data.get("latency_ms"), ".2f")
+    jit50, jit99 = _pq(data.get("jitter_ms"), ".2f")
     rss = data.get("rss_mb")
     return "\n".join([
         "| what | p50 | p99 |", "| --- | ---: | ---: |",
         f"| track publish (Zenoh) → setpoint (MAVLink), ms | {lat50} | {lat99} |",
         f"| loop period jitter at 50 Hz, ms | {jit50} | {jit99} |",
-        f"| daemon resident memory, MB | {_fmt(rss, '1f')} | |",
+        f"| daemon resident memory, MB | {_fmt(rss, '.1f')} | |",
     ])
 
 

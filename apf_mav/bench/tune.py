@@ -51,6 +51,18 @@ def apf_grid(name: str) -> Iterator[dict[str, Any]]:
         yield table
 
 
+def refine_grid(name: str, best: dict[str, Any]) -> Iterator[dict[str, Any]]:
+    """Round 2: the round-1 winner's attraction and repulsion gains x {0.5, 1, 2}."""
+    att, rep, _ = _GROUPS[name]
+    for s_att, s_rep in itertools.product((0.5, 1.0, 2.0), (0.5, 1.0, 2.0)):
+        table = dict(best)
+        for key in att:
+            table[key] = round(float(best[key]) * s_att, 6)
+        for key in rep:
+            table[key] = round(float(best[key]) * s_rep, 6)
+        yield table
+
+
 def orca_grid() -> Iterator[dict[str, Any]]:
     """Pursuit gain, time horizon and radius margin, three values each."""
     for k_p, tau, margin in itertools.product((0.5, 1.0, 2.0), (1.0, 2.0, 4.0),
@@ -75,32 +87,60 @@ def score(block: dict[str, Any]) -> tuple[float, float, float]:
             -(t_cap if t_cap is not None else 1e9))
 
 
+def _search(name: str, grid: list[dict[str, Any]], count: int,
+            workers: int) -> list[dict[str, Any]]:
+    """Every grid point's quality on the tuning suite, best first."""
+    jobs = []
+    for k, settings in enumerate(grid):
+        jobs += [(k, j) for j in quality.jobs_for(TUNE_SEED, range(count), {name: settings})]
+    runs = quality.run_jobs([j for _, j in jobs], workers)
+    scored = []
+    for k, settings in enumerate(grid):
+        mine = [r for (kk, _), r in zip(jobs, runs, strict=True) if kk == k]
+        scored.append({"settings": settings,
+                       "quality": quality.aggregate_by_planner(mine)[name]})
+    scored.sort(key=lambda s: score(s["quality"]), reverse=True)
+    return scored
+
+
 def run_tuning(out_dir: Path, quick: bool = False, workers: int | None = None) -> int:
-    """Search every planner's grid; write ``tune.json``; print the winners."""
+    """Round 1 (coarse grid) and round 2 (refined around the winner) for every planner.
+
+    Round 1 is read back from ``DIR/tune.json`` when it is there (same seed and size), so
+    an interrupted search resumes with round 2. Writes ``tune.json``; prints the winners.
+    """
     count = 12 if quick else TUNE_SCENARIOS
-    grids: dict[str, list[dict[str, Any]]] = {n: list(apf_grid(n)) for n in quality.APF_PLANNERS}
-    if orca.available()[0]:
-        grids["orca"] = list(orca_grid())
+    n_workers = workers or quality.default_workers()
+    path = out_dir / "tune.json"
+    previous: dict[str, Any] = {}
+    if path.exists():
+        old = json.loads(path.read_text(encoding="utf-8"))
+        if old.get("seed") == TUNE_SEED and old.get("scenarios") == count:
+            previous = old.get("results", {})
+    names = [*quality.APF_PLANNERS, *(["orca"] if orca.available()[0] else [])]
     results: dict[str, Any] = {}
-    for name, grid in grids.items():
-        jobs = []
-        for k, settings in enumerate(grid):
-            jobs += [(k, j) for j in quality.jobs_for(TUNE_SEED, range(count), {name: settings})]
-        runs = quality.run_jobs([j for _, j in jobs], workers or quality.default_workers())
-        scored = []
-        for k, settings in enumerate(grid):
-            mine = [r for (kk, _), r in zip(jobs, runs, strict=True) if kk == k]
-            block = quality.aggregate_by_planner(mine)[name]
-            scored.append({"settings": settings, "quality": block})
-        scored.sort(key=lambda s: score(s["quality"]), reverse=True)
-        results[name] = {"best": scored[0], "grid": scored}
-        log.info("tune %s: best %s -> success %.2f collisions %.2f", name,
-                 scored[0]["settings"], scored[0]["quality"]["success_rate"],
-                 scored[0]["quality"]["collision_rate"])
-        print(f"{name}: {json.dumps(scored[0]['settings'])} "
-              f"success={scored[0]['quality']['success_rate']:.3f} "
-              f"collision={scored[0]['quality']['collision_rate']:.3f}")
-    (out_dir / "tune.json").write_text(json.dumps({"seed": TUNE_SEED, "scenarios": count,
-                                                   "results": results}, indent=1) + "\n",
-                                       encoding="utf-8")
+    for name in names:
+        if name in previous and "grid" in previous[name]:
+            round1 = previous[name]["grid"]
+        else:
+            grid = list(apf_grid(name)) if name != "orca" else list(orca_grid())
+            round1 = _search(name, grid, count, n_workers)
+        entry: dict[str, Any] = {"grid": round1, "best": round1[0]}
+        if name != "orca":
+            seen = {json.dumps(g["settings"], sort_keys=True) for g in round1}
+            grid2 = [g for g in refine_grid(name, round1[0]["settings"])
+                     if json.dumps(g, sort_keys=True) not in seen]
+            round2 = _search(name, grid2, count, n_workers)
+            entry["refine"] = round2
+            both = sorted([*round1, *round2], key=lambda s: score(s["quality"]), reverse=True)
+            entry["best"] = both[0]
+        results[name] = entry
+        best = entry["best"]
+        log.info("tune %s: best %s", name, best["settings"])
+        print(f"{name}: {json.dumps(best['settings'])} "
+              f"success={best['quality']['success_rate']:.3f} "
+              f"collision={best['quality']['collision_rate']:.3f}")
+        path.write_text(json.dumps({"seed": TUNE_SEED, "scenarios": count,
+                                    "results": {**previous, **results}}, indent=1) + "\n",
+                        encoding="utf-8")
     return 0
