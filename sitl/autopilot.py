@@ -46,6 +46,7 @@ from sitl.params import ParamStore
 log = logging.getLogger(__name__)
 
 MAX_CATCH_UP_STEPS = 5
+SIGNING_EPOCH_S = 1_420_070_400  # 2015-01-01, MAVLink 2 signing timestamps (10 us units)
 JOIN_TIMEOUT_S = 2.0
 
 MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
@@ -90,6 +91,15 @@ class MockAutopilot:
         self._lock = threading.Lock()
         self._tx_lock = threading.Lock()
         self._enc = mavlink.MAVLink(_Sink(), config.system_id, config.component_id)
+        self._unsigned_ok: frozenset[int] = frozenset()
+        if config.signing is not None:
+            sg = config.signing
+            self._enc.signing.secret_key = sg.key
+            self._enc.signing.sign_outgoing = True
+            self._enc.signing.link_id = sg.link_id
+            self._enc.signing.timestamp = int((time.time() - SIGNING_EPOCH_S) * 100_000)
+            self._unsigned_ok = frozenset(getattr(mavlink, f"MAVLINK_MSG_ID_{n}")
+                                          for n in sg.accept_unsigned)
         self._parsers: dict[PeerKey, mavlink.MAVLink] = {}
         fseed = (seed * 1_000_003 + config.faults.seed) & 0xFFFFFFFF
         self._fault_in = FaultInjector(config.faults.for_inbound(), fseed)
@@ -294,6 +304,9 @@ class MockAutopilot:
         if parser is None:
             parser = mavlink.MAVLink(_Sink(), self.config.system_id, self.config.component_id)
             parser.robust_parsing = True
+            if self.config.signing is not None:
+                parser.signing.secret_key = self.config.signing.key
+                parser.signing.allow_unsigned_callback = self._allow_unsigned
             self._parsers[peer] = parser
         try:
             msgs = parser.parse_buffer(data) or []
@@ -309,6 +322,19 @@ class MockAutopilot:
             except ValueError as exc:
                 log.warning("%s from %s refused: %s", msg.get_type(), peer, exc)
             self._flush_statustext()
+
+    def _allow_unsigned(self, mav: mavlink.MAVLink, msg_id: int) -> bool:
+        del mav
+        return msg_id in self._unsigned_ok
+
+    def signing_counters(self) -> dict[str, int]:
+        """Signed packets accepted, unsigned accepted (allowed list), rejected; all peers."""
+        out = {"good": 0, "unsigned_accepted": 0, "rejected": 0}
+        for parser in list(self._parsers.values()):
+            out["good"] += parser.signing.goodsig_count
+            out["unsigned_accepted"] += parser.signing.unsigned_count
+            out["rejected"] += parser.signing.reject_count
+        return out
 
     def _for_me(self, msg: mavlink.MAVLink_message) -> bool:
         ts = getattr(msg, "target_system", 0)

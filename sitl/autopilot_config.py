@@ -98,6 +98,35 @@ class DynamicsConfig(_Strict):
     wind: WindConfig = WindConfig()
 
 
+PX4_UNSIGNED_OK = ["HEARTBEAT", "RADIO_STATUS", "ADSB_VEHICLE", "COLLISION"]
+
+
+class SigningConfig(_Strict):
+    """MAVLink 2 message signing: outgoing packets signed, incoming ones checked.
+
+    ``accept_unsigned`` lists the messages taken unsigned (PX4's list by default), so an
+    unsigned client is heard (its HEARTBEAT) but cannot command.
+    """
+
+    key_hex: Annotated[str, Field(pattern=r"^[0-9a-fA-F]{64}$")]
+    link_id: Annotated[int, Field(ge=0, le=255)] = 0
+    accept_unsigned: list[str] = Field(default_factory=lambda: list(PX4_UNSIGNED_OK))
+
+    @field_validator("accept_unsigned")
+    @classmethod
+    def _check_names(cls, names: list[str]) -> list[str]:
+        from pymavlink.dialects.v20 import common
+
+        unknown = [n for n in names if not hasattr(common, f"MAVLINK_MSG_ID_{n}")]
+        if unknown:
+            raise ValueError(f"not MAVLink message names: {unknown} (e.g. RADIO_STATUS)")
+        return names
+
+    @property
+    def key(self) -> bytes:
+        return bytes.fromhex(self.key_hex)
+
+
 class AutopilotConfig(_Strict):
     """The mock autopilot.
 
@@ -123,6 +152,8 @@ class AutopilotConfig(_Strict):
     offboard_stream_required_s
         PX4: how long setpoints must have been streaming at > 2 Hz before OFFBOARD is
         accepted.
+    signing
+        MAVLink 2 signing (key as 64 hex digits); none by default.
     """
 
     dialect: Literal["px4", "ardupilot"] = "px4"
@@ -138,6 +169,7 @@ class AutopilotConfig(_Strict):
     offboard_stream_required_s: Annotated[float, Field(ge=0.0, le=10.0)] = 1.0
     dynamics: DynamicsConfig = DynamicsConfig()
     faults: FaultsConfig = FaultsConfig()
+    signing: SigningConfig | None = None
 
     @field_validator("links")
     @classmethod

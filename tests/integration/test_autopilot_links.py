@@ -153,3 +153,28 @@ def test_stop_is_bounded_and_frees_the_ports() -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         s.bind(("127.0.0.1", tcp))
+
+
+def test_signed_link_obeys_signed_clients_only() -> None:
+    key = bytes(range(32))
+    a, b = free_udp_port(), free_udp_port()
+    cfg = _hb_config([f"udpout://127.0.0.1:{a}", f"udpout://127.0.0.1:{b}"],
+                     signing={"key_hex": key.hex(), "link_id": 3})
+    with MockAutopilot(cfg) as ap:
+        signed, unsigned = ApClient(a), ApClient(b)
+        try:
+            signed.conn.setup_signing(key, sign_outgoing=True, link_id=7)
+            signed.wait("HEARTBEAT")
+            assert signed.conn.mav.signing.goodsig_count > 0  # the autopilot signs
+            unsigned.send("heartbeat_send", 6, 8, 0, 0, 0)  # allowed unsigned
+            with pytest.raises(AssertionError, match="COMMAND_ACK"):
+                unsigned.command(400, 1.0, timeout=1.0)  # refused: not signed
+            assert not ap.truth().armed
+            assert signed.arm() == 0
+            counters = ap.signing_counters()
+        finally:
+            signed.close()
+            unsigned.close()
+    assert ap.truth().armed
+    assert counters["rejected"] >= 1 and counters["unsigned_accepted"] >= 1
+    assert counters["good"] >= 1
