@@ -115,6 +115,7 @@ class MockAutopilot:
         self._t0 = time.monotonic()
         self._now_s = 0.0
         self.overruns = 0
+        self.error: str | None = None
         self._handlers: dict[str, Callable[[mavlink.MAVLink_message, PeerKey], None]] = {
             "COMMAND_LONG": self._on_command_long,
             "COMMAND_INT": self._on_command_int,
@@ -134,9 +135,10 @@ class MockAutopilot:
         self._hub = LinkHub(list(self.config.links))
         self._t0 = time.monotonic()
         self._stop.clear()
-        self._threads = [threading.Thread(target=self._physics_loop, name="ap-physics",
-                                          daemon=True),
-                         threading.Thread(target=self._io_loop, name="ap-io", daemon=True)]
+        self._threads = [threading.Thread(target=self._guarded, args=(self._physics_loop,),
+                                          name="ap-physics", daemon=True),
+                         threading.Thread(target=self._guarded, args=(self._io_loop,),
+                                          name="ap-io", daemon=True)]
         for t in self._threads:
             t.start()
         log.info("mock autopilot %s %s up, links %s", self.config.dialect,
@@ -161,6 +163,21 @@ class MockAutopilot:
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
         self.stop()
+
+    def _guarded(self, loop: Callable[[], None]) -> None:
+        """Run a thread's loop; a crash is logged, stops the autopilot, and is kept in
+        :attr:`error` (the vehicle must not silently freeze)."""
+        try:
+            loop()
+        except Exception as exc:
+            log.exception("mock autopilot thread %s failed", threading.current_thread().name)
+            self.error = f"{threading.current_thread().name}: {exc!r}"
+            self._stop.set()
+
+    @property
+    def running(self) -> bool:
+        """True while both threads run (False after stop() or a crash, see ``error``)."""
+        return bool(self._threads) and all(t.is_alive() for t in self._threads)
 
     # ------------------------------------------------------------------ queries
     @property

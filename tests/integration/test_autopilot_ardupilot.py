@@ -53,6 +53,7 @@ def copter() -> Iterator[tuple[MockAutopilot, ApClient]]:
     ap, c = _start("multicopter")
     try:
         yield ap, c
+        assert ap.running and ap.error is None  # no thread died during the test
     finally:
         c.close()
         ap.stop()
@@ -63,6 +64,7 @@ def rover() -> Iterator[tuple[MockAutopilot, ApClient]]:
     ap, c = _start("rover")
     try:
         yield ap, c
+        assert ap.running and ap.error is None  # no thread died during the test
     finally:
         c.close()
         ap.stop()

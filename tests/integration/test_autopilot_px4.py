@@ -47,6 +47,7 @@ def px4() -> Iterator[tuple[MockAutopilot, ApClient]]:
     try:
         client = ApClient(port)
         yield ap, client
+        assert ap.running and ap.error is None  # no thread died during the test
     finally:
         if client is not None:
             client.close()
