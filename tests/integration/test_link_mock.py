@@ -6,7 +6,7 @@ requires) or GUIDED (ArduPilot; Copter takes off first), streams a velocity and 
 vehicle's *true* motion (MockAutopilot.truth()) against the command.
 
 Tolerances: steady-state true velocity within 0.15 m/s of the command (the mock's
-velocity loop has a 0.3 s time constant; checked after >= 2 s of streaming), link
+velocity loop has a 0.3 s time constant; checked after 2 s of streaming), link
 telemetry position within 0.3 m of the truth (30 Hz LOCAL_POSITION_NED, speed ~1 m/s).
 """
 
@@ -81,7 +81,7 @@ def engage(link: VehicleLink, vel: np.ndarray, acc: np.ndarray | None = None) ->
 
 def check_motion(link: VehicleLink, ap: MockAutopilot, vel: np.ndarray, horizontal_only: bool,
                  acc: np.ndarray | None = None) -> None:
-    stream_for(link, vel, 2.5, acc)
+    stream_for(link, vel, 2.0, acc)
     truth = ap.truth()
     got = truth.vel_ned_m_s[:2] if horizontal_only else truth.vel_ned_m_s
     want = vel[:2] if horizontal_only else vel
