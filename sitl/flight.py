@@ -41,6 +41,11 @@ FORCE_DISARM_MAGIC = 21196
 PX4_LOSS_ACTIONS = {0: "POSCTL", 1: "ALTCTL", 2: "STABILIZED", 3: "RTL", 4: "LAND",
                     5: "LOITER"}
 
+# SET_POSITION_TARGET_LOCAL_NED frames each autopilot takes (others are dropped).
+_FRAMES = {"px4": (modes.MAV_FRAME_LOCAL_NED, modes.MAV_FRAME_BODY_NED),
+           "ardupilot": (modes.MAV_FRAME_LOCAL_NED, modes.MAV_FRAME_LOCAL_OFFSET_NED,
+                         modes.MAV_FRAME_BODY_NED, modes.MAV_FRAME_BODY_OFFSET_NED)}
+
 # Mode name -> behaviour.
 _BEHAVIOUR = {
     ("px4", "multicopter"): {"OFFBOARD": "offboard", "TAKEOFF": "takeoff", "LAND": "land",
@@ -275,8 +280,10 @@ class FlightLogic:
         if not all(np.all(np.isfinite(x) | np.isnan(x)) for x in (p, v, a)):
             self.setpoints_rejected += 1
             return "infinite value in a used field"
-        if frame == modes.MAV_FRAME_BODY_NED:
+        if frame in (modes.MAV_FRAME_BODY_NED, modes.MAV_FRAME_BODY_OFFSET_NED):
             p, v, a = self._body_to_ned(p, v, a)
+        elif frame == modes.MAV_FRAME_LOCAL_OFFSET_NED:
+            p = self.state.pos_ned_m + p
         yaw_sp = None if mask & tm.IGNORE_YAW or not math.isfinite(yaw) else float(yaw)
         sp = Setpoint(p, v, a, yaw_sp, now_s, self.state.pos_ned_m.copy())
         if not (np.any(np.isfinite(p)) or sp.has_vel_or_acc):
@@ -290,8 +297,9 @@ class FlightLogic:
 
     def _check_target(self, type_mask: int, frame: int) -> str | None:
         tm = modes.TypeMask
-        if frame not in (modes.MAV_FRAME_LOCAL_NED, modes.MAV_FRAME_BODY_NED):
-            return f"frame {frame} not supported (use LOCAL_NED 1 or BODY_NED 8)"
+        frames = _FRAMES[self.dialect]
+        if frame not in frames:
+            return f"frame {frame} not supported (use one of {sorted(frames)})"
         accel_used = (type_mask & modes.ACCEL_IGNORE_BITS) != modes.ACCEL_IGNORE_BITS
         if type_mask & tm.FORCE and accel_used:
             return "FORCE with acceleration is not supported"

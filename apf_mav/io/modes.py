@@ -127,4 +127,6 @@ VELOCITY_IGNORE_BITS = TypeMask.IGNORE_VX | TypeMask.IGNORE_VY | TypeMask.IGNORE
 POSITION_IGNORE_BITS = TypeMask.IGNORE_PX | TypeMask.IGNORE_PY | TypeMask.IGNORE_PZ
 
 MAV_FRAME_LOCAL_NED = 1
+MAV_FRAME_LOCAL_OFFSET_NED = 7  # ArduPilot only: position relative to the vehicle
 MAV_FRAME_BODY_NED = 8
+MAV_FRAME_BODY_OFFSET_NED = 9  # ArduPilot only: like BODY_NED

@@ -233,3 +233,21 @@ def test_px4_rover_uses_only_vx_vy() -> None:
     assert lg.setpoint is not None and np.all(np.isnan(lg.setpoint.acc_ned_m_s2))
     np.testing.assert_allclose(lg.state.vel_ned_m_s, [1.0, 0.0, 0.0], atol=0.02)
     assert lg.state.pos_ned_m[2] == 0.0
+
+
+def test_frames_per_dialect_px4_drops_offset_frames_ardupilot_takes_them() -> None:
+    px4 = _logic()
+    why = px4.position_target(modes.MASK_POSITION, modes.MAV_FRAME_LOCAL_OFFSET_NED,
+                              np.ones(3), NAN3, NAN3, 0.0, 0.0)
+    assert why is not None and "frame 7" in why
+    ap = _logic("ardupilot")
+    ap.set_mode("GUIDED", 0.0)
+    ap.state = VehicleState(np.array([5.0, 5.0, -2.0]), np.zeros(3), np.zeros(3),
+                            yaw_rad=math.pi)  # facing south
+    assert ap.position_target(modes.MASK_POSITION, modes.MAV_FRAME_LOCAL_OFFSET_NED,
+                              np.array([1.0, 2.0, -1.0]), NAN3, NAN3, 0.0, 0.0) is None
+    assert ap.setpoint is not None
+    np.testing.assert_allclose(ap.setpoint.pos_ned_m, [6.0, 7.0, -3.0])
+    assert ap.position_target(modes.MASK_POSITION, modes.MAV_FRAME_BODY_OFFSET_NED,
+                              np.array([1.0, 0.0, 0.0]), NAN3, NAN3, 0.0, 0.0) is None
+    np.testing.assert_allclose(ap.setpoint.pos_ned_m, [4.0, 5.0, -2.0], atol=1e-12)
