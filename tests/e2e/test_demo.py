@@ -1,8 +1,9 @@
 """``apf-mav demo`` end to end: real processes (``apf-mav sitl`` and ``apf-mav run``), real
 Zenoh on loopback and real MAVLink over UDP. The paper's two moving obstacles (Fig. 12),
-shortened to 10 s of scenario time: the goal is captured with zero collisions with both
-MAVLink backends, on a PX4 multicopter and on an ArduPilot rover, and again with 10 %
-loss and 50 ms delay injected on the MAVLink link (both directions)."""
+shortened to 10 s of scenario time (11 s with faults): the goal is captured with zero
+collisions with both MAVLink backends, on a PX4 multicopter and on an ArduPilot rover,
+and again with 10 % loss and 50 ms delay injected on the MAVLink link (both directions).
+Three vehicles with their own companions cross without an inter-vehicle collision."""
 
 from __future__ import annotations
 
@@ -28,10 +29,11 @@ MATRIX = [
 ]
 
 
-def _demo(out: Path, *extra: str) -> subprocess.CompletedProcess[str]:
+def _demo(out: Path, *extra: str, duration: str = DURATION_S,
+          ) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "apf_mav", "demo", "--out", str(out), "--duration",
-         DURATION_S, *extra], capture_output=True, text=True, timeout=200, check=False)
+         duration, *extra], capture_output=True, text=True, timeout=200, check=False)
 
 
 @pytest.mark.parametrize(("backend", "dialect", "vehicle", "loss", "delay_ms"), MATRIX,
@@ -39,15 +41,17 @@ def _demo(out: Path, *extra: str) -> subprocess.CompletedProcess[str]:
                               for b, d, v, lo, de in MATRIX])
 def test_demo_captures_without_collision(tmp_path: Path, backend: str, dialect: str,
                                          vehicle: str, loss: float, delay_ms: float) -> None:
+    # with faults the capture comes later (about 8.7 s instead of 7.8 s): one second more
+    duration = str(float(DURATION_S) + (1.0 if loss else 0.0))
     res = _demo(tmp_path, "--backend", backend, "--dialect", dialect, "--vehicle", vehicle,
-                "--loss", str(loss), "--delay-ms", str(delay_ms))
+                "--loss", str(loss), "--delay-ms", str(delay_ms), duration=duration)
     logs = {p.name: p.read_text(errors="replace")[-3000:] for p in tmp_path.glob("*.log")}
     assert res.returncode == 0, (res.stdout[-3000:], res.stderr[-2000:], logs)
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["captured"] is True
     assert summary["collisions"] == 0
     assert summary["min_clearance_m"] > 0.0
-    assert summary["duration_s"] == pytest.approx(float(DURATION_S), abs=0.1)
+    assert summary["duration_s"] == pytest.approx(float(duration), abs=0.1)
     assert (tmp_path / "trajectory.png").stat().st_size > 10_000
     assert "goal captured, no collision" in res.stdout
     assert "companion uav1 exited with status 0" in res.stdout

@@ -137,11 +137,45 @@ class GoalPublisher:
         self.pub.close()
 
 
+class GoalProcess:
+    """The goal published by a separate process (``apf-mav tracks publish``), which the
+    test kills with SIGKILL; the test's own subscriber records the newest stamp seen."""
+
+    def __init__(self, session: Any, zenoh_port: int, companion_port: int) -> None:
+        self.sub = TrackSubscriber(session, [key_goal("apf", "uav1")], 256)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "apf_mav", "tracks", "publish", "--role", "goal",
+             "--id", "goal", "--vehicle", "uav1", "--position", "3", "0", "-2",
+             "--velocity", "1", "0", "0", "--send-velocity", "--rate-hz", "20",
+             "--noise-std", "0.02", "--connect", f"tcp/127.0.0.1:{zenoh_port}",
+             "--connect", f"tcp/127.0.0.1:{companion_port}"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        self.last_stamp = 0.0
+
+    def _drain(self) -> None:
+        for _, payload, _ in self.sub.drain():
+            self.last_stamp = max(self.last_stamp, float(json.loads(payload)["stamp"]))
+
+    def stop(self) -> float:
+        """SIGKILL the publisher; the stamp of the last goal sample that reached us."""
+        self.proc.kill()
+        self.proc.wait(5.0)
+        time.sleep(0.3)  # let anything already in flight arrive
+        self._drain()
+        return self.last_stamp
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(5.0)
+        self.sub.close()
+
+
 @dataclass
 class Flight:
     ap: MockAutopilot
     tap: MavlinkTap
-    goal: GoalPublisher
+    goal: GoalPublisher | GoalProcess | None
     proc: subprocess.Popen[bytes]
     gcs: Any
     statuses: list[dict[str, Any]] = field(default_factory=list)
@@ -162,11 +196,13 @@ class Flight:
         self.gcs.mav.command_long_send(1, 1, command, 0, *p)
 
 
-def _companion_config(tmp: Path, mav_port: int, zenoh_port: int, backend: str) -> Path:
+def _companion_config(tmp: Path, mav_port: int, zenoh_port: int, listen_port: int,
+                      backend: str) -> Path:
     cfg = {
         "vehicle": {"name": "uav1", "dialect": "px4", "type": "multicopter"},
         "mavlink": {"url": f"udpin://127.0.0.1:{mav_port}", "backend": backend},
-        "zenoh": {"connect": [f"tcp/127.0.0.1:{zenoh_port}"]},
+        "zenoh": {"connect": [f"tcp/127.0.0.1:{zenoh_port}"],
+                  "listen": [f"tcp/127.0.0.1:{listen_port}"]},
         "planner": {"max_speed_m_s": 3.0, "max_accel_m_s2": 3.0},
         "engage": {"mode": "auto", "takeoff_altitude_m": 2.0},
         "loop": {"rate_hz": RATE_HZ, "max_climb_m_s": 1.5},
@@ -185,8 +221,13 @@ def backend() -> str:
 
 
 @pytest.fixture
-def flight(tmp_path: Path, backend: str) -> Iterator[Flight]:
-    zport, cport, gport = free_port(), free_udp_port(), free_udp_port()
+def goal_source() -> str:
+    return "thread"
+
+
+@pytest.fixture
+def flight(tmp_path: Path, backend: str, goal_source: str) -> Iterator[Flight]:
+    zport, lport, cport, gport = free_port(), free_port(), free_udp_port(), free_udp_port()
     with open_session(loopback_settings(listen=str(zport))) as session:
         tap = MavlinkTap(cport)
         ap = MockAutopilot(AutopilotConfig(
@@ -195,13 +236,15 @@ def flight(tmp_path: Path, backend: str) -> Iterator[Flight]:
         gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gport}", source_system=255,
                                          source_component=190)
         assert gcs.wait_heartbeat(timeout=10), "no heartbeat on the ground-station link"
-        goal = GoalPublisher(session, key_goal("apf", "uav1"))
+        goal: GoalPublisher | GoalProcess | None = None
+        if goal_source == "thread":
+            goal = GoalPublisher(session, key_goal("apf", "uav1"))
         statuses: list[dict[str, Any]] = []
         sub = TrackSubscriber(session, [key_status("apf", "uav1")], 256)
         log = open(tmp_path / "companion.log", "wb")
         proc = subprocess.Popen(
             [sys.executable, "-m", "apf_mav", "run", "--config",
-             str(_companion_config(tmp_path, cport, zport, backend))],
+             str(_companion_config(tmp_path, cport, zport, lport, backend))],
             stdout=log, stderr=subprocess.STDOUT)
         stop = threading.Event()
 
@@ -213,6 +256,9 @@ def flight(tmp_path: Path, backend: str) -> Iterator[Flight]:
         collector.start()
         f = Flight(ap, tap, goal, proc, gcs, statuses)
         try:
+            if goal is None:  # the publisher process meets the companion's own endpoint
+                f.wait_status(lambda s: True, 30.0)
+                f.goal = goal = GoalProcess(session, zport, lport)
             f.wait_status(lambda s: s["state"] == "ENGAGED", 60.0)
             yield f
         finally:
@@ -226,7 +272,8 @@ def flight(tmp_path: Path, backend: str) -> Iterator[Flight]:
             stop.set()
             collector.join(2)
             sub.close()
-            goal.close()
+            if f.goal is not None:
+                f.goal.close()
             gcs.close()
             ap.stop()
             tap.close()
@@ -248,9 +295,11 @@ def _assert_braked(flight: Flight, brake_s: float, hold_s: float) -> None:
     assert flight.tap.sent("SET_POSITION_TARGET_LOCAL_NED", after=hold_s + SLACK_S) == []
 
 
-def test_goal_stale_brakes_within_timeout_plus_one_tick(flight: Flight) -> None:
+@pytest.mark.parametrize("goal_source", ["process"])
+def test_goal_publisher_killed_brakes_within_timeout_plus_one_tick(flight: Flight) -> None:
     flight.wait_status(lambda s: s["state"] == "ENGAGED"
                        and (s["velocity_ned_m_s"] or [0])[0] > 0.5, 20.0)
+    assert flight.goal is not None
     last_stamp = flight.goal.stop()
     brake = flight.wait_status(lambda s: s["state"] == "BRAKE", 5.0)
     delay = brake["state_since"] - last_stamp
