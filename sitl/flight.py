@@ -149,9 +149,10 @@ class FlightLogic:
         return self.state.on_ground
 
     def landed_state(self) -> int:
-        if not self.is_copter or (self.state.on_ground and self.takeoff is None):
+        if not self.is_copter or (self.state.on_ground
+                                  and (self.takeoff is None or not self.armed)):
             return LANDED_ON_GROUND
-        if self.takeoff is not None or (self.behaviour == "takeoff" and self.armed):
+        if self.takeoff is not None:
             return LANDED_TAKEOFF
         if self.behaviour == "land":
             return LANDED_LANDING
@@ -206,8 +207,6 @@ class FlightLogic:
                 and not self.offboard_stream_ok(now_s):
             self._say(SEV_CRITICAL, "Switching to Offboard is currently not available")
             return TEMPORARILY_REJECTED
-        if self.dialect == "ardupilot" and self.behaviour in ("land",) and name == self.mode:
-            return ACCEPTED
         self._enter_mode(name, now_s)
         return ACCEPTED
 
@@ -215,9 +214,8 @@ class FlightLogic:
         if name == self.mode:
             return
         self.mode = name
-        self.takeoff = None if self.dialect == "px4" or name != "GUIDED" else self.takeoff
+        self.takeoff = None
         if self.dialect == "ardupilot":
-            self.takeoff = None
             self.setpoint = None  # GUIDED starts from a position hold where it is
         self.hold_target = self._stop_point()
         if self.dialect == "px4" and name == "TAKEOFF":
