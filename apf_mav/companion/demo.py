@@ -23,6 +23,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import secrets
 import signal
 import socket
 import subprocess
@@ -35,6 +37,7 @@ from pathlib import Path
 from typing import IO, Any
 
 DEFAULT_SCENARIO = "yin2009_fig12"
+SIGNING_ENV = "APF_MAV_SIGNING_KEY_FILE"
 START_TIMEOUT_S = 90.0  # engage (take-off included) must finish within this
 # The paper's goal accelerates to about 6 m/s by t = 12 s: the demo's rover is a fast one
 # (the mock's defaults are 2 m/s and 1 m/s^2), with the planner's limits of 8 m/s, 4 m/s^2.
@@ -73,6 +76,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--takeoff-altitude", type=float, default=2.5, metavar="M",
                         help="multicopter flight altitude above home (m)")
     parser.add_argument("--seed", type=int, default=0, help="sensor and fault seed")
+    parser.add_argument("--signing", action="store_true",
+                        help="MAVLink 2 signing on both ends (pymavlink backend): a fresh "
+                        "key in DIR/config/mavlink.key, given to the companion through "
+                        "$APF_MAV_SIGNING_KEY_FILE")
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,6 +94,7 @@ class DemoOptions:
     duration_s: float | None
     takeoff_altitude_m: float
     seed: int
+    signing: bool = False
 
 
 def _free_port(kind: int) -> int:
@@ -149,14 +157,17 @@ def vehicle_names(scenario: Any) -> list[str]:
 
 
 def sitl_config(opts: DemoOptions, scenario_path: Path, names: list[str], zenoh_port: int,
-                mav_ports: list[int]) -> dict[str, Any]:
+                mav_ports: list[int], key_hex: str | None = None) -> dict[str, Any]:
     """The generated ``apf-mav sitl`` config."""
     faults: dict[str, Any] = {"seed": opts.seed}
     if opts.loss or opts.delay_ms:
         faults["both"] = {"loss_probability": opts.loss, "delay_ms": opts.delay_ms}
-    autopilot = {"dialect": opts.dialect, "vehicle": opts.vehicle,
-                 "links": [f"udpout://127.0.0.1:{mav_ports[0]}"], "faults": faults,
-                 "params": ROVER_PARAMS[opts.dialect] if opts.vehicle == "rover" else {}}
+    autopilot: dict[str, Any] = {
+        "dialect": opts.dialect, "vehicle": opts.vehicle,
+        "links": [f"udpout://127.0.0.1:{mav_ports[0]}"], "faults": faults,
+        "params": ROVER_PARAMS[opts.dialect] if opts.vehicle == "rover" else {}}
+    if key_hex is not None:
+        autopilot["signing"] = {"key_hex": key_hex}
     world: dict[str, Any] = {
         "scenario": str(scenario_path), "vehicle": names[0], "start_on": "key",
         "start_timeout_s": START_TIMEOUT_S, "seed": opts.seed, "status_rate_hz": 2.0,
@@ -189,10 +200,13 @@ def companion_config(opts: DemoOptions, scenario: Any, name: str, index: int,
     # noisy tracks and a lagging vehicle (a rover turns through its heading, later still)
     planner["robot_radius_m"] = float(scenario.spec.robot.radius_m) + MARGIN_M[opts.vehicle]
     own = peer_ports[index]
+    mav: dict[str, Any] = {"backend": opts.backend, "url": f"udpin://127.0.0.1:{mav_port}",
+                           "target_sysid": index + 1, "own_sysid": index + 1}
+    if opts.signing:  # the key file's path comes from the environment, as in production
+        mav["signing_key_file"] = f"${{{SIGNING_ENV}}}"
     return {
         "vehicle": {"name": name, "dialect": opts.dialect, "type": opts.vehicle, "ndim": 2},
-        "mavlink": {"backend": opts.backend, "url": f"udpin://127.0.0.1:{mav_port}",
-                    "target_sysid": index + 1, "own_sysid": index + 1},
+        "mavlink": mav,
         "zenoh": {"mode": "peer", "listen": [f"tcp/127.0.0.1:{own}"],
                   "connect": [f"tcp/127.0.0.1:{zenoh_port}"]
                   + [f"tcp/127.0.0.1:{p}" for p in peer_ports[:index]],
@@ -209,12 +223,13 @@ def companion_config(opts: DemoOptions, scenario: Any, name: str, index: int,
 
 # ------------------------------------------------------------------------- processes
 @contextmanager
-def managed(cmd: list[str], log_path: Path) -> Iterator[subprocess.Popen[bytes]]:
+def managed(cmd: list[str], log_path: Path,
+            env: dict[str, str] | None = None) -> Iterator[subprocess.Popen[bytes]]:
     """A child process with its output in ``log_path``; stopped (SIGTERM, then SIGKILL
     after 5 s) by its own handle when the block ends."""
     with open(log_path, "wb") as log_file:
         proc = subprocess.Popen(cmd, stdout=log_file, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL)
+                                stdin=subprocess.DEVNULL, env=env)
         try:
             yield proc
         finally:
@@ -315,10 +330,14 @@ def _options(args: argparse.Namespace) -> DemoOptions:
         raise ValueError(f"--delay-ms must be within 0..500, got {args.delay_ms}")
     if args.duration is not None and not 1.0 <= args.duration <= 600.0:
         raise ValueError(f"--duration must be within 1..600 s, got {args.duration}")
+    if args.signing and args.backend == "mavsdk":
+        raise ValueError("--signing needs --backend pymavlink (MAVSDK has no message "
+                         "signing)")
     return DemoOptions(scenario=args.scenario, out=args.out, backend=args.backend,
                        dialect=args.dialect, vehicle=args.vehicle, loss=args.loss,
                        delay_ms=args.delay_ms, duration_s=args.duration,
-                       takeoff_altitude_m=args.takeoff_altitude, seed=args.seed)
+                       takeoff_altitude_m=args.takeoff_altitude, seed=args.seed,
+                       signing=args.signing)
 
 
 def write_configs(opts: DemoOptions) -> tuple[Path, list[tuple[str, Path]], int]:
@@ -334,9 +353,15 @@ def write_configs(opts: DemoOptions) -> tuple[Path, list[tuple[str, Path]], int]
     peer_ports = [_free_port(socket.SOCK_STREAM) for _ in names]
     cdir = opts.out / "config"
     cdir.mkdir(parents=True, exist_ok=True)
+    key_hex = None
+    if opts.signing:
+        key_hex = secrets.token_hex(32)
+        key_path = cdir / "mavlink.key"
+        key_path.write_text(key_hex + "\n")
+        key_path.chmod(0o600)
     sitl_path = cdir / "sitl.toml"
-    sitl_path.write_text(to_toml(sitl_config(opts, path.resolve(), names, zport, mav_ports))
-                         + "\n")
+    sitl_path.write_text(to_toml(sitl_config(opts, path.resolve(), names, zport, mav_ports,
+                                             key_hex)) + "\n")
     companions = []
     for i, name in enumerate(names):
         p = cdir / f"companion_{name}.toml"
@@ -356,13 +381,16 @@ def run_demo(opts: DemoOptions, out: IO[str]) -> dict[str, Any] | None:
     sitl_path, companions, zport = write_configs(opts)
     names = [n for n, _ in companions]
     print(f"demo: scenario {opts.scenario}, {opts.dialect} {opts.vehicle}, {opts.backend}, "
-          f"vehicles {names}, loss {opts.loss:g}, delay {opts.delay_ms:g} ms -> {opts.out}",
-          file=out, flush=True)
+          f"vehicles {names}, loss {opts.loss:g}, delay {opts.delay_ms:g} ms"
+          f"{', signed' if opts.signing else ''} -> {opts.out}", file=out, flush=True)
     with ExitStack() as stack:
         sitl = stack.enter_context(managed(apf_cmd("sitl", "--config", str(sitl_path)),
                                            opts.out / "sitl.log"))
+        env = dict(os.environ)
+        if opts.signing:
+            env[SIGNING_ENV] = str((opts.out / "config" / "mavlink.key").resolve())
         procs = {n: stack.enter_context(managed(apf_cmd("run", "--config", str(p)),
-                                                opts.out / f"companion_{n}.log"))
+                                                opts.out / f"companion_{n}.log", env))
                  for n, p in companions}
         session = stack.enter_context(open_session(loopback_settings(connect=str(zport))))
         progress = Progress(session, names, out)

@@ -449,7 +449,7 @@ def _link_counts(link: VehicleLink) -> dict[str, int]:
     return {"sent": st.sent, "received": st.received, "setpoints_sent": st.setpoints_sent,
             "heartbeats_sent": st.heartbeats_sent, "commands_sent": st.commands_sent,
             "command_timeouts": st.command_timeouts, "foreign": st.foreign,
-            "bad_data": st.bad_data, "signed_bad": st.signed_bad,
+            "bad_data": st.bad_data, "signed_ok": st.signed_ok, "signed_bad": st.signed_bad,
             "unsigned_rejected": st.unsigned_rejected}
 
 

@@ -100,3 +100,21 @@ def test_three_vehicles_cross_without_collision(tmp_path: Path) -> None:
         assert f"companion {name} exited with status 0" in res.stdout
     sitl = tomllib.loads((tmp_path / "config" / "sitl.toml").read_text())
     assert [v["name"] for v in sitl["vehicles"]] == ["uav1", "uav2", "uav3"]
+
+
+def test_signed_link_end_to_end(tmp_path: Path) -> None:
+    """MAVLink 2 signing on both ends, the key given to the companion only through
+    ``$APF_MAV_SIGNING_KEY_FILE``: every packet the companion took was correctly signed,
+    and the autopilot (which checks what it receives) flew its setpoints."""
+    res = _demo(tmp_path, "--signing")
+    assert res.returncode == 0, (res.stdout[-3000:], res.stderr[-2000:])
+    comp = tomllib.loads((tmp_path / "config" / "companion_uav1.toml").read_text())
+    assert comp["mavlink"]["signing_key_file"] == "${APF_MAV_SIGNING_KEY_FILE}"
+    assert (tmp_path / "config" / "mavlink.key").stat().st_mode & 0o077 == 0
+    link = json.loads((tmp_path / "companions.json").read_text())["uav1"]["link"]
+    assert link["received"] > 100 and link["signed_ok"] == link["received"]
+    assert link["signed_bad"] == 0 and link["setpoints_sent"] > 100
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["captured"] is True and summary["collisions"] == 0
+    res = _demo(tmp_path / "refused", "--signing", "--backend", "mavsdk")
+    assert res.returncode == 2 and "MAVSDK has no message signing" in res.stderr
