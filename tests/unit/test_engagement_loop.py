@@ -156,3 +156,13 @@ def test_status_message_is_json_without_nan() -> None:
                             "overruns": 1, "skipped": 2}
     assert body["distance_to_goal_m"] is None and body["min_clearance_m"] is None
     assert body["tracks"] == {"goal": 1, "obstacles": 2, "fleet": 0}
+
+
+def test_3d_plan_flies_its_own_vertical_velocity() -> None:
+    geom = VehicleGeometry(ndim=3, multicopter=True, hold_alt_m=5.0, altitude_gain_1_s=1.0,
+                           max_climb_m_s=1.0, accel_feedforward=True)
+    out = setpoint_vectors(Setpoint.FIELD, plan([1.0, 2.0, -0.5], [0.1, 0.2, 0.3]),
+                           np.array([0.0, 0.0, -9.0]), geom)
+    assert out is not None
+    assert out[0].tolist() == [1.0, 2.0, -0.5]  # no altitude hold in 3-D
+    assert out[1] is not None and out[1].tolist() == [0.1, 0.2, 0.3]
