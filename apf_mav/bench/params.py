@@ -36,6 +36,10 @@ PLANNER_TABLES: dict[str, dict[str, Any]] = {
                    "khatib_xi": 0.25, "khatib_eta": 80.0, "khatib_rho_0": 5.0},
 }
 
+#: The paper's own Fig. 12 gains (the PlannerConfig defaults) on the same vehicle, run as
+#: the extra row ``yin2009_paper`` so the effect of the tuning is visible.
+PAPER_TABLE: dict[str, Any] = {"name": "yin2009", **VEHICLE}
+
 #: ORCA's settings (``apf_mav.bench.orca.OrcaParams`` fields).
 ORCA: dict[str, Any] = {"k_p_per_s": 1.0, "time_horizon_s": 4.0, "neighbor_dist_m": 15.0,
                         "max_neighbors": 10, "safety_margin_m": 0.1}

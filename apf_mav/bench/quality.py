@@ -21,11 +21,13 @@ import numpy as np
 
 from apf_mav.bench import generator
 from apf_mav.bench.metrics import RunMetrics, Trajectory, aggregate, summarize
-from apf_mav.bench.params import ORCA, PLANNER_TABLES
+from apf_mav.bench.params import ORCA, PAPER_TABLE, PLANNER_TABLES
 
 log = logging.getLogger(__name__)
 
 APF_PLANNERS = ("yin2009", "ge_cui2002", "khatib1986")
+#: Rows besides the tuned planners: the paper's untuned gains.
+EXTRA_ROWS = ("yin2009_paper",)
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,6 +86,8 @@ def planner_settings(name: str) -> dict[str, Any]:
     """The tuned settings the benchmark uses for ``name`` (a planner table or ORCA's)."""
     if name == "orca":
         return dict(ORCA)
+    if name == "yin2009_paper":
+        return dict(PAPER_TABLE)
     return dict(PLANNER_TABLES[name])
 
 

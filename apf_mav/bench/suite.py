@@ -29,6 +29,8 @@ def _quality(options: BenchOptions, notes: list[str]) -> tuple[dict[str, Any], d
                                                                 list[Any]]:
     planners: dict[str, dict[str, Any]] = {n: quality.planner_settings(n)
                                            for n in quality.APF_PLANNERS}
+    for extra in quality.EXTRA_ROWS:
+        planners[extra] = quality.planner_settings(extra)
     ok, orca_info = orca.available()
     if ok:
         planners["orca"] = quality.planner_settings("orca")
