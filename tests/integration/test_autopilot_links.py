@@ -178,3 +178,17 @@ def test_signed_link_obeys_signed_clients_only() -> None:
     assert ap.truth().armed
     assert counters["rejected"] >= 1 and counters["unsigned_accepted"] >= 1
     assert counters["good"] >= 1
+
+
+def test_tcpout_link_connects_to_a_listening_client() -> None:
+    port = free_port()
+    server = mavutil.mavlink_connection(f"tcpin:127.0.0.1:{port}", source_system=248)
+    try:
+        with MockAutopilot(_hb_config([f"tcpout://127.0.0.1:{port}"])):
+            hb = server.recv_match(type="HEARTBEAT", blocking=True, timeout=5.0)
+            assert hb is not None and hb.get_srcSystem() == 1
+            server.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+            ack = server.recv_match(type="COMMAND_ACK", blocking=True, timeout=5.0)
+            assert ack is not None and ack.result == 0
+    finally:
+        server.close()
