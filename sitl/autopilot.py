@@ -75,7 +75,9 @@ class MockAutopilot:
     config
         Dialect, vehicle, links, parameters, dynamics, faults.
     initial_position_ned
-        Start position (m, local NED around home); default the origin, on the ground.
+        Start position (m, local NED around home); default the origin, on the ground. A
+        multicopter started above the ground (z < 0) starts armed and holding there in
+        LOITER (PX4 AUTO_LOITER, ArduCopter LOITER); a rover is put on the ground.
     seed
         Seeds wind gusts and fault injection (with ``config.faults.seed``).
     """

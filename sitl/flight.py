@@ -123,6 +123,12 @@ class FlightLogic:
         self.table = modes.mode_table(c.dialect, c.vehicle)
         if not self.mode:
             self.mode = self._initial_mode()
+        if not self.is_copter:
+            self.state = dyn.with_position(self.state, [*self.state.pos_ned_m[:2], 0.0])
+        elif not self.state.on_ground:  # started in the air: armed, holding there
+            self.mode = "LOITER"
+            self.armed, self.took_off, self.landed_since_s = True, True, None
+            self.hold_target = self.state.pos_ned_m.copy()
         w = c.dynamics.wind
         if w.enabled and c.vehicle == "multicopter":
             self.gust = dyn.GustProcess(w.gust_std_m_s, w.gust_time_constant_s, self.seed)

@@ -251,3 +251,32 @@ def test_frames_per_dialect_px4_drops_offset_frames_ardupilot_takes_them() -> No
     assert ap.position_target(modes.MASK_POSITION, modes.MAV_FRAME_BODY_OFFSET_NED,
                               np.array([1.0, 0.0, 0.0]), NAN3, NAN3, 0.0, 0.0) is None
     np.testing.assert_allclose(ap.setpoint.pos_ned_m, [4.0, 5.0, -2.0], atol=1e-12)
+
+
+@pytest.mark.parametrize("dialect", ["px4", "ardupilot"])
+def test_a_multicopter_started_in_the_air_is_armed_and_holds(dialect: str) -> None:
+    cfg = AutopilotConfig(dialect=dialect)  # type: ignore[arg-type]
+    lg = FlightLogic(cfg, ParamStore(dialect, "multicopter"),
+                     VehicleState.at_rest((3.0, 4.0, -10.0)))
+    assert lg.armed and lg.mode == "LOITER" and not lg.landed()
+    Clock(lg).run(3.0)
+    np.testing.assert_allclose(lg.state.pos_ned_m, [3.0, 4.0, -10.0], atol=1e-9)
+    rover = FlightLogic(AutopilotConfig(vehicle="rover"), ParamStore("px4", "rover"),
+                        VehicleState.at_rest((3.0, 4.0, -10.0)))
+    assert rover.state.pos_ned_m[2] == 0.0 and not rover.armed
+
+
+def test_wind_gusts_are_deterministic_for_a_seed() -> None:
+    cfg = AutopilotConfig.model_validate({"dynamics": {"wind": {"enabled": True,
+                                                                "gust_std_m_s": 0.5}}})
+
+    def hover(seed: int) -> np.ndarray:
+        lg = FlightLogic(cfg, ParamStore("px4", "multicopter"),
+                         VehicleState.at_rest((0.0, 0.0, -10.0)), seed=seed)
+        Clock(lg).run(5.0)
+        return lg.state.pos_ned_m
+
+    a, b, c = hover(1), hover(1), hover(2)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    assert 0.0 < np.linalg.norm(a - [0.0, 0.0, -10.0]) < 3.0  # pushed, but held nearby
