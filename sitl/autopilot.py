@@ -3,8 +3,13 @@
 Usage::
 
     with MockAutopilot(AutopilotConfig(links=["udpout://127.0.0.1:14540"])) as ap:
-        ...                          # MAVSDK: System().connect("udpin://0.0.0.0:14540")
+        ...  # MAVSDK: Mavsdk(...).add_any_connection("udpin://0.0.0.0:14540")
+        ...  # pymavlink: mavutil.mavlink_connection("udpin:127.0.0.1:14540")
         ap.truth().pos_ned_m         # the true state, thread-safe
+
+A client may also talk first to a ``udpin://`` link (pymavlink ``udpout:HOST:PORT``) or
+connect to a ``tcpin://`` one (pymavlink ``tcp:HOST:PORT``); ``ap.port(link)`` gives the
+port actually bound when the link said port 0.
 
 Threads: a physics/telemetry thread at ``config.rate_hz`` (deadline scheduled, fixed
 step; it catches up to 5 missed steps, beyond that it skips and counts an overrun) and
@@ -42,6 +47,8 @@ from sitl.flight import (
 )
 from sitl.mavlink_endpoint import LinkHub, PeerKey
 from sitl.params import ParamStore
+
+__all__ = ["MockAutopilot", "Truth"]
 
 log = logging.getLogger(__name__)
 
