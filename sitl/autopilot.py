@@ -208,6 +208,17 @@ class MockAutopilot:
         with self._lock:
             return list(self._logic.failsafe_events)
 
+    def stats(self) -> dict[str, object]:
+        """Setpoints accepted/rejected (and the last reason), setpoints carrying NaN in a
+        used field, physics overruns, thread error: for tests of a client's behaviour."""
+        with self._lock:
+            lg = self._logic
+            return {"setpoints_accepted": lg.setpoints_accepted,
+                    "setpoints_rejected": lg.setpoints_rejected,
+                    "setpoints_with_nan": lg.setpoints_with_nan,
+                    "last_reject_reason": lg.last_reject_reason,
+                    "overruns": self.overruns, "error": self.error}
+
     def fault_counters(self) -> dict[str, dict[str, int]]:
         return {"inbound": vars(self._fault_in.counters).copy(),
                 "outbound": vars(self._fault_out.counters).copy()}

@@ -115,6 +115,9 @@ class FlightLogic:
     failsafe_events: list[tuple[float, str, str]] = field(default_factory=list)
     statustexts: list[tuple[int, str]] = field(default_factory=list)
     setpoints_rejected: int = 0
+    setpoints_accepted: int = 0
+    setpoints_with_nan: int = 0  # NaN in a field the type_mask said was used
+    last_reject_reason: str | None = None
     gust: dyn.GustProcess | None = None
 
     def __post_init__(self) -> None:
@@ -267,10 +270,22 @@ class FlightLogic:
     # ------------------------------------------------------------------ setpoints
     def position_target(self, type_mask: int, frame: int, pos: Vec, vel: Vec, acc: Vec,
                         yaw: float, now_s: float) -> str | None:
-        """SET_POSITION_TARGET_LOCAL_NED; returns None if taken, else why it was not."""
+        """SET_POSITION_TARGET_LOCAL_NED; returns None if taken, else why it was not.
+
+        A NaN in a used field is taken as "not given" (as PX4 does) and counted in
+        ``setpoints_with_nan``."""
+        why = self._take_target(type_mask, frame, pos, vel, acc, yaw, now_s)
+        if why is None:
+            self.setpoints_accepted += 1
+        else:
+            self.setpoints_rejected += 1
+            self.last_reject_reason = why
+        return why
+
+    def _take_target(self, type_mask: int, frame: int, pos: Vec, vel: Vec, acc: Vec,
+                     yaw: float, now_s: float) -> str | None:
         why = self._check_target(type_mask, frame)
         if why is not None:
-            self.setpoints_rejected += 1
             return why
         tm = modes.TypeMask
         mask = type_mask
@@ -279,10 +294,14 @@ class FlightLogic:
         p = _masked(pos, mask, (tm.IGNORE_PX, tm.IGNORE_PY, tm.IGNORE_PZ))
         v = _masked(vel, mask, (tm.IGNORE_VX, tm.IGNORE_VY, tm.IGNORE_VZ))
         a = _masked(acc, mask, (tm.IGNORE_AX, tm.IGNORE_AY, tm.IGNORE_AZ))
+        if sum(int(np.isnan(x).sum()) for x in (p, v, a)) > sum(
+                bin(mask & bits).count("1") for bits in (modes.POSITION_IGNORE_BITS,
+                                                         modes.VELOCITY_IGNORE_BITS,
+                                                         modes.ACCEL_IGNORE_BITS)):
+            self.setpoints_with_nan += 1
         if not self.is_copter:
             p[2], v[2], a[:] = math.nan, math.nan, math.nan
         if not all(np.all(np.isfinite(x) | np.isnan(x)) for x in (p, v, a)):
-            self.setpoints_rejected += 1
             return "infinite value in a used field"
         if frame in (modes.MAV_FRAME_BODY_NED, modes.MAV_FRAME_BODY_OFFSET_NED):
             p, v, a = self._body_to_ned(p, v, a)
@@ -291,7 +310,6 @@ class FlightLogic:
         yaw_sp = None if mask & tm.IGNORE_YAW or not math.isfinite(yaw) else float(yaw)
         sp = Setpoint(p, v, a, yaw_sp, now_s, self.state.pos_ned_m.copy())
         if not (np.any(np.isfinite(p)) or sp.has_vel_or_acc):
-            self.setpoints_rejected += 1
             return "nothing to follow: every field ignored"
         self._note_stream(now_s)
         if self.dialect == "ardupilot" and self.mode != "GUIDED":

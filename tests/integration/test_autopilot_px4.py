@@ -106,6 +106,9 @@ def test_streamed_velocity_moves_local_position(px4: tuple[MockAutopilot, ApClie
                           strict=True):
         assert b - a == pytest.approx(want * dt, rel=0.03, abs=0.02)
     assert not ap.truth().landed
+    stats = ap.stats()
+    assert stats["setpoints_accepted"] >= 40 and stats["setpoints_rejected"] == 0
+    assert stats["setpoints_with_nan"] == 0
 
 
 @pytest.mark.parametrize(("action", "fallback"), [(5, "LOITER"), (0, "POSCTL"), (4, "LAND")])

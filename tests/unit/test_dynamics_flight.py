@@ -280,3 +280,16 @@ def test_wind_gusts_are_deterministic_for_a_seed() -> None:
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
     assert 0.0 < np.linalg.norm(a - [0.0, 0.0, -10.0]) < 3.0  # pushed, but held nearby
+
+
+def test_setpoint_counters_flag_nan_in_used_fields() -> None:
+    lg = _logic()
+    ok = lg.position_target(modes.MASK_VELOCITY, 1, NAN3, np.array([1.0, 0.0, 0.0]),
+                            NAN3, math.nan, 0.0)  # NaN only in ignored fields: clean
+    assert ok is None and lg.setpoints_with_nan == 0
+    lg.position_target(modes.MASK_VELOCITY, 1, NAN3, np.array([math.nan, 0.0, 0.0]),
+                       NAN3, 0.0, 0.1)
+    assert lg.setpoints_with_nan == 1 and lg.setpoints_accepted == 2
+    lg.position_target(modes.MASK_VELOCITY, 1, NAN3, np.array([math.inf, 0.0, 0.0]),
+                       NAN3, 0.0, 0.2)
+    assert lg.setpoints_rejected == 1 and lg.last_reject_reason is not None
