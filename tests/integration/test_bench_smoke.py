@@ -173,3 +173,63 @@ def test_summarize_against_hand_values() -> None:
     # one velocity change of 1 m/s over 1 s: |a|^2 dt = 1
     assert s["control_effort"] == pytest.approx(1.0)
     assert s["final_velocity_error_m_s"] == 0.0
+
+
+def test_marker_latency_from_hand_made_streams() -> None:
+    from apf_mav.bench.latency import marker_latencies
+
+    # setpoints every 20 ms from 5 ms; afx -1 up to the one at 0.105 s, +1 from 0.125 s;
+    # a marker to +1 at 0.093 s is answered by the setpoint at 0.125 s -> 32 ms
+    setpoints = [(0.005 + 0.02 * k, -1.0 if k < 6 else 1.0, 0.0) for k in range(12)]
+    lat, skipped = marker_latencies([(0.093, 1.0)], setpoints)
+    assert lat == [pytest.approx(0.032)] and skipped == 0
+    # a marker whose previous setpoint already had the new sign is not counted
+    lat, skipped = marker_latencies([(0.15, 1.0)], setpoints)
+    assert lat == [] and skipped == 1
+    # nor one that is never answered
+    lat, skipped = marker_latencies([(0.15, -1.0)], setpoints)
+    assert lat == [] and skipped == 1
+
+
+def test_relay_forwards_both_ways_and_stamps_setpoints(udp_port: int) -> None:
+    import socket
+    import time
+
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from apf_mav.bench.latency import Relay
+
+    daemon = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    autopilot = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    daemon.bind(("127.0.0.1", 0))
+    autopilot.bind(("127.0.0.1", 0))
+    daemon.settimeout(5.0)
+    autopilot.settimeout(5.0)
+    relay_port = udp_port
+    try:
+        with Relay(listen_port=relay_port, daemon_port=daemon.getsockname()[1]) as relay:
+            autopilot.sendto(b"heartbeat-bytes", ("127.0.0.1", relay_port))
+            data, relay_addr = daemon.recvfrom(2048)
+            assert data == b"heartbeat-bytes"
+            mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=191)
+            msg = mav.set_position_target_local_ned_encode(
+                0, 1, 1, 1, 3079, 0, 0, 0, 1.5, 0.0, 0.0, -2.0, 0.0, 0.0, 0, 0)
+            t0 = time.perf_counter()
+            daemon.sendto(bytes(msg.pack(mav)), relay_addr)
+            forwarded, _ = autopilot.recvfrom(2048)
+            assert forwarded == bytes(msg.pack(mav))[:len(forwarded)]
+            deadline = time.monotonic() + 5.0
+            while not relay.setpoints and time.monotonic() < deadline:
+                time.sleep(0.01)
+            (t, afx, vx), = relay.setpoints
+            assert t >= t0 and afx == pytest.approx(-2.0) and vx == pytest.approx(1.5)
+    finally:
+        daemon.close()
+        autopilot.close()
+
+
+def test_nulls_need_a_note(bench: dict[str, Any]) -> None:
+    quiet = copy.deepcopy(bench)
+    quiet["notes"] = []
+    with pytest.raises(BenchFormatError, match="latency_ms"):
+        check_bench(quiet)
