@@ -233,3 +233,43 @@ def test_nulls_need_a_note(bench: dict[str, Any]) -> None:
     quiet["notes"] = []
     with pytest.raises(BenchFormatError, match="latency_ms"):
         check_bench(quiet)
+
+
+def test_bench_metrics_agree_with_the_runner_summary() -> None:
+    # two independent implementations of summary.json's definitions on the same runs
+    from apf_mav.bench.params import PLANNER_TABLES
+    from apf_mav.bench.quality import _trajectory_of
+    from apf_mav.sim.runner import run_scenario
+
+    for k in range(3):
+        raw = generator.generate_scenario(2009, k)
+        scen = Scenario.from_dict(generator.strip_private(raw, PLANNER_TABLES["ge_cui2002"]))
+        result = run_scenario(scen)
+        mine = summarize(_trajectory_of(result), scen.spec.capture_radius_m,
+                         scen.spec.capture_speed_m_s)
+        theirs = result.summary
+        assert mine["captured"] == theirs["captured"]
+        assert mine["collisions"] == theirs["collisions"]
+        assert mine["min_clearance_m"] == pytest.approx(theirs["min_clearance_m"], abs=1e-9)
+        assert mine["path_length_m"] == pytest.approx(theirs["path_length_m"], rel=1e-9)
+        if theirs["captured"]:
+            assert mine["time_to_capture_s"] == pytest.approx(theirs["time_to_capture_s"])
+
+
+def test_orca_sidesteps_a_head_on_obstacle_and_captures() -> None:
+    pytest.importorskip("pyrvo")
+    from apf_mav.bench.orca import OrcaParams, run_orca
+
+    scen = Scenario.from_dict({
+        "name": "orca_head_on", "ndim": 2, "duration_s": 20.0, "dt_s": 0.1,
+        "robot": {"position": [0.0, 0.0], "radius_m": 0.5},
+        "goal": {"motion": "constant_acceleration", "position": [20.0, 0.0]},
+        # 0.3 m off the line: an exactly symmetric head-on is ORCA's known deadlock (the
+        # robot is pushed back ahead of the obstacle), not what this test is about
+        "obstacles": [{"id": "o", "motion": "constant_acceleration", "position": [16.0, 0.3],
+                       "velocity": [-1.5, 0.0], "shape": {"type": "sphere", "radius": 1.0}}]})
+    out = run_orca(scen, OrcaParams(), max_speed_m_s=4.0, max_accel_m_s2=4.0)
+    assert out["collisions"] == 0 and out["min_clearance_m"] > 0.0
+    assert out["captured"] is True
+    # it had to leave the straight line: the path is longer than the 20 m to the goal
+    assert out["path_length_m"] > 20.0
