@@ -42,6 +42,7 @@ START_TIMEOUT_S = 90.0  # engage (take-off included) must finish within this
 # The paper's goal accelerates to about 6 m/s by t = 12 s: the demo's rover is a fast one
 # (the mock's defaults are 2 m/s and 1 m/s^2), with the planner's limits of 8 m/s, 4 m/s^2.
 MARGIN_M = {"multicopter": 0.5, "rover": 1.0}
+DELAY_MARGIN_M_PER_MS = 0.01
 ROVER_RHO_0_M = 6.0
 ROVER_MAX_SPEED_M_S = 6.5
 # No acceleration feed-forward reaches an ArduPilot rover, nor any vehicle through MAVSDK
@@ -200,7 +201,9 @@ def companion_config(opts: DemoOptions, scenario: Any, name: str, index: int,
     planner["acceleration_scheme"] = "implicit"
     # a safety margin on the robot's radius: the real-time loop sees the world through
     # noisy tracks and a lagging vehicle (a rover turns through its heading, later still)
-    planner["robot_radius_m"] = float(scenario.spec.robot.radius_m) + MARGIN_M[opts.vehicle]
+    # (and more with an injected link delay, which the companion cannot measure)
+    planner["robot_radius_m"] = (float(scenario.spec.robot.radius_m) + MARGIN_M[opts.vehicle]
+                                 + DELAY_MARGIN_M_PER_MS * opts.delay_ms)
     if opts.vehicle == "rover":  # it must start turning earlier than a copter side-steps
         planner["rho_0"] = max(float(planner.get("rho_0", 4.0)), ROVER_RHO_0_M)
         planner["max_speed_m_s"] = min(planner["max_speed_m_s"], ROVER_MAX_SPEED_M_S)
