@@ -52,11 +52,13 @@ NO_FF_PLANNER_DT_S = 0.6
 
 
 def _feedforward_reaches(opts: DemoOptions) -> bool:
-    return opts.backend != "mavsdk" and not (opts.dialect == "ardupilot"
-                                             and opts.vehicle == "rover")
-ROVER_PARAMS: dict[str, dict[str, float]] = {
-    "ardupilot": {"WP_SPEED": 8.0, "ATC_ACCEL_MAX": 4.0, "ACRO_TURN_RATE": 180.0},
-    "px4": {"RO_SPEED_LIM": 8.0, "RO_ACCEL_LIM": 4.0, "RO_YAW_RATE_LIM": 180.0},
+    """Rovers ignore acceleration (PX4) or refuse it (ArduPilot); MAVSDK cannot send it."""
+    return opts.backend != "mavsdk" and opts.vehicle != "rover"
+# ArduCopter's default WPNAV_ACCEL (2.5 m/s^2) is too slow to dodge the paper's obstacles.
+VEHICLE_PARAMS: dict[tuple[str, str], dict[str, float]] = {
+    ("ardupilot", "rover"): {"WP_SPEED": 8.0, "ATC_ACCEL_MAX": 4.0, "ACRO_TURN_RATE": 180.0},
+    ("px4", "rover"): {"RO_SPEED_LIM": 8.0, "RO_ACCEL_LIM": 4.0, "RO_YAW_RATE_LIM": 180.0},
+    ("ardupilot", "multicopter"): {"WPNAV_ACCEL": 500.0},
 }
 
 
@@ -168,7 +170,7 @@ def sitl_config(opts: DemoOptions, scenario_path: Path, names: list[str], zenoh_
     autopilot: dict[str, Any] = {
         "dialect": opts.dialect, "vehicle": opts.vehicle,
         "links": [f"udpout://127.0.0.1:{mav_ports[0]}"], "faults": faults,
-        "params": ROVER_PARAMS[opts.dialect] if opts.vehicle == "rover" else {}}
+        "params": VEHICLE_PARAMS.get((opts.dialect, opts.vehicle), {})}
     if key_hex is not None:
         autopilot["signing"] = {"key_hex": key_hex}
     world: dict[str, Any] = {
