@@ -354,6 +354,7 @@ def test_mode_changed_by_ground_station_is_never_taken_back(flight: Flight) -> N
     assert flight.statuses[-1]["state"] == "PREEMPTED"
 
 
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
 def test_sigterm_holds_and_exits_within_two_seconds(flight: Flight) -> None:
     t_sig = time.monotonic()
     flight.proc.send_signal(signal.SIGTERM)
