@@ -296,6 +296,7 @@ def _assert_braked(flight: Flight, brake_s: float, hold_s: float) -> None:
 
 
 @pytest.mark.parametrize("goal_source", ["process"])
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
 def test_goal_publisher_killed_brakes_within_timeout_plus_one_tick(flight: Flight) -> None:
     flight.wait_status(lambda s: s["state"] == "ENGAGED"
                        and (s["velocity_ned_m_s"] or [0])[0] > 0.5, 20.0)
