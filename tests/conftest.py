@@ -6,10 +6,12 @@ multicast scouting off, so tests never see each other or anything else on the ma
 
 from __future__ import annotations
 
+import os
 import socket
 from collections.abc import Iterator
 
 import pytest
+from hypothesis import settings
 
 
 def free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -37,3 +39,9 @@ def udp_port() -> int:
 def zenoh_endpoint(tcp_port: int) -> Iterator[str]:
     """A ``tcp/127.0.0.1:<port>`` endpoint for one test's peers to meet on."""
     yield f"tcp/127.0.0.1:{tcp_port}"
+
+
+# Property tests are reproducible: the same examples on every run and in CI (a failure
+# found once is found again), no wall-clock deadline on a loaded 2-core machine.
+settings.register_profile("apf-mav", derandomize=True, deadline=None, print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "apf-mav"))

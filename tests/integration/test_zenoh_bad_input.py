@@ -40,6 +40,11 @@ def j(**changes: object) -> Callable[[], bytes]:
     return lambda: json.dumps(good(**changes)).encode()
 
 
+def future_stamp(ahead_s: float) -> Callable[[], bytes]:
+    """A track stamped ``ahead_s`` after the moment it is built (not after import)."""
+    return lambda: json.dumps(good(stamp=time.time() + ahead_s)).encode()
+
+
 def raw(payload: bytes) -> Callable[[], bytes]:
     return lambda: payload
 
@@ -93,7 +98,7 @@ CASES: list[tuple[str, Callable[[], bytes], str]] = [
     ("negative position_std", j(position_std=-0.1), r"position_std: must be > 0, got -0.1"),
     ("velocity_std a string", j(velocity_std="small"),
      r"velocity_std: expected a number, got string"),
-    ("stamp far in the future", j(stamp=time.time() + 3600.0),
+    ("stamp far in the future", future_stamp(3600.0),
      r"stamp 3[56]\d\d\.\d s in the future \(skew budget 0.5 s\)"),
     ("stamp ancient", j(stamp=0.0), r"stamp 1\d{9}\.\d s in the past \(max age 5.0 s\)"),
     ("stamp a string", j(stamp="2026-12-14T12:00:00Z"), r"stamp: expected a number, got string"),

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -105,7 +107,8 @@ def test_sphere_closest_point_is_nearest_boundary_point(ndim: int, data: st.Data
     centers = data.draw(hnp.arrays(np.float64, (m, ndim), elements=st.floats(-10, 10)))
     radii = data.draw(hnp.arrays(np.float64, m, elements=st.floats(0.0, 5.0)))
     pts, dist = closest_point_sphere(q, centers, radii)
-    np.testing.assert_allclose(dist, np.linalg.norm(q - centers, axis=1), rtol=1e-14)
+    # math.dist scales like hypot: np.linalg.norm underflows to 0 for |q - c| ~ 1e-190
+    np.testing.assert_allclose(dist, [math.dist(q, c) for c in centers], rtol=1e-14)
     np.testing.assert_allclose(surface_distance(q, centers, radii, 0.25), dist - radii - 0.25)
     dirs = rng.normal(size=(4000, ndim))
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
