@@ -308,9 +308,8 @@ class Progress:
         for n in self.names:
             c = self.companions.get(n, {})
             d, clr = c.get("distance_to_goal_m"), c.get("min_clearance_m")
-            parts.append(f"{n}: {c.get('state', '-'):<11} goal "
-                         f"{d if d is None else f'{d:5.2f}'} m clearance "
-                         f"{clr if clr is None else f'{clr:5.2f}'} m")
+            parts.append(f"{n}: {c.get('state', '-'):<11} goal {_metres(d)}"
+                         f"  clearance {_metres(clr)}")
         if "collisions" in self.world:
             parts.append(f"collisions {self.world['collisions']}")
         print("  ".join(parts), file=self.out, flush=True)
@@ -440,27 +439,53 @@ def _finish(opts: DemoOptions, summary_path: Path, names: list[str],
         return None
     summary = json.loads(summary_path.read_text(encoding="utf-8"))
     try:
-        plot_demo(opts.out, names)
+        plot_demo(opts.out, names, opts.scenario)
     except (OSError, ValueError) as exc:
         print(f"plot not written: {exc}", file=out)
-    keys = ("captured", "time_to_capture_s", "collisions", "min_clearance_m",
-            "final_position_error_m", "final_velocity_error_m_s", "max_speed_m_s")
-    print("summary: " + ", ".join(f"{k}={summary.get(k)}" for k in keys), file=out)
+    ttc = summary.get("time_to_capture_s")
+    print(f"summary: captured {'at ' + format(ttc, '.2f') + ' s' if ttc is not None else 'no'}"
+          f"; collisions {summary.get('collisions')}"
+          f"; min clearance {_metres(summary.get('min_clearance_m')).strip()}"
+          f"; final error {_metres(summary.get('final_position_error_m')).strip()}, "
+          f"{_number(summary.get('final_velocity_error_m_s'))} m/s"
+          f"; max speed {_number(summary.get('max_speed_m_s'))} m/s", file=out)
     ok = bool(summary.get("captured")) and summary.get("collisions") == 0
     print(f"result: {'goal captured, no collision' if ok else 'FAILED'}; wrote "
           f"{summary_path} and {opts.out / 'trajectory.png'}", file=out, flush=True)
     return summary
 
 
-def plot_demo(out: Path, names: list[str]) -> Path:
+def _number(x: object) -> str:
+    return f"{x:.2f}" if isinstance(x, int | float) else "-"
+
+
+def _metres(x: object) -> str:
+    """A distance for the progress line, fixed width; ``   -   `` when not known yet."""
+    return f"{x:6.2f} m" if isinstance(x, int | float) else "     - m"
+
+
+def plot_demo(out: Path, names: list[str], scenario: str | None = None) -> Path:
     """``trajectory.png`` from the world's trajectory CSV(s): robot, goal and obstacle
-    paths in the x-y (north-east) plane."""
+    paths in the x-y (north-east) plane, and, at the moment of the smallest clearance,
+    the robot and every obstacle drawn with their sizes (from the scenario file)."""
     import csv
 
     import numpy as np
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.patches import Circle
 
+    from apf_mav.scenario import ScenarioError, load_scenario
+
+    radii: list[float] = []
+    robot_r = 0.0
+    if scenario is not None:
+        try:
+            sc = load_scenario(scenario)
+            radii = [o.radius_m for o in sc.obstacles]
+            robot_r = sc.spec.robot.radius_m
+        except ScenarioError:
+            pass
     fig = Figure(figsize=(8, 5))
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
@@ -472,15 +497,29 @@ def plot_demo(out: Path, names: list[str]) -> Path:
             continue
         col = {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
         line = ax.plot(col["robot_x"], col["robot_y"], "-", label=f"{name} robot")[0]
-        ax.plot(col["robot_x"][:1], col["robot_y"][:1], "o", color=line.get_color())
-        ax.plot(col["goal_x"], col["goal_y"], "--", color=line.get_color(), alpha=0.6,
+        color = line.get_color()
+        ax.plot(col["robot_x"][:1], col["robot_y"][:1], "o", color=color)
+        ax.plot(col["goal_x"], col["goal_y"], "--", color=color, alpha=0.6,
                 label=f"{name} goal")
-        ax.plot(col["goal_x"][-1:], col["goal_y"][-1:], "x", color=line.get_color(),
-                markersize=9)
+        ax.plot(col["goal_x"][-1:], col["goal_y"][-1:], "x", color=color, markersize=9)
+        clearance = col.get("min_clearance_m")
+        i_min = (int(np.nanargmin(clearance))
+                 if clearance is not None and np.isfinite(clearance).any() else None)
+        if i_min is not None and robot_r > 0:
+            ax.add_patch(Circle((col["robot_x"][i_min], col["robot_y"][i_min]), robot_r,
+                                color=color, alpha=0.5))
         k = 1
         while f"obs{k}_x" in col and name == names[0]:
-            ax.plot(col[f"obs{k}_x"], col[f"obs{k}_y"], ":", label=f"obstacle {k}")
+            obs = ax.plot(col[f"obs{k}_x"], col[f"obs{k}_y"], ":", label=f"obstacle {k}")[0]
+            if i_min is not None and k <= len(radii):
+                ax.add_patch(Circle((col[f"obs{k}_x"][i_min], col[f"obs{k}_y"][i_min]),
+                                    radii[k - 1], color=obs.get_color(), alpha=0.3))
             k += 1
+        if i_min is not None and name == names[0]:
+            ax.annotate(f"closest, t = {col['t'][i_min]:.1f} s",
+                        (col["robot_x"][i_min], col["robot_y"][i_min]),
+                        textcoords="offset points", xytext=(8, -12), fontsize="small")
+    ax.set_title(f"{scenario or 'demo'}: real processes over Zenoh and MAVLink")
     ax.set_xlabel("x1 = north (m)")
     ax.set_ylabel("x2 = east (m)")
     ax.set_aspect("equal", adjustable="datalim")

@@ -358,10 +358,8 @@ class Companion:
             if self._streaming:
                 self._streaming = False
                 # MAVSDK re-sends the last setpoint by itself: stop it, with no mode change
-                # (not in the VehicleLink Protocol; the pymavlink backend needs nothing)
-                stop = getattr(self._require_link(), "stop_setpoints", None)
-                if callable(stop):
-                    stop()
+                # (a no-op for the pymavlink backend, which only sends what we send)
+                self._require_link().stop_setpoints()
             return decision
         self._streaming = True
         pos = tel.pos_ned_m if tel is not None else np.zeros(3)
