@@ -389,10 +389,10 @@ class Companion:
                 velocity=tel.vel_ned_m_s, stamp=now_w - tel.position_age_s,
                 shape={"type": "sphere", "radius": self._pc.robot_radius_m}))
         if self._status_due.due(now_m):
-            self._status_pub.put(status_message(self._status(now_w, decision, tel, goal,
-                                                             obstacles, plan)))
+            self._status_pub.put(status_message(self._status(now_m, now_w, decision, tel,
+                                                             goal, obstacles, plan)))
 
-    def _status(self, now_w: float, decision: Decision, tel: Telemetry | None,
+    def _status(self, now_m: float, now_w: float, decision: Decision, tel: Telemetry | None,
                 goal: TrackEstimate | None, obstacles: list[TrackEstimate],
                 plan: PlanStep | None) -> StatusInputs:
         n = self._ndim
@@ -404,7 +404,8 @@ class Companion:
         shown = plan or (self._last_plan if decision.state in _OWNING else None)
         return StatusInputs(
             vehicle=self.vehicle, stamp_s=now_w, state=decision.state.value,
-            state_since_s=now_w - (time.monotonic() - self._machine.state.since_s),
+            # wall time of the state change, from the tick's own (monotonic, wall) pair
+            state_since_s=now_w - (now_m - self._machine.state.since_s),
             failsafe_reason=decision.reason, mode=tel.mode if tel else None,
             armed=bool(tel.armed) if tel else False, target_rate_hz=self.cfg.loop.rate_hz,
             measured_rate_hz=self._rate.rate_hz(), ticks=self._scheduler.index,

@@ -441,6 +441,57 @@ class VehicleLink(Protocol):
 # Helpers shared by the backends
 # --------------------------------------------------------------------------------------
 
+class BlockingCommands:
+    """The blocking forms of the commands, built on a backend's ``*_async`` ones.
+
+    Each waits for the future the async form returns; that future always resolves (an
+    ACK, a timeout after the retries, or the link closing), so none of these can hang.
+    Backends inherit this and implement the ``*_async`` methods.
+    """
+
+    def arm_async(self, force: bool = False) -> Future[CommandResult]:
+        raise NotImplementedError
+
+    def disarm_async(self, force: bool = False) -> Future[CommandResult]:
+        raise NotImplementedError
+
+    def set_mode_async(self, name: str) -> Future[CommandResult]:
+        raise NotImplementedError
+
+    def takeoff_async(self, alt_m: float) -> Future[CommandResult]:
+        raise NotImplementedError
+
+    def land_async(self) -> Future[CommandResult]:
+        raise NotImplementedError
+
+    def offboard_start_async(self) -> Future[CommandResult]:
+        raise NotImplementedError
+
+    def offboard_stop_async(self) -> Future[CommandResult]:
+        raise NotImplementedError
+
+    def arm(self, force: bool = False) -> CommandResult:
+        return self.arm_async(force).result()
+
+    def disarm(self, force: bool = False) -> CommandResult:
+        return self.disarm_async(force).result()
+
+    def set_mode(self, name: str) -> CommandResult:
+        return self.set_mode_async(name).result()
+
+    def takeoff(self, alt_m: float) -> CommandResult:
+        return self.takeoff_async(alt_m).result()
+
+    def land(self) -> CommandResult:
+        return self.land_async().result()
+
+    def offboard_start(self) -> CommandResult:
+        return self.offboard_start_async().result()
+
+    def offboard_stop(self) -> CommandResult:
+        return self.offboard_stop_async().result()
+
+
 def check_vector(name: str, value: object) -> np.ndarray:
     """``value`` as a finite float (3,) array, or ValueError naming ``name``."""
     arr = np.asarray(value, dtype=float)

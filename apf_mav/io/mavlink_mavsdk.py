@@ -55,6 +55,7 @@ from apf_mav.io.mavlink_link import (
     MAV_RESULT_FAILED,
     MAV_RESULT_TEMPORARILY_REJECTED,
     MAV_RESULT_UNSUPPORTED,
+    BlockingCommands,
     CommandResult,
     LinkError,
     LinkSettings,
@@ -118,7 +119,7 @@ class _State:
     home_alt_amsl_m: float | None = None
 
 
-class MavsdkLink:
+class MavsdkLink(BlockingCommands):
     """VehicleLink over MAVSDK 4 (see the module docstring)."""
 
     def __init__(self, settings: LinkSettings) -> None:
@@ -458,27 +459,6 @@ class MavsdkLink:
             return res
 
         return self._submit(MAV_CMD_DO_SET_MODE, run)
-
-    def arm(self, force: bool = False) -> CommandResult:
-        return self.arm_async(force).result()
-
-    def disarm(self, force: bool = False) -> CommandResult:
-        return self.disarm_async(force).result()
-
-    def set_mode(self, name: str) -> CommandResult:
-        return self.set_mode_async(name).result()
-
-    def takeoff(self, alt_m: float) -> CommandResult:
-        return self.takeoff_async(alt_m).result()
-
-    def land(self) -> CommandResult:
-        return self.land_async().result()
-
-    def offboard_start(self) -> CommandResult:
-        return self.offboard_start_async().result()
-
-    def offboard_stop(self) -> CommandResult:
-        return self.offboard_stop_async().result()
 
     # ---------------------------------------------------------------- state
     def telemetry(self) -> Telemetry | None:

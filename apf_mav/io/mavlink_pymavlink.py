@@ -34,6 +34,7 @@ from apf_mav.io.mavlink_link import (
     MAV_CMD_DO_SET_MODE,
     MAV_CMD_NAV_TAKEOFF,
     MAV_RESULT_IN_PROGRESS,
+    BlockingCommands,
     CommandResult,
     ConnectionSpec,
     LinkError,
@@ -205,7 +206,7 @@ class _State:
 _LANDED = {1: True, 2: False, 3: False, 4: False}  # MAV_LANDED_STATE (0 = unknown)
 
 
-class PymavlinkLink:
+class PymavlinkLink(BlockingCommands):
     """VehicleLink over pymavlink (see the module docstring).
 
     Parameters
@@ -377,27 +378,6 @@ class PymavlinkLink:
             return resolved_future(CommandResult(MAV_CMD_DO_SET_MODE, None, 0, 0.0,
                                                  "autopilot dialect not known yet"))
         return self.set_mode_async(modes.HOLD_MODE[(dv[0], _hold_kind(dv[1]))])
-
-    def arm(self, force: bool = False) -> CommandResult:
-        return self.arm_async(force).result()
-
-    def disarm(self, force: bool = False) -> CommandResult:
-        return self.disarm_async(force).result()
-
-    def set_mode(self, name: str) -> CommandResult:
-        return self.set_mode_async(name).result()
-
-    def takeoff(self, alt_m: float) -> CommandResult:
-        return self.takeoff_async(alt_m).result()
-
-    def land(self) -> CommandResult:
-        return self.land_async().result()
-
-    def offboard_start(self) -> CommandResult:
-        return self.offboard_start_async().result()
-
-    def offboard_stop(self) -> CommandResult:
-        return self.offboard_stop_async().result()
 
     # ---------------------------------------------------------------- receiving
     def _run(self) -> None:

@@ -51,6 +51,10 @@ TELEMETRY_STALE_S = 0.4
 BRAKE_S = 0.5
 # Timing margin for a loaded 2-core machine (scheduling jitter of two processes).
 SLACK_S = 0.08
+# The status's state_since is wall time rebuilt from the companion's monotonic clock when
+# the status is sent, and the tap stamps a packet just before forwarding it: the two
+# clocks agree to a few milliseconds, so a lower bound gets this much grace.
+CLOCK_S = 0.005
 
 
 class MavlinkTap:
@@ -306,7 +310,7 @@ def test_goal_publisher_killed_brakes_within_timeout_plus_one_tick(flight: Fligh
     delay = brake["state_since"] - last_stamp
     assert brake["failsafe_reason"] == "goal_stale"
     print(f"goal stale: brake {delay:.3f} s after the last goal stamp (timeout {GOAL_STALE_S})")
-    assert GOAL_STALE_S <= delay <= GOAL_STALE_S + PERIOD_S + SLACK_S, delay
+    assert GOAL_STALE_S - CLOCK_S <= delay <= GOAL_STALE_S + PERIOD_S + SLACK_S, delay
     hold = flight.wait_status(lambda s: s["state"] == "HOLD", BRAKE_S + 4.0)
     assert hold["mode"] == "LOITER" and flight.ap.truth().mode == "LOITER"
     assert hold["state_since"] - brake["state_since"] >= BRAKE_S - 0.01
@@ -323,7 +327,7 @@ def test_telemetry_stopped_brakes(flight: Flight) -> None:
     delay = brake["state_since"] - last_pos
     print(f"telemetry stale: brake {delay:.3f} s after the last LOCAL_POSITION_NED "
           f"(timeout {TELEMETRY_STALE_S})")
-    assert TELEMETRY_STALE_S <= delay <= TELEMETRY_STALE_S + PERIOD_S + SLACK_S, delay
+    assert TELEMETRY_STALE_S - CLOCK_S <= delay <= TELEMETRY_STALE_S + PERIOD_S + SLACK_S, delay
     hold = flight.wait_status(lambda s: s["state"] == "HOLD", BRAKE_S + 4.0)
     assert flight.ap.truth().mode == "LOITER"
     _assert_braked(flight, brake["state_since"], hold["state_since"])
