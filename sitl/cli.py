@@ -16,6 +16,7 @@ be opened (the message says why).
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import os
 import signal
@@ -142,6 +143,7 @@ def run_sitl(cfg: SitlConfig, stop: threading.Event) -> int:
             finally:
                 watchdog.start()
                 status = _finish(world)
+                _write_autopilot_report(world.settings.out_dir, autopilots)
     finally:
         watchdog.start()
         for ap in autopilots.values():
@@ -194,6 +196,23 @@ def _finish(world: Any) -> int:
         print(f"sitl: the world failed: {world.error}", file=sys.stderr)
         return 1
     return 0
+
+
+def _write_autopilot_report(out_dir: Any, autopilots: dict[str, Any]) -> None:
+    """``autopilots.json`` beside summary.json: per vehicle, what its mock autopilot
+    saw and did (setpoints accepted/rejected, failsafes fired, faults injected on its
+    MAVLink links), so a run's faults can be checked from outside the process."""
+    if not out_dir:
+        return
+    report = {name: {"stats": ap.stats(), "faults": ap.fault_counters(),
+                     "failsafe_events": [list(e) for e in ap.failsafe_events()],
+                     "truth": {"mode": ap.truth().mode, "armed": ap.truth().armed}}
+              for name, ap in autopilots.items()}
+    path = Path(out_dir) / "autopilots.json"
+    try:
+        path.write_text(json.dumps(report, indent=2, default=str) + "\n", encoding="utf-8")
+    except OSError as exc:
+        log.warning("sitl: could not write %s: %s", path, exc)
 
 
 class _Watchdog:

@@ -60,9 +60,24 @@ def test_demo_captures_without_collision(tmp_path: Path, backend: str, dialect: 
     # the generated configs carried the options (faults on the autopilot's links)
     sitl = tomllib.loads((tmp_path / "config" / "sitl.toml").read_text())
     assert sitl["autopilot"]["dialect"] == dialect and sitl["autopilot"]["vehicle"] == vehicle
+    aps = json.loads((tmp_path / "autopilots.json").read_text())
+    faults = aps["uav1"]["faults"]
     if loss:
         assert sitl["autopilot"]["faults"]["both"] == {"loss_probability": loss,
                                                       "delay_ms": delay_ms}
+        # the faults really hit the link, both ways: about `loss` of the packets dropped
+        # (4 binomial sd), every packet that got through delayed
+        for way in ("inbound", "outbound"):
+            n, dropped = faults[way]["packets"], faults[way]["dropped"]
+            assert n > 200, (way, faults)
+            sd = (n * loss * (1 - loss)) ** 0.5
+            assert abs(dropped - n * loss) <= 4 * sd, (way, faults)
+            assert faults[way]["delayed"] >= n - dropped - 5, (way, faults)
+    else:
+        assert all(faults[w]["dropped"] == 0 for w in ("inbound", "outbound")), faults
+    # the companion flew on setpoints the autopilot accepted, none with NaN
+    assert aps["uav1"]["stats"]["setpoints_accepted"] > 100
+    assert aps["uav1"]["stats"]["setpoints_with_nan"] == 0
     comp = tomllib.loads((tmp_path / "config" / "companion_uav1.toml").read_text())
     assert comp["mavlink"]["backend"] == backend
     # the companion went through its engage sequence and shut down braking to a hold
