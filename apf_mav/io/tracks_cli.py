@@ -22,10 +22,15 @@ if TYPE_CHECKING:
 
 
 # ------------------------------------------------------------------ arguments
+DEFAULT_CONNECT = "tcp/127.0.0.1:7447"  # config/companion.toml's default [zenoh] listen
+
+
 def _add_zenoh_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("zenoh")
     g.add_argument("--connect", action="append", default=[], metavar="EP",
-                   help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+                   help="endpoint to connect to (repeatable); with neither --connect, "
+                   f"--listen nor --multicast-scouting: {DEFAULT_CONNECT}, where the "
+                   "companion listens by default")
     g.add_argument("--listen", action="append", default=[], metavar="EP",
                    help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable)")
     g.add_argument("--mode", choices=("peer", "client", "router"), default="peer")
@@ -43,7 +48,8 @@ def _stop_after(p: argparse.ArgumentParser) -> None:
 
 def add_echo_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("keyexpr", nargs="?", default=None,
-                   help="key expression (default: <prefix>/**)")
+                   help="key expression (default: every track key: <prefix>/*/goal, "
+                   "<prefix>/world/obstacles/**, <prefix>/fleet/*/state)")
     p.add_argument("--json", action="store_true",
                    help='one JSON object per line: {"key", "accepted", "reason", "track"}')
     p.add_argument("--estimate", action="store_true",
@@ -97,8 +103,11 @@ def _settings(args: argparse.Namespace) -> ZenohSettings | None:
 
     from apf_mav.io.zenoh_io import ZenohSettings
 
+    connect = args.connect
+    if not (connect or args.listen or args.multicast_scouting):
+        connect = [DEFAULT_CONNECT]
     try:
-        return ZenohSettings(mode=args.mode, connect=args.connect, listen=args.listen,
+        return ZenohSettings(mode=args.mode, connect=connect, listen=args.listen,
                              multicast_scouting=args.multicast_scouting, prefix=args.prefix)
     except ValidationError as exc:
         for err in exc.errors():
@@ -175,14 +184,26 @@ def run_echo(args: argparse.Namespace) -> int:
     """Print tracks received on ``args.keyexpr`` until Ctrl-C, --count or --duration."""
     import time
 
+    import zenoh
+
     from apf_mav.estimation import EstimationConfig, TrackTable
     from apf_mav.io.codec import CodecLimits, decode
-    from apf_mav.io.zenoh_io import TrackSubscriber, open_session
+    from apf_mav.io.zenoh_io import (
+        TrackSubscriber,
+        key_fleet_all,
+        key_obstacles,
+        open_session,
+    )
 
     settings = _settings(args)
     if settings is None:
         return 2
-    keyexpr = args.keyexpr or f"{settings.prefix}/**"
+    # By default the track keys only (not the companions' status or command keys): one
+    # subscriber on the whole prefix, so samples keep their arrival order, filtered.
+    p = settings.prefix
+    keyexpr = args.keyexpr or f"{p}/**"
+    wanted = None if args.keyexpr else [zenoh.KeyExpr(k) for k in (
+        f"{p}/*/goal", key_obstacles(p), key_fleet_all(p))]
     table = TrackTable(EstimationConfig(ndim=args.ndim)) if args.estimate else None
     limits = CodecLimits()
     start = last_estimate = time.monotonic()
@@ -192,6 +213,9 @@ def run_echo(args: argparse.Namespace) -> int:
         while not flag.stop:
             received = sub.drain()
             for key, payload, recv_s in received:
+                if wanted is not None and not any(
+                        zenoh.KeyExpr(key).intersects(w) for w in wanted):
+                    continue
                 for d in decode(payload, recv_s, limits, key):
                     print(_echo_line(key, d, args.json), flush=True)
                     printed += 1

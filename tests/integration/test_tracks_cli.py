@@ -179,3 +179,30 @@ def test_human_readable_lines():
     (e,) = table.estimates(now)
     assert _estimate_line(e, as_json=False).startswith(
         "estimate  o1 (obstacle, tentative) pos=[1.000, 2.000, 3.000] vel=[0.500, 0.000, 0.000]")
+
+
+def test_echo_by_default_shows_track_keys_not_status(zenoh_endpoint):
+    """Without a key expression, echo listens to the track keys (goal, world obstacles,
+    fleet states) and not to companions' status messages on the same prefix."""
+    echo = _start(["echo", "--listen", zenoh_endpoint, "--json", "--count", "3"])
+    try:
+        with open_session(loopback_settings(connect=zenoh_endpoint)) as session, \
+                TrackPublisher(session, "apf/uav1/status", block=True) as status_pub, \
+                TrackPublisher(session, key_goal("apf", "uav1"), block=True) as goal_pub, \
+                TrackPublisher(session, key_obstacle("apf", "o1"), block=True) as obs_pub, \
+                TrackPublisher(session, "apf/fleet/uav2/state", block=True) as fleet_pub:
+            for pub in (goal_pub, obs_pub, fleet_pub):
+                assert pub.wait_matched(60.0), "echo never subscribed"
+            now = time.time()
+            status_pub.put(b'{"schema": "apf-mav/status/1", "state": "READY"}')
+            goal_pub.put(encode_track("g", "goal", [9, 9, 0], stamp=now))
+            obs_pub.put(encode_track("o1", "obstacle", [1, 2, 0], stamp=now))
+            fleet_pub.put(encode_track("uav2", "obstacle", [5, 5, -3], stamp=now))
+            out, err = _finish(echo, 60.0)
+    finally:
+        _stop(echo)
+    assert echo.returncode == 0, err
+    lines = [json.loads(line) for line in out.splitlines()]
+    assert sorted(line["key"] for line in lines) == [
+        "apf/fleet/uav2/state", "apf/uav1/goal", "apf/world/obstacles/o1"]
+    assert all(line["accepted"] for line in lines)
