@@ -14,16 +14,15 @@ import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
+import mavsdk  # a required dependency: a missing wheel must fail, not skip
 import pytest
 from conftest import free_udp_port
+from mavsdk.plugins.action import Action
+from mavsdk.plugins.offboard import Offboard, OffboardError, VelocityNedYaw
+from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry
 
 from sitl.autopilot import MockAutopilot
 from sitl.autopilot_config import AutopilotConfig
-
-mavsdk = pytest.importorskip("mavsdk")
-from mavsdk.plugins.action import Action  # noqa: E402
-from mavsdk.plugins.offboard import Offboard, OffboardError, VelocityNedYaw  # noqa: E402
-from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry  # noqa: E402
 
 pytestmark = pytest.mark.integration
 
