@@ -56,6 +56,8 @@ from typing import Literal, Protocol, Self, runtime_checkable
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from apf_mav.io import modes
+
 # MAV_RESULT (common.xml)
 MAV_RESULT_ACCEPTED = 0
 MAV_RESULT_TEMPORARILY_REJECTED = 1
@@ -440,6 +442,40 @@ class VehicleLink(Protocol):
 # --------------------------------------------------------------------------------------
 # Helpers shared by the backends
 # --------------------------------------------------------------------------------------
+
+@dataclass(slots=True)
+class LinkState:
+    """What a backend has heard from the pinned autopilot (mutable; the backend's lock
+    guards it). Times are ``time.monotonic()`` seconds."""
+
+    hb_time_s: float | None = None
+    custom_mode: int = 0
+    base_mode: int = 0
+    autopilot: int = 0
+    mav_type: int = 0
+    pos_time_s: float | None = None
+    pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    vel: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    landed: bool | None = None
+    home_alt_amsl_m: float | None = None
+
+    def snapshot(self, settings: LinkSettings, now_s: float) -> Telemetry | None:
+        """The frozen Telemetry for ``now_s``; None until a heartbeat and a position."""
+        if self.hb_time_s is None or self.pos_time_s is None:
+            return None
+        dialect, vehicle = dialect_of(self.autopilot), vehicle_of(self.mav_type)
+        table_kind = "rover" if vehicle == "rover" else "multicopter"
+        mode = (modes.mode_name(dialect, table_kind, self.custom_mode)
+                if dialect != "unknown" else f"UNKNOWN({self.custom_mode})")
+        return Telemetry(
+            time_s=self.pos_time_s, pos_ned_m=np.array(self.pos, dtype=float),
+            vel_ned_m_s=np.array(self.vel, dtype=float),
+            armed=bool(self.base_mode & modes.MAV_MODE_FLAG_SAFETY_ARMED), mode=mode,
+            custom_mode=self.custom_mode, landed=self.landed, dialect=dialect,
+            vehicle=vehicle, mav_type=self.mav_type, sysid=settings.target_sysid,
+            compid=settings.target_compid, heartbeat_age_s=now_s - self.hb_time_s,
+            position_age_s=now_s - self.pos_time_s, home_alt_amsl_m=self.home_alt_amsl_m)
+
 
 class BlockingCommands:
     """The blocking forms of the commands, built on a backend's ``*_async`` ones.

@@ -59,6 +59,7 @@ from apf_mav.io.mavlink_link import (
     CommandResult,
     LinkError,
     LinkSettings,
+    LinkState,
     LinkStats,
     Telemetry,
     check_vector,
@@ -105,18 +106,8 @@ def _route_mavsdk_logs() -> None:
 
 
 @dataclass(slots=True)
-class _State:
-    hb_time_s: float | None = None
-    custom_mode: int = 0
-    base_mode: int = 0
-    autopilot: int = 0
-    mav_type: int = 0
-    pos_time_s: float | None = None
-    pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    vel: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    landed: bool | None = None
+class _State(LinkState):
     yaw_deg: float = math.nan
-    home_alt_amsl_m: float | None = None
 
 
 class MavsdkLink(BlockingCommands):
@@ -464,21 +455,7 @@ class MavsdkLink(BlockingCommands):
     def telemetry(self) -> Telemetry | None:
         now = time.monotonic()
         with self._lock:
-            s = self._state
-            if s.hb_time_s is None or s.pos_time_s is None:
-                return None
-            dialect, vehicle = dialect_of(s.autopilot), vehicle_of(s.mav_type)
-            table_kind = "rover" if vehicle == "rover" else "multicopter"
-            mode = (modes.mode_name(dialect, table_kind, s.custom_mode)
-                    if dialect != "unknown" else f"UNKNOWN({s.custom_mode})")
-            return Telemetry(
-                time_s=s.pos_time_s, pos_ned_m=np.array(s.pos, dtype=float),
-                vel_ned_m_s=np.array(s.vel, dtype=float),
-                armed=bool(s.base_mode & modes.MAV_MODE_FLAG_SAFETY_ARMED), mode=mode,
-                custom_mode=s.custom_mode, landed=s.landed, dialect=dialect, vehicle=vehicle,
-                mav_type=s.mav_type, sysid=self.settings.target_sysid,
-                compid=self.settings.target_compid, heartbeat_age_s=now - s.hb_time_s,
-                position_age_s=now - s.pos_time_s, home_alt_amsl_m=s.home_alt_amsl_m)
+            return self._state.snapshot(self.settings, now)
 
     def wait_autopilot(self, timeout_s: float) -> bool:
         with self._lock:

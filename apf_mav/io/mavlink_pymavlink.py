@@ -39,6 +39,7 @@ from apf_mav.io.mavlink_link import (
     ConnectionSpec,
     LinkError,
     LinkSettings,
+    LinkState,
     LinkStats,
     Telemetry,
     accel_allowed,
@@ -189,18 +190,6 @@ def _resolve(p: _Pending, result: int | None, detail: str) -> None:
 # Telemetry state (mutated by the receive thread under a lock)
 # --------------------------------------------------------------------------------------
 
-@dataclass(slots=True)
-class _State:
-    hb_time_s: float | None = None
-    custom_mode: int = 0
-    base_mode: int = 0
-    autopilot: int = 0
-    mav_type: int = 0
-    pos_time_s: float | None = None
-    pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    vel: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    landed: bool | None = None
-    home_alt_amsl_m: float | None = None
 
 
 _LANDED = {1: True, 2: False, 3: False, 4: False}  # MAV_LANDED_STATE (0 = unknown)
@@ -236,7 +225,7 @@ class PymavlinkLink(BlockingCommands):
         self._t0 = time.monotonic()
         self._send_lock = threading.Lock()
         self._cond = threading.Condition()
-        self._state = _State()
+        self._state = LinkState()
         self._counts = dict.fromkeys(("sent", "received", "setpoints_sent", "heartbeats_sent",
                                       "foreign", "bad_data", "unsigned_rejected",
                                       "signed_bad"), 0)
@@ -515,21 +504,7 @@ class PymavlinkLink(BlockingCommands):
     def telemetry(self) -> Telemetry | None:
         now = time.monotonic()
         with self._cond:
-            s = self._state
-            if s.hb_time_s is None or s.pos_time_s is None:
-                return None
-            dialect = dialect_of(s.autopilot)
-            vehicle = vehicle_of(s.mav_type)
-            mode = (modes.mode_name(dialect, _hold_kind(vehicle), s.custom_mode)
-                    if dialect != "unknown" else f"UNKNOWN({s.custom_mode})")
-            return Telemetry(
-                time_s=s.pos_time_s, pos_ned_m=np.array(s.pos, dtype=float),
-                vel_ned_m_s=np.array(s.vel, dtype=float),
-                armed=bool(s.base_mode & modes.MAV_MODE_FLAG_SAFETY_ARMED), mode=mode,
-                custom_mode=s.custom_mode, landed=s.landed, dialect=dialect, vehicle=vehicle,
-                mav_type=s.mav_type, sysid=self.settings.target_sysid,
-                compid=self.settings.target_compid, heartbeat_age_s=now - s.hb_time_s,
-                position_age_s=now - s.pos_time_s, home_alt_amsl_m=s.home_alt_amsl_m)
+            return self._state.snapshot(self.settings, now)
 
     def wait_autopilot(self, timeout_s: float) -> bool:
         with self._cond:
