@@ -48,6 +48,8 @@ Safety contracts
 from __future__ import annotations
 
 import re
+import threading
+import time
 from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -475,6 +477,34 @@ class LinkState:
             vehicle=vehicle, mav_type=self.mav_type, sysid=settings.target_sysid,
             compid=settings.target_compid, heartbeat_age_s=now_s - self.hb_time_s,
             position_age_s=now_s - self.pos_time_s, home_alt_amsl_m=self.home_alt_amsl_m)
+
+
+class AutopilotStateView:
+    """Telemetry and liveness read from a backend's :class:`LinkState`.
+
+    A backend sets ``self._state`` and ``self._state_cond`` (the Condition its receive
+    thread holds while it updates the state and notifies) and ``self.settings``.
+    """
+
+    settings: LinkSettings
+    _state: LinkState
+    _state_cond: threading.Condition
+
+    def telemetry(self) -> Telemetry | None:
+        now = time.monotonic()
+        with self._state_cond:
+            return self._state.snapshot(self.settings, now)
+
+    def wait_autopilot(self, timeout_s: float) -> bool:
+        with self._state_cond:
+            return self._state_cond.wait_for(
+                lambda: self._state.hb_time_s is not None and self._state.pos_time_s is not None,
+                timeout=timeout_s)
+
+    def autopilot_alive(self) -> bool:
+        with self._state_cond:
+            hb = self._state.hb_time_s
+        return hb is not None and time.monotonic() - hb < self.settings.heartbeat_timeout_s
 
 
 class BlockingCommands:

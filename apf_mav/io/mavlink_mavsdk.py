@@ -55,13 +55,13 @@ from apf_mav.io.mavlink_link import (
     MAV_RESULT_FAILED,
     MAV_RESULT_TEMPORARILY_REJECTED,
     MAV_RESULT_UNSUPPORTED,
+    AutopilotStateView,
     BlockingCommands,
     CommandResult,
     LinkError,
     LinkSettings,
     LinkState,
     LinkStats,
-    Telemetry,
     check_vector,
     dialect_of,
     resolved_future,
@@ -110,8 +110,10 @@ class _State(LinkState):
     yaw_deg: float = math.nan
 
 
-class MavsdkLink(BlockingCommands):
+class MavsdkLink(AutopilotStateView, BlockingCommands):
     """VehicleLink over MAVSDK 4 (see the module docstring)."""
+
+    _state: _State  # LinkState plus the yaw MAVSDK's offboard setpoints need
 
     def __init__(self, settings: LinkSettings) -> None:
         if settings.signing_configured:
@@ -130,6 +132,7 @@ class MavsdkLink(BlockingCommands):
             self._cfg.destroy()
             raise LinkError(f"MAVSDK cannot open {url}: {result.name}")
         self._lock = threading.Condition()
+        self._state_cond = self._lock  # AutopilotStateView reads the state under it
         self._state = _State()
         self._plugins: dict[str, Any] = {}
         self._system: Any = None
@@ -452,22 +455,6 @@ class MavsdkLink(BlockingCommands):
         return self._submit(MAV_CMD_DO_SET_MODE, run)
 
     # ---------------------------------------------------------------- state
-    def telemetry(self) -> Telemetry | None:
-        now = time.monotonic()
-        with self._lock:
-            return self._state.snapshot(self.settings, now)
-
-    def wait_autopilot(self, timeout_s: float) -> bool:
-        with self._lock:
-            return self._lock.wait_for(
-                lambda: self._state.hb_time_s is not None and self._state.pos_time_s is not None,
-                timeout=timeout_s)
-
-    def autopilot_alive(self) -> bool:
-        with self._lock:
-            hb = self._state.hb_time_s
-        return hb is not None and time.monotonic() - hb < self.settings.heartbeat_timeout_s
-
     def offboard_active(self) -> bool:
         """MAVSDK's own view: True while it streams offboard setpoints in offboard mode."""
         off = self._plugins.get("offboard")

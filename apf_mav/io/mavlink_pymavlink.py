@@ -34,6 +34,7 @@ from apf_mav.io.mavlink_link import (
     MAV_CMD_DO_SET_MODE,
     MAV_CMD_NAV_TAKEOFF,
     MAV_RESULT_IN_PROGRESS,
+    AutopilotStateView,
     BlockingCommands,
     CommandResult,
     ConnectionSpec,
@@ -41,7 +42,6 @@ from apf_mav.io.mavlink_link import (
     LinkSettings,
     LinkState,
     LinkStats,
-    Telemetry,
     accel_allowed,
     check_vector,
     dialect_of,
@@ -195,7 +195,7 @@ def _resolve(p: _Pending, result: int | None, detail: str) -> None:
 _LANDED = {1: True, 2: False, 3: False, 4: False}  # MAV_LANDED_STATE (0 = unknown)
 
 
-class PymavlinkLink(BlockingCommands):
+class PymavlinkLink(AutopilotStateView, BlockingCommands):
     """VehicleLink over pymavlink (see the module docstring).
 
     Parameters
@@ -225,6 +225,7 @@ class PymavlinkLink(BlockingCommands):
         self._t0 = time.monotonic()
         self._send_lock = threading.Lock()
         self._cond = threading.Condition()
+        self._state_cond = self._cond  # AutopilotStateView reads the state under it
         self._state = LinkState()
         self._counts = dict.fromkeys(("sent", "received", "setpoints_sent", "heartbeats_sent",
                                       "foreign", "bad_data", "unsigned_rejected",
@@ -501,22 +502,6 @@ class PymavlinkLink(BlockingCommands):
             self._counts["bad_data"] += 1
 
     # ---------------------------------------------------------------- state
-    def telemetry(self) -> Telemetry | None:
-        now = time.monotonic()
-        with self._cond:
-            return self._state.snapshot(self.settings, now)
-
-    def wait_autopilot(self, timeout_s: float) -> bool:
-        with self._cond:
-            return self._cond.wait_for(
-                lambda: self._state.hb_time_s is not None and self._state.pos_time_s is not None,
-                timeout=timeout_s)
-
-    def autopilot_alive(self) -> bool:
-        with self._cond:
-            hb = self._state.hb_time_s
-        return hb is not None and time.monotonic() - hb < self.settings.heartbeat_timeout_s
-
     @property
     def stats(self) -> LinkStats:
         c = dict(self._counts)
