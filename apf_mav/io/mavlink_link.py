@@ -506,6 +506,13 @@ class AutopilotStateView:
             hb = self._state.hb_time_s
         return hb is not None and time.monotonic() - hb < self.settings.heartbeat_timeout_s
 
+    def _dialect_vehicle(self) -> tuple[str, str] | None:
+        """(dialect, vehicle) from the autopilot's heartbeat; None before the first."""
+        with self._state_cond:
+            if self._state.hb_time_s is None:
+                return None
+            return dialect_of(self._state.autopilot), vehicle_of(self._state.mav_type)
+
 
 class BlockingCommands:
     """The blocking forms of the commands, built on a backend's ``*_async`` ones.
@@ -514,6 +521,10 @@ class BlockingCommands:
     ACK, a timeout after the retries, or the link closing), so none of these can hang.
     Backends inherit this and implement the ``*_async`` methods.
     """
+
+    def send_command_async(self, command: int, params: tuple[float, ...] = ()
+                           ) -> Future[CommandResult]:
+        raise NotImplementedError
 
     def arm_async(self, force: bool = False) -> Future[CommandResult]:
         raise NotImplementedError
@@ -535,6 +546,9 @@ class BlockingCommands:
 
     def offboard_stop_async(self) -> Future[CommandResult]:
         raise NotImplementedError
+
+    def command(self, command: int, params: tuple[float, ...] = ()) -> CommandResult:
+        return self.send_command_async(command, params).result()
 
     def arm(self, force: bool = False) -> CommandResult:
         return self.arm_async(force).result()

@@ -391,15 +391,6 @@ class MavsdkLink(AutopilotStateView, BlockingCommands):
         fp = tuple(float(x) for x in params)
         return self._submit(command, lambda: self._direct_command(command, fp))
 
-    def command(self, command: int, params: tuple[float, ...] = ()) -> CommandResult:
-        return self.send_command_async(command, params).result()
-
-    def _dialect_vehicle(self) -> tuple[str, str] | None:
-        with self._lock:
-            if self._state.hb_time_s is None:
-                return None
-            return dialect_of(self._state.autopilot), vehicle_of(self._state.mav_type)
-
     def set_mode_async(self, name: str) -> Future[CommandResult]:
         """A plain DO_SET_MODE through MavlinkDirect (ValueError for a mode the dialect has
         not). To fly offboard use :meth:`offboard_start_async` (MAVSDK's Offboard.start(),

@@ -310,15 +310,6 @@ class PymavlinkLink(AutopilotStateView, BlockingCommands):
             return resolved_future(CommandResult(command, None, 0, 0.0, "link closed"))
         return self._commands.submit(command, tuple(float(x) for x in params))
 
-    def command(self, command: int, params: tuple[float, ...] = ()) -> CommandResult:
-        return self.send_command_async(command, params).result()
-
-    def _dialect_vehicle(self) -> tuple[str, str] | None:
-        with self._cond:
-            if self._state.hb_time_s is None:
-                return None
-            return dialect_of(self._state.autopilot), vehicle_of(self._state.mav_type)
-
     def set_mode_async(self, name: str) -> Future[CommandResult]:
         """DO_SET_MODE for ``name`` (a mode of :mod:`apf_mav.io.modes` for the autopilot's
         dialect and vehicle). ValueError for a name the dialect has not; a result with
