@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from apf_mav.io import modes
+from apf_mav.io.mavlink import protocol as modes
 from sitl import dynamics as dyn
 from sitl.autopilot_config import AutopilotConfig
 from sitl.dynamics import MotionCommand, Vec, VehicleState

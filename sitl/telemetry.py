@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from apf_mav.io import modes
+from apf_mav.io.mavlink import protocol as modes
 from sitl.autopilot_config import HomeConfig
 from sitl.dynamics import GRAVITY_M_S2, Vec
 

@@ -44,7 +44,7 @@ def _signals(stop: Callable[[], None]) -> Iterator[None]:
 def run(args: argparse.Namespace) -> int:
     from apf_mav.companion.config import ConfigError, load_config
     from apf_mav.companion.service import Companion
-    from apf_mav.io.mavlink_link import LinkError
+    from apf_mav.io.mavlink import LinkError
 
     try:
         cfg = load_config(args.config)

@@ -33,7 +33,7 @@ from pydantic import (
 
 from apf_mav.core.params import PlannerConfig
 from apf_mav.estimation.config import EstimationConfig
-from apf_mav.io.mavlink_link import LinkSettings
+from apf_mav.io.mavlink import LinkSettings
 from apf_mav.io.zenoh_io import ZenohSettings
 
 PosFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]

@@ -50,7 +50,7 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-from apf_mav.io.modes import HOLD_MODE, LAND_MODE, OFFBOARD_MODE
+from apf_mav.io.mavlink.protocol import HOLD_MODE, LAND_MODE, OFFBOARD_MODE
 
 
 class State(enum.StrEnum):
@@ -104,7 +104,7 @@ class EngageParams:
     """Everything the machine needs from the config (seconds and metres).
 
     ``offboard_mode``, ``hold_mode`` and ``land_mode`` are mode names as
-    :mod:`apf_mav.io.modes` spells them; :meth:`for_vehicle` fills them in.
+    :mod:`apf_mav.io.mavlink.protocol` spells them; :meth:`for_vehicle` fills them in.
     """
 
     dialect: Literal["px4", "ardupilot"]
@@ -162,7 +162,7 @@ class Observation:
         As the autopilot's HEARTBEAT says; must match the config to leave WAIT_AUTOPILOT.
     armed : bool
     mode : str or None
-        Current mode name (``apf_mav.io.modes`` spelling).
+        Current mode name (``apf_mav.io.mavlink.protocol`` spelling).
     landed : bool or None
     altitude_m : float or None
         Height above home, metres (minus the NED down coordinate).

@@ -63,7 +63,7 @@ from apf_mav.estimation import TrackEstimate, TrackTable
 from apf_mav.estimation.convert import to_obstacles, to_target
 from apf_mav.io import zenoh_io
 from apf_mav.io.codec import decode, encode_track
-from apf_mav.io.mavlink_link import CommandResult, Telemetry, VehicleLink, connect_link
+from apf_mav.io.mavlink import CommandResult, Telemetry, VehicleLink, connect_link
 
 log = logging.getLogger(__name__)
 
@@ -444,12 +444,7 @@ class Companion:
 
 
 def _link_counts(link: VehicleLink) -> dict[str, int]:
-    st = link.stats
-    return {"sent": st.sent, "received": st.received, "setpoints_sent": st.setpoints_sent,
-            "heartbeats_sent": st.heartbeats_sent, "commands_sent": st.commands_sent,
-            "command_timeouts": st.command_timeouts, "foreign": st.foreign,
-            "bad_data": st.bad_data, "signed_ok": st.signed_ok, "signed_bad": st.signed_bad,
-            "unsigned_rejected": st.unsigned_rejected}
+    return link.stats.as_dict()  # every counter, hostile-input reasons included
 
 
 def _newest_goal(estimates: list[TrackEstimate], goal_key: str) -> TrackEstimate | None:

@@ -18,7 +18,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil
 
-from apf_mav.io import modes
+from apf_mav.io.mavlink import protocol as modes
 
 CLIENT_SYSID, CLIENT_COMPID = 245, 190
 

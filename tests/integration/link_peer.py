@@ -19,7 +19,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from apf_mav.io import modes
+from apf_mav.io.mavlink import protocol as modes
 
 
 @dataclass
@@ -41,6 +41,7 @@ class PeerConfig:
     ack_policy: str = "accept"
     in_progress_delay_s: float = 0.3
     rate_hz: float = 20.0
+    extra_sysid: int | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -52,6 +53,8 @@ class PeerAutopilot:
         self.dest = ("127.0.0.1", cfg.dest_port)
         self.mav = mavlink2.MAVLink(self, srcSystem=cfg.sysid, srcComponent=cfg.compid)
         self.mav.robust_parsing = True
+        self.mav2 = (None if cfg.extra_sysid is None
+                     else mavlink2.MAVLink(self, srcSystem=cfg.extra_sysid, srcComponent=1))
         if cfg.key is not None:
             self.mav.signing.secret_key = cfg.key
             self.mav.signing.sign_outgoing = True
@@ -75,6 +78,9 @@ class PeerAutopilot:
     # pymavlink "file" interface
     def write(self, buf: bytes) -> None:
         self.sock.sendto(buf, self.dest)
+
+    def send_raw(self, data: bytes) -> None:
+        self.sock.sendto(data, self.dest)
 
     def start(self) -> PeerAutopilot:
         self._thread.start()
@@ -131,6 +137,12 @@ class PeerAutopilot:
             ext = self.mav.extended_sys_state_encode(0, 2 if self.armed else 1)
         for m in (hb, pos, ext):
             self.mav.send(m)
+        if self.mav2 is not None:
+            self.mav2.send(self.mav2.heartbeat_encode(
+                2, modes.MAV_AUTOPILOT_PX4, modes.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                modes.PX4_MODES["OFFBOARD"], 4))
+            self.mav2.send(self.mav2.local_position_ned_encode(
+                int(time.monotonic() * 1000) & 0xFFFFFFFF, 100.0, 100.0, -10.0, 0.0, 0.0, 0.0))
 
     def _on_msg(self, raw: bytes, m: Any) -> None:
         with self.lock:
@@ -146,6 +158,8 @@ class PeerAutopilot:
         src = (m.get_srcSystem(), m.get_srcComponent())
         with self.lock:
             self.commands.append((m.command, m.confirmation, *src))
+        if self.mav2 is not None:
+            self.mav2.send(self.mav2.command_ack_encode(m.command, 0, 0, 0, *src))
         if self.cfg.ack_policy == "never":
             return
         if self.cfg.ack_policy == "in_progress":
@@ -183,3 +197,13 @@ class PeerAutopilot:
                     return False
                 self.changed.wait(min(left, 0.1))
             return True
+
+
+def wait_until(cond: Any, timeout_s: float = 10.0, poll_s: float = 0.02) -> bool:
+    """Poll ``cond()`` until it holds (True) or ``timeout_s`` passes (False)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(poll_s)
+    return bool(cond())

@@ -17,7 +17,7 @@ from autopilot_client import CLIENT_COMPID, CLIENT_SYSID, ApClient
 from conftest import free_port, free_udp_port
 from pymavlink import mavutil
 
-from apf_mav.io import modes
+from apf_mav.io.mavlink import protocol as modes
 from sitl.autopilot import MockAutopilot
 from sitl.autopilot_config import AutopilotConfig
 

@@ -18,7 +18,7 @@ from autopilot_client import ApClient
 from conftest import free_udp_port
 from pymavlink import mavutil
 
-from apf_mav.io import modes
+from apf_mav.io.mavlink import protocol as modes
 from sitl.autopilot import MockAutopilot
 from sitl.autopilot_config import AutopilotConfig
 

@@ -6,7 +6,8 @@ MAVSDK re-sends the last setpoint at 20 Hz by itself; the first test shows the h
 planner stopped), the next ones that the watchdog brakes (zero velocity within
 setpoint_watchdog_s + margin) and then hands over to the hold mode. Timing figures are
 measured at the receiving peer from the time of the last send_velocity call; margins
-are generous for a loaded 2-core machine.
+are generous for a loaded 2-core machine. A "quiet" window (nothing sent) ends on an
+event, not a clock: the peer has received two more of MAVSDK's 1 Hz heartbeats.
 """
 
 from __future__ import annotations
@@ -19,8 +20,8 @@ import pytest
 from conftest import free_udp_port
 from link_peer import PeerAutopilot, PeerConfig
 
-from apf_mav.io import modes
-from apf_mav.io.mavlink_link import LinkError, LinkSettings, VehicleLink, connect_link
+from apf_mav.io.mavlink import protocol as modes
+from apf_mav.io.mavlink import LinkError, LinkSettings, VehicleLink, connect_link
 from sitl.autopilot import MockAutopilot
 from sitl.autopilot_config import AutopilotConfig
 
@@ -78,14 +79,23 @@ def setpoints_after(peer: PeerAutopilot, t: float) -> list[tuple[float, float]]:
             if r.t > t]
 
 
+def heartbeats_after(peer: PeerAutopilot, t: float) -> int:
+    return sum(1 for r in peer.messages("HEARTBEAT") if r.t > t)
+
+
+def last_setpoint_t(peer: PeerAutopilot) -> float:
+    sps = peer.messages("SET_POSITION_TARGET_LOCAL_NED")
+    return sps[-1].t if sps else 0.0
+
+
 @pytest.mark.parametrize("engaged", [10.0], indirect=True)
 def test_without_watchdog_mavsdk_keeps_flying_the_last_setpoint(
         engaged: tuple[VehicleLink, PeerAutopilot]) -> None:
     link, peer = engaged
     t_last = stream_for(link, VEL, 0.5)
-    assert wait(lambda: time.monotonic() > t_last + 2.5)
+    # MAVSDK re-sends at ~20 Hz: 15 setpoints more than 1 s after the planner went quiet
+    assert wait(lambda: sum(dt > 1.0 for dt, _ in setpoints_after(peer, t_last)) >= 15)
     late = [vx for dt, vx in setpoints_after(peer, t_last) if dt > 1.0]
-    assert len(late) >= 15  # ~20 Hz re-sending, seconds after the planner went quiet
     assert set(late) == {1.0}  # ...of the last velocity: the hazard the watchdog closes
     assert link.stats.watchdog_trips == 0
 
@@ -106,7 +116,7 @@ def test_watchdog_brakes_then_holds(engaged: tuple[VehicleLink, PeerAutopilot]) 
     assert link.stats.watchdog_trips == 1
     # after the hand-over nothing more is re-sent
     t_hold = time.monotonic()
-    assert wait(lambda: time.monotonic() > t_hold + 1.5)
+    assert wait(lambda: heartbeats_after(peer, t_hold) >= 2)
     assert [dt for dt, _ in setpoints_after(peer, t_hold) if dt > 0.5] == []
 
 
@@ -130,7 +140,7 @@ def test_stop_setpoints_stops_mavsdk_without_a_mode_change(
     n_cmds = len(peer.commands)
     link.stop_setpoints()
     t_stop = time.monotonic()
-    assert wait(lambda: time.monotonic() > t_stop + 1.5)
+    assert wait(lambda: heartbeats_after(peer, t_stop) >= 2)
     assert [dt for dt, _ in setpoints_after(peer, t_stop) if dt > 0.2] == []
     assert peer.custom_mode == modes.PX4_MODES["OFFBOARD"]  # the mode was not touched
     assert [c for c in peer.commands[n_cmds:] if c[0] == 176] == []
@@ -180,8 +190,10 @@ def test_watchdog_stops_the_mock_vehicle() -> None:
                 break
             stream_for(link, vel, 0.2)
         assert res is not None and res.accepted, res
-        stream_for(link, vel, 2.0)
-        assert np.linalg.norm(ap.truth().vel_ned_m_s - vel) < 0.2
+        deadline = time.monotonic() + 10.0
+        while np.linalg.norm(ap.truth().vel_ned_m_s - vel) >= 0.2:
+            assert time.monotonic() < deadline, ap.truth()
+            stream_for(link, vel, 0.05)
         assert wait(lambda: ap.truth().mode == "LOITER", 10.0)
         assert wait(lambda: np.linalg.norm(ap.truth().vel_ned_m_s) < 0.1, 10.0)
         assert link.stats.watchdog_trips == 1
@@ -221,10 +233,13 @@ def test_watchdog_never_takes_the_mode_from_a_pilot(
     with peer.lock:
         peer.custom_mode = modes.PX4_MODES["POSCTL"]  # the pilot's switch
     n_cmds = len(peer.commands)
-    assert wait(lambda: time.monotonic() > t_last + 3 * WATCHDOG_S + 1.0)
+    # the watchdog braked, then stopped the stream: two heartbeats since the last setpoint
+    assert wait(lambda: link.stats.watchdog_trips == 1
+                and heartbeats_after(peer, last_setpoint_t(peer)) >= 2)
+    assert any(vx == 0.0 for _, vx in setpoints_after(peer, t_last))  # the brake
     assert peer.custom_mode == modes.PX4_MODES["POSCTL"]
     assert [c for c in peer.commands[n_cmds:] if c[0] == 176] == []
     t_check = time.monotonic()
-    assert wait(lambda: time.monotonic() > t_check + 1.0)
+    assert wait(lambda: heartbeats_after(peer, t_check) >= 2)
     assert [dt for dt, _ in setpoints_after(peer, t_check) if dt > 0.2] == []
     assert link.stats.watchdog_trips == 1

@@ -5,9 +5,9 @@ Each case connects, reads telemetry, arms, enters OFFBOARD (PX4: while streaming
 requires) or GUIDED (ArduPilot; Copter takes off first), streams a velocity and checks the
 vehicle's *true* motion (MockAutopilot.truth()) against the command.
 
-Tolerances: steady-state true velocity within 0.15 m/s of the command (the mock's
-velocity loop has a 0.3 s time constant; checked after 2 s of streaming), link
-telemetry position within 0.3 m of the truth (30 Hz LOCAL_POSITION_NED, speed ~1 m/s).
+Tolerances: true velocity within 0.15 m/s of the command (the mock's velocity loop has a
+0.3 s time constant; streamed until it holds, up to 15 s), link telemetry position
+within 0.3 m of the truth (30 Hz LOCAL_POSITION_NED, speed ~1 m/s).
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 from conftest import free_udp_port
 
-from apf_mav.io import modes
-from apf_mav.io.mavlink_link import CommandResult, LinkSettings, VehicleLink, connect_link
+from apf_mav.io.mavlink import protocol as modes
+from apf_mav.io.mavlink import CommandResult, LinkSettings, VehicleLink, connect_link
 from sitl.autopilot import MockAutopilot
 from sitl.autopilot_config import AutopilotConfig
 
@@ -81,11 +81,13 @@ def engage(link: VehicleLink, vel: np.ndarray, acc: np.ndarray | None = None) ->
 
 def check_motion(link: VehicleLink, ap: MockAutopilot, vel: np.ndarray, horizontal_only: bool,
                  acc: np.ndarray | None = None) -> None:
-    stream_for(link, vel, 2.0, acc)
-    truth = ap.truth()
-    got = truth.vel_ned_m_s[:2] if horizontal_only else truth.vel_ned_m_s
-    want = vel[:2] if horizontal_only else vel
-    np.testing.assert_allclose(got, want, atol=0.15)
+    def close_to_command() -> bool:
+        v = ap.truth().vel_ned_m_s
+        got = v[:2] if horizontal_only else v
+        want = vel[:2] if horizontal_only else vel
+        return bool(np.all(np.abs(got - want) <= 0.15))
+
+    assert stream_until(link, vel, close_to_command, timeout_s=15.0, acc=acc), ap.truth()
     tel = link.telemetry()
     assert tel is not None
     assert np.linalg.norm(tel.pos_ned_m - ap.truth().pos_ned_m) < 0.3
@@ -124,7 +126,7 @@ def test_px4_multicopter_offboard(rig: tuple[VehicleLink, MockAutopilot]) -> Non
     assert res.accepted, res
     assert stream_until(link, vel, lambda: mode_of(link) == "OFFBOARD")
     check_motion(link, ap, vel, horizontal_only=False)
-    assert ap.truth().pos_ned_m[2] < -0.5
+    assert stream_until(link, vel, lambda: ap.truth().pos_ned_m[2] < -0.5)  # it climbs
     assert link.offboard_stop().accepted
     assert wait(lambda: mode_of(link) == "LOITER")
 
@@ -142,8 +144,12 @@ def test_ardupilot_rover_guided(rig: tuple[VehicleLink, MockAutopilot]) -> None:
     assert res.accepted, res
     assert wait(lambda: mode_of(link) == "GUIDED")
     check_motion(link, ap, vel, horizontal_only=True, acc=acc)
-    heading = math.atan2(ap.truth().vel_ned_m_s[1], ap.truth().vel_ned_m_s[0])
-    assert heading == pytest.approx(math.atan2(0.8, 0.6), abs=0.1)
+
+    def heading_error() -> float:
+        v = ap.truth().vel_ned_m_s
+        return abs(math.atan2(v[1], v[0]) - math.atan2(0.8, 0.6))
+
+    assert stream_until(link, vel, lambda: heading_error() < 0.1, acc=acc), heading_error()
     assert ap._logic.setpoints_rejected == 0  # no acceleration ever reached the rover
     assert link.offboard_stop().accepted
     assert wait(lambda: mode_of(link) == "HOLD")

@@ -13,10 +13,10 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 from conftest import free_udp_port
-from link_peer import PeerAutopilot, PeerConfig
+from link_peer import PeerAutopilot, PeerConfig, wait_until
 
-from apf_mav.io import modes
-from apf_mav.io.mavlink_link import LinkSettings, VehicleLink, connect_link
+from apf_mav.io.mavlink import protocol as modes
+from apf_mav.io.mavlink import LinkSettings, VehicleLink, connect_link
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
 
@@ -163,28 +163,49 @@ def test_non_finite_or_misshapen_setpoints_are_refused(
 
 
 def test_pinned_autopilot_ignores_another_system(port: int) -> None:
-    """A second system (sysid 2, in OFFBOARD, acking everything) changes nothing."""
-    link, peer = open_pair(port, ack_policy="never")
-    other = PeerAutopilot(PeerConfig(port, sysid=2)).start()
+    """A second system (sysid 2, in OFFBOARD, acking everything) speaking through the
+    autopilot's own address, as a router would forward it, changes nothing."""
+    link, peer = open_pair(port, ack_policy="never", extra_sysid=2)
     try:
-        other.custom_mode = modes.PX4_MODES["OFFBOARD"]
-        other.pos = [100.0, 100.0, -10.0]
         assert link.wait_autopilot(10.0)
-        deadline = time.monotonic() + 10
-        while link.stats.foreign < 20 and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert link.stats.foreign >= 20
+        assert wait_until(lambda: link.stats.foreign >= 20)
         t = link.telemetry()
         assert t is not None and t.mode == "LOITER" and t.sysid == 1
         assert np.allclose(t.pos_ned_m, 0.0)
-        # sysid 2 acks our arm (it hears us: udpin replies to every client), sysid 1 does not
-        res = link.arm()
+        res = link.arm()  # sysid 2 acks it (it hears us through the same address)
         assert res.timed_out
-        assert any(c[0] == 400 for c in other.commands)
+        assert any(c[0] == 400 for c in peer.commands)
     finally:
         link.close()
         peer.stop()
-        other.stop()
+
+
+def test_an_impostor_at_another_address_is_neither_heard_nor_answered(port: int) -> None:
+    """Once the autopilot's heartbeat pinned its address, a second sender claiming the
+    same ids (1/1, OFFBOARD, position far away) is dropped unparsed, and nothing the link
+    sends reaches it: not the setpoints, not the commands."""
+    link, peer = open_pair(port)
+    try:
+        assert link.wait_autopilot(10.0)
+        impostor = PeerAutopilot(PeerConfig(port)).start()
+        try:
+            with impostor.lock:
+                impostor.custom_mode = modes.PX4_MODES["OFFBOARD"]
+                impostor.pos = [100.0, 100.0, -10.0]
+            assert wait_until(lambda: link.stats.foreign_address >= 20)
+            assert link.arm().accepted
+            link.send_velocity(np.array([0.5, 0.0, 0.0]))
+            link.send_heartbeat(True)
+            assert peer.wait_for(lambda: peer.messages("HEARTBEAT"))  # the last one sent
+            t = link.telemetry()
+            assert t is not None and t.mode == "LOITER" and np.allclose(t.pos_ned_m, 0.0)
+            assert impostor.received == []
+            assert link.stats.foreign == 0 and link.stats.repins == 0
+        finally:
+            impostor.stop()
+    finally:
+        link.close()
+        peer.stop()
 
 
 def test_no_ack_gives_a_timeout_result_after_the_retries(port: int) -> None:
@@ -238,14 +259,14 @@ def test_close_resolves_pending_commands(port: int) -> None:
 
 
 def test_bad_transport_is_a_clear_error() -> None:
-    from apf_mav.io.mavlink_link import LinkError
+    from apf_mav.io.mavlink import LinkError
 
     with pytest.raises(LinkError, match=r"cannot open tcpout://127\.0\.0\.1"):
         connect_link(LinkSettings(url=f"tcp://127.0.0.1:{free_udp_port()}"))
 
 
 def test_missing_serial_device_is_a_clear_error() -> None:
-    from apf_mav.io.mavlink_link import LinkError
+    from apf_mav.io.mavlink import LinkError
 
     # without pyserial installed the message says to install it; with it, the device is missing
     with pytest.raises(LinkError, match=r"cannot open serial:///dev/nonexistent-apf:57600: "
@@ -255,34 +276,36 @@ def test_missing_serial_device_is_a_clear_error() -> None:
 
 def test_garbage_on_the_link_is_counted_and_harmless(px4: tuple[VehicleLink, PeerAutopilot],
                                                      port: int) -> None:
+    """Random bytes from the autopilot's own address (corruption on its link) are
+    counted as bad data and cost nothing else; from any other address they are never
+    parsed (counted ``foreign_address``)."""
     import random
     import socket
 
-    link, _peer = px4
+    link, peer = px4
     assert link.wait_autopilot(10.0)
     rng = random.Random(7)
+    blobs = []
+    for i in range(300):
+        blob = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300)))
+        blobs.append(b"\xfd" + blob if i % 3 == 0 else blob)  # MAVLink 2 look-alikes too
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        for i in range(300):
-            blob = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300)))
-            if i % 3 == 0:
-                blob = b"\xfd" + blob  # looks like MAVLink 2: exercises the header/CRC path
-            s.sendto(blob, ("127.0.0.1", port))
-    deadline = time.monotonic() + 10
-    while link.stats.bad_data < 100 and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert link.stats.bad_data >= 100
+        for start in range(0, len(blobs), 50):  # in batches the socket buffer holds
+            for blob in blobs[start:start + 50]:
+                peer.send_raw(blob)
+                s.sendto(blob, ("127.0.0.1", port))
+            assert wait_until(lambda n=start + 50: link.stats.foreign_address >= n)
+    assert link.stats.foreign_address == len(blobs)  # every stranger's datagram, unparsed
+    assert wait_until(lambda: link.stats.bad_data >= 100)
     t0 = link.telemetry()
     assert t0 is not None
-    deadline = time.monotonic() + 10
-    while (link.telemetry() or t0).time_s <= t0.time_s + 0.5 and time.monotonic() < deadline:
-        time.sleep(0.05)
-    t1 = link.telemetry()
-    assert t1 is not None and t1.time_s > t0.time_s + 0.5  # still hearing the autopilot
-    assert link.arm().accepted
+    assert wait_until(lambda: (link.telemetry() or t0).time_s > t0.time_s + 0.5)
+    assert link.arm().accepted  # still hearing and answering the autopilot
+    assert link.stats.parse_errors == 0
 
 
 def test_udpin_port_already_in_use_is_refused(port: int) -> None:
-    from apf_mav.io.mavlink_link import LinkError
+    from apf_mav.io.mavlink import LinkError
 
     first = connect_link(LinkSettings(url=f"udpin://127.0.0.1:{port}"))
     try:

@@ -2,9 +2,11 @@
 
 - what the link sends is signed (incompat flag, link id, signature verified here with the
   key, independently of the link's code);
-- unsigned or wrongly signed traffic does not count for telemetry, liveness or ACKs;
+- unsigned or wrongly signed traffic does not count for telemetry, liveness or ACKs, and
+  does not pin the autopilot's address: the link never talks to an unsigned peer;
 - one forged packet with a timestamp a day ahead blinds plain pymavlink 2.4.50 to the
-  autopilot's stream, and does not blind our link (same packet, same window).
+  autopilot's stream, and does not blind our link (same packet; both then receive the
+  same genuine stream, and only ours still accepts it).
 """
 
 from __future__ import annotations
@@ -24,8 +26,8 @@ from conftest import free_udp_port
 from link_peer import PeerAutopilot, PeerConfig
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from apf_mav.io import signing
-from apf_mav.io.mavlink_link import LinkSettings, VehicleLink, connect_link
+from apf_mav.io.mavlink import signing
+from apf_mav.io.mavlink import LinkSettings, VehicleLink, connect_link
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
 
@@ -91,17 +93,19 @@ def test_everything_sent_is_signed(pair: tuple[VehicleLink, PeerAutopilot, int])
 
 
 def test_unsigned_autopilot_is_not_heard(key_file: Path) -> None:
-    """No telemetry, no liveness, no ACK from an unsigned (or unkeyed) autopilot."""
+    """No telemetry, no liveness, no ACK from an unsigned (or unkeyed) autopilot, and no
+    packet sent to it: an unsigned heartbeat does not pin the address the link talks to."""
     port = free_udp_port()
     link = signed_link(port, key_file, command_timeout_s=0.2, command_retries=1)
     peer = PeerAutopilot(PeerConfig(port)).start()  # unsigned, acks everything
     try:
         assert wait_until(lambda: link.stats.unsigned_rejected >= 20)
-        assert not link.wait_autopilot(0.5)
         assert link.telemetry() is None and not link.autopilot_alive()
         res = link.arm()
-        assert res.timed_out  # the peer armed and acked unsigned: ACK ignored
-        assert peer.armed and any(c[0] == 400 for c in peer.commands)
+        assert res.timed_out and res.attempts == 2
+        link.send_velocity(np.zeros(3))
+        assert link.stats.unsent_no_peer == 3  # 2 command attempts + 1 setpoint
+        assert peer.received == [] and not peer.armed
     finally:
         link.close()
         peer.stop()
@@ -145,6 +149,8 @@ class PlainReceiver:
         self.mav.signing.sign_outgoing = False
         self.mav.signing.timestamp = signing.timestamp_now()
         self.good_heartbeats: list[float] = []
+        self.datagrams: list[float] = []
+        self.first_bad_signature: float | None = None
         self._stop = threading.Event()
         self._t = threading.Thread(target=self._run, daemon=True)
         self._t.start()
@@ -153,9 +159,13 @@ class PlainReceiver:
         while not self._stop.is_set():
             if select.select([self.sock], [], [], 0.05)[0]:
                 data = self.sock.recv(65535)
+                now = time.monotonic()
+                self.datagrams.append(now)
                 for m in self.mav.parse_buffer(bytearray(data)) or ():
                     if m.get_type() == "HEARTBEAT" and m.get_signed():
-                        self.good_heartbeats.append(time.monotonic())
+                        self.good_heartbeats.append(now)
+                    elif m.get_type() == "BAD_DATA" and self.first_bad_signature is None:
+                        self.first_bad_signature = now
 
     def close(self) -> None:
         self._stop.set()
@@ -182,7 +192,11 @@ def forged_heartbeat() -> bytes:
 
 def test_forged_future_timestamp_blinds_plain_pymavlink_not_us(
         pair: tuple[VehicleLink, PeerAutopilot, int]) -> None:
-    link, _peer, port = pair
+    """The forged packet reaches our parser from the autopilot's own address (an on-path
+    forger), the plain receiver's from anywhere (it pins nothing). Afterwards both are
+    sent the same genuine signed stream: plain pymavlink accepts none of it, we accept it
+    all. Counts, not rates: nothing here depends on how fast the machine is."""
+    link, peer, _port = pair
     plain = PlainReceiver()
     peer2 = PeerAutopilot(PeerConfig(plain.port, key=KEY)).start()  # same key, same stream
     attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -191,19 +205,22 @@ def test_forged_future_timestamp_blinds_plain_pymavlink_not_us(
         assert wait_until(lambda: len(plain.good_heartbeats) >= 5)
         bad_before = link.stats.signed_bad
         forged = forged_heartbeat()
-        attacker.sendto(forged, ("127.0.0.1", port))
+        peer.send_raw(forged)
         attacker.sendto(forged, ("127.0.0.1", plain.port))
         assert wait_until(lambda: link.stats.signed_bad > bad_before)
-        t_forged = time.monotonic()
+        assert wait_until(lambda: plain.first_bad_signature is not None)
+        t_plain = plain.first_bad_signature
+        assert t_plain is not None
         ours_before = link.stats.signed_ok
-        # a window of 30 heartbeat periods (1.5 s at 20 Hz) after the forgery
-        assert wait_until(lambda: time.monotonic() > t_forged + 1.5, 10)
-        plain_after = [t for t in plain.good_heartbeats if t > t_forged + 0.2]
-        assert plain_after == []  # blinded: every genuine packet is now "old"
-        assert link.stats.signed_ok > ours_before + 20  # still hearing the autopilot
+        t_ours = time.monotonic()
+        # ten genuine packets each way after the forgery (peer2 sends 3 a period)
+        assert wait_until(lambda: sum(t > t_plain for t in plain.datagrams) >= 10
+                          and link.stats.signed_ok >= ours_before + 10)
+        assert [t for t in plain.good_heartbeats if t > t_plain] == []  # blinded
         tel = link.telemetry()
-        assert tel is not None and tel.heartbeat_age_s < 0.5 and link.autopilot_alive()
-        assert tel.position_age_s < 0.5
+        assert tel is not None and link.autopilot_alive()
+        assert time.monotonic() - tel.heartbeat_age_s > t_ours  # a heartbeat since then
+        assert time.monotonic() - tel.position_age_s > t_ours  # and a position
     finally:
         attacker.close()
         peer2.stop()

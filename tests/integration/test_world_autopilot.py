@@ -16,7 +16,7 @@ import pytest
 from autopilot_client import ApClient
 from conftest import free_udp_port
 
-from apf_mav.io import modes
+from apf_mav.io.mavlink import protocol as modes
 from apf_mav.io.zenoh_io import loopback_settings, open_session
 from apf_mav.scenario import Scenario
 from sitl.autopilot import MockAutopilot

@@ -1,4 +1,4 @@
-"""Connection strings as MAVSDK users write them, translated for mavutil and MAVSDK 4."""
+"""Connection strings as MAVSDK users write them, parsed once into a ConnectionSpec."""
 
 from __future__ import annotations
 
@@ -7,40 +7,30 @@ from pathlib import Path
 import pytest
 from pydantic import ValidationError
 
-from apf_mav.io.mavlink_link import LinkSettings, parse_connection_string
+from apf_mav.io.mavlink import LinkSettings, parse_connection_string
 
 pytestmark = pytest.mark.unit
 
 GOOD = [
-    # url, scheme, host, port, mavutil device, MAVSDK url
-    ("udpin://0.0.0.0:14540", "udpin", "0.0.0.0", 14540, "udpin:0.0.0.0:14540",
-     "udpin://0.0.0.0:14540"),
-    ("udpin://:14540", "udpin", "0.0.0.0", 14540, "udpin:0.0.0.0:14540",
-     "udpin://0.0.0.0:14540"),
-    ("udpout://127.0.0.1:14580", "udpout", "127.0.0.1", 14580, "udpout:127.0.0.1:14580",
-     "udpout://127.0.0.1:14580"),
-    ("tcp://127.0.0.1:5760", "tcpout", "127.0.0.1", 5760, "tcp:127.0.0.1:5760",
-     "tcpout://127.0.0.1:5760"),
-    ("tcpout://localhost:5760", "tcpout", "localhost", 5760, "tcp:localhost:5760",
-     "tcpout://localhost:5760"),
-    ("tcpin://0.0.0.0:5761", "tcpin", "0.0.0.0", 5761, "tcpin:0.0.0.0:5761",
-     "tcpin://0.0.0.0:5761"),
-    ("serial:///dev/ttyACM0:921600", "serial", "/dev/ttyACM0", 921600, "/dev/ttyACM0",
+    # url, scheme, host, port, MAVSDK url
+    ("udpin://0.0.0.0:14540", "udpin", "0.0.0.0", 14540, "udpin://0.0.0.0:14540"),
+    ("udpin://:14540", "udpin", "0.0.0.0", 14540, "udpin://0.0.0.0:14540"),
+    ("udpout://127.0.0.1:14580", "udpout", "127.0.0.1", 14580, "udpout://127.0.0.1:14580"),
+    ("tcp://127.0.0.1:5760", "tcpout", "127.0.0.1", 5760, "tcpout://127.0.0.1:5760"),
+    ("tcpout://localhost:5760", "tcpout", "localhost", 5760, "tcpout://localhost:5760"),
+    ("tcpin://0.0.0.0:5761", "tcpin", "0.0.0.0", 5761, "tcpin://0.0.0.0:5761"),
+    ("serial:///dev/ttyACM0:921600", "serial", "/dev/ttyACM0", 921600,
      "serial:///dev/ttyACM0:921600"),
     ("serial:///dev/serial/by-id/usb-Holybro:57600", "serial",
-     "/dev/serial/by-id/usb-Holybro", 57600, "/dev/serial/by-id/usb-Holybro",
-     "serial:///dev/serial/by-id/usb-Holybro:57600"),
-    ("UDPIN://127.0.0.1:1", "udpin", "127.0.0.1", 1, "udpin:127.0.0.1:1",
-     "udpin://127.0.0.1:1"),
+     "/dev/serial/by-id/usb-Holybro", 57600, "serial:///dev/serial/by-id/usb-Holybro:57600"),
+    ("UDPIN://127.0.0.1:1", "udpin", "127.0.0.1", 1, "udpin://127.0.0.1:1"),
 ]
 
 
-@pytest.mark.parametrize(("url", "scheme", "host", "port", "device", "mavsdk"), GOOD)
-def test_good_strings(url: str, scheme: str, host: str, port: int, device: str,
-                      mavsdk: str) -> None:
+@pytest.mark.parametrize(("url", "scheme", "host", "port", "mavsdk"), GOOD)
+def test_good_strings(url: str, scheme: str, host: str, port: int, mavsdk: str) -> None:
     spec = parse_connection_string(url)
     assert (spec.scheme, spec.host, spec.port) == (scheme, host, port)
-    assert spec.mavutil_device() == device
     assert spec.mavsdk_url() == mavsdk
 
 
@@ -100,3 +90,26 @@ def test_signing_settings_are_consistent(tmp_path: Path) -> None:
         LinkSettings(accept_unsigned=("RADIO_STATUS",))
     with pytest.raises(ValidationError, match="not a MAVLink message name"):
         LinkSettings(signing_key_env="K", accept_unsigned=("radio status",))
+
+
+def test_url_is_parsed_once_at_validation() -> None:
+    """``connection`` is the spec parsed when the settings were validated: the same
+    object on every access (the receive loop reads it often), equal to a fresh parse."""
+    s = LinkSettings(url="tcp://127.0.0.1:5760")
+    assert s.connection is s.connection
+    assert s.connection == parse_connection_string("tcp://127.0.0.1:5760")
+    assert str(s.connection) == "tcpout://127.0.0.1:5760"
+
+
+def test_udp_peer_is_parsed_and_checked() -> None:
+    s = LinkSettings(url="udpin://0.0.0.0:14540", udp_peer="127.0.0.1:14580")
+    assert s.peer == ("127.0.0.1", 14580)
+    assert LinkSettings().peer is None
+    with pytest.raises(ValidationError, match="bad address"):
+        LinkSettings(udp_peer="127.0.0.1")
+    with pytest.raises(ValidationError, match="out of range"):
+        LinkSettings(udp_peer="127.0.0.1:0")
+    with pytest.raises(ValidationError, match="only applies to a udpin"):
+        LinkSettings(url="udpout://127.0.0.1:14580", udp_peer="127.0.0.1:14580")
+    with pytest.raises(ValidationError, match="not available with backend 'mavsdk'"):
+        LinkSettings(backend="mavsdk", udp_peer="127.0.0.1:14580")

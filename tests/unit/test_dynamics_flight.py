@@ -9,7 +9,7 @@ import struct
 import numpy as np
 import pytest
 
-from apf_mav.io import modes
+from apf_mav.io.mavlink import protocol as modes
 from sitl.autopilot_config import AutopilotConfig
 from sitl.dynamics import VehicleState
 from sitl.flight import ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED, FlightLogic

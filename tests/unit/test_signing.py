@@ -14,8 +14,8 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from apf_mav.io import signing
-from apf_mav.io.signing import SecureMAVLink, SigningKeyError
+from apf_mav.io.mavlink import signing
+from apf_mav.io.mavlink.signing import SecureMAVLink, SigningKeyError
 
 pytestmark = pytest.mark.unit
 

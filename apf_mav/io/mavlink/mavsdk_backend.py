@@ -1,4 +1,4 @@
-"""The MAVSDK backend of :class:`apf_mav.io.mavlink_link.VehicleLink` (mavsdk 4.x wheel).
+"""The MAVSDK backend of :class:`~apf_mav.io.mavlink.interfaces.VehicleLink` (mavsdk 4.x).
 
 Uses the native ctypes binding (``mavsdk.Mavsdk``, plugins Telemetry, Action, Offboard,
 MavlinkDirect), not the old gRPC API.
@@ -8,25 +8,27 @@ MavlinkDirect), not the old gRPC API.
   :meth:`MavsdkLink.send_heartbeat` cannot put the loop's health on the wire: it only
   records it (documented limitation; use the pymavlink backend where that matters).
 - The autopilot is pinned: the system with ``target_sysid`` that has an autopilot
-  component; HEARTBEAT fields (custom_mode, autopilot, type) come through MavlinkDirect,
-  filtered on (target_sysid, target_compid); position/velocity from
-  ``position_velocity_ned``; landed state from ``landed_state``.
+  component. HEARTBEAT and LOCAL_POSITION_NED come through MavlinkDirect, filtered on
+  (target_sysid, target_compid), and enter the same checks as the pymavlink backend's
+  (:class:`~apf_mav.io.mavlink.state.AutopilotView`: finite, in range, aged by the
+  autopilot's ``time_boot_ms``); MAVSDK writes a NaN as JSON null, which is refused.
+  Landed state, home and yaw from the Telemetry plugin.
 - Setpoints: ``Offboard.set_velocity_ned`` (MAVSDK sends type_mask 2503: velocity + yaw;
   the yaw sent is the vehicle's yaw when the stream began, so it does not turn).
   MAVSDK offboard has no velocity + acceleration setpoint without a position target, so
-  ``acc_ned_m_s2`` is ignored by this backend.
-- MAVSDK re-sends the last setpoint at 20 Hz by itself from the first ``set_*`` call on
-  (before ``start()`` too). A stalled planner would keep the vehicle flying its last
-  velocity, so this backend has its own **watchdog**: when ``send_velocity`` has not
-  been called for ``setpoint_watchdog_s`` it sets zero velocity (a brake), and after
-  another ``setpoint_watchdog_s`` without a setpoint it hands over to the hold mode if
-  the vehicle is still in the offboard mode (``Offboard.stop()``), or else only stops
-  MAVSDK's re-sending (it never takes the mode from a pilot who took it).
+  ``acc_ned_m_s2`` is checked but not sent.
+- MAVSDK re-sends the last setpoint at 20 Hz by itself from the first ``set_*`` call on.
+  A stalled planner would keep the vehicle flying its last velocity, so this backend has
+  its own **watchdog**: when ``send_velocity`` has not been called for
+  ``setpoint_watchdog_s`` it sets zero velocity (a brake), and after another
+  ``setpoint_watchdog_s`` it hands over to the hold mode if the vehicle is still in the
+  offboard mode (``Offboard.stop()``), or else only stops MAVSDK's re-sending (it never
+  takes the mode from a pilot who took it).
 - :meth:`MavsdkLink.stop_setpoints` stops MAVSDK's re-sending without a mode change (the
-  Offboard plugin is destroyed and a fresh one made): the daemon calls it when someone
-  else changed the mode, since ``Offboard.stop()`` would take the mode back to hold.
-- Commands run on a small worker pool (MAVSDK's blocking calls: 0.5 s timeout, 3
-  retries); ``*_async`` return futures resolving to a CommandResult, never raising.
+  Offboard plugin is destroyed and a fresh one made).
+- Commands run on a 2-thread pool (MAVSDK's blocking calls: 0.5 s timeout, 3 retries).
+- Transport: MAVSDK's own. On ``udpin`` it answers every address that spoke valid
+  MAVLink to it (docs/companion.md says what to configure); signing is not available.
 """
 
 from __future__ import annotations
@@ -39,35 +41,27 @@ import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any, Self
+from typing import Any
 
 import numpy as np
+from mavsdk import Configuration, LogLevel, Mavsdk, MavsdkError, log_subscribe
+from mavsdk.plugins.action import Action, ActionError, ActionResult
+from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkDirectError, MavlinkMessage
+from mavsdk.plugins.offboard import Offboard, OffboardError, OffboardResult, VelocityNedYaw
+from mavsdk.plugins.telemetry import Telemetry as MsTelemetry
 
-from apf_mav.io import modes
-from apf_mav.io.mavlink_link import (
-    ARM_FORCE_MAGIC,
-    MAV_CMD_COMPONENT_ARM_DISARM,
-    MAV_CMD_DO_SET_MODE,
-    MAV_CMD_NAV_LAND,
-    MAV_CMD_NAV_TAKEOFF,
-    MAV_RESULT_ACCEPTED,
-    MAV_RESULT_DENIED,
-    MAV_RESULT_FAILED,
-    MAV_RESULT_TEMPORARILY_REJECTED,
-    MAV_RESULT_UNSUPPORTED,
-    AutopilotStateView,
-    BlockingCommands,
+from apf_mav.io.mavlink import protocol as p
+from apf_mav.io.mavlink.interfaces import VehicleLink
+from apf_mav.io.mavlink.settings import LinkSettings
+from apf_mav.io.mavlink.state import AutopilotView
+from apf_mav.io.mavlink.types import (
     CommandResult,
     LinkError,
-    LinkSettings,
-    LinkState,
     LinkStats,
+    Telemetry,
     check_vector,
-    dialect_of,
     resolved_future,
-    vehicle_of,
 )
-from apf_mav.io.mavlink_pymavlink import mode_params, takeoff_params
 
 log = logging.getLogger(__name__)
 _mavsdk_log = logging.getLogger("mavsdk")
@@ -75,22 +69,26 @@ WATCH_S = 0.02  # watchdog/attach thread period
 _log_routed = False
 _log_lock = threading.Lock()
 
-# MAVSDK result names -> MAV_RESULT (None: no final ACK)
-_RESULT_BY_NAME: dict[str, int | None] = {
-    "SUCCESS": MAV_RESULT_ACCEPTED, "BUSY": MAV_RESULT_TEMPORARILY_REJECTED,
-    "COMMAND_DENIED": MAV_RESULT_DENIED, "COMMAND_DENIED_LANDED_STATE_UNKNOWN":
-    MAV_RESULT_DENIED, "COMMAND_DENIED_NOT_LANDED": MAV_RESULT_DENIED,
-    "UNSUPPORTED": MAV_RESULT_UNSUPPORTED, "NO_SETPOINT_SET": MAV_RESULT_DENIED,
-    "FAILED": MAV_RESULT_FAILED, "TIMEOUT": None, "NO_SYSTEM": None,
-    "CONNECTION_ERROR": None,
+_R = p.MavResult
+_ACTION_RESULTS: dict[ActionResult, int | None] = {
+    ActionResult.SUCCESS: _R.ACCEPTED, ActionResult.BUSY: _R.TEMPORARILY_REJECTED,
+    ActionResult.COMMAND_DENIED: _R.DENIED,
+    ActionResult.COMMAND_DENIED_LANDED_STATE_UNKNOWN: _R.DENIED,
+    ActionResult.COMMAND_DENIED_NOT_LANDED: _R.DENIED,
+    ActionResult.UNSUPPORTED: _R.UNSUPPORTED, ActionResult.TIMEOUT: None,
+    ActionResult.NO_SYSTEM: None, ActionResult.CONNECTION_ERROR: None,
+}
+_OFFBOARD_RESULTS: dict[OffboardResult, int | None] = {
+    OffboardResult.SUCCESS: _R.ACCEPTED, OffboardResult.BUSY: _R.TEMPORARILY_REJECTED,
+    OffboardResult.COMMAND_DENIED: _R.DENIED, OffboardResult.NO_SETPOINT_SET: _R.DENIED,
+    OffboardResult.TIMEOUT: None, OffboardResult.NO_SYSTEM: None,
+    OffboardResult.CONNECTION_ERROR: None,
 }
 
 
 def _route_mavsdk_logs() -> None:
     """Send MAVSDK's own log lines to Python logging (logger ``mavsdk``), once."""
     global _log_routed
-    from mavsdk import LogLevel, log_subscribe
-
     levels = {LogLevel.DEBUG: logging.DEBUG, LogLevel.INFO: logging.INFO,
               LogLevel.WARN: logging.WARNING, LogLevel.ERROR: logging.ERROR}
     with _log_lock:
@@ -106,20 +104,19 @@ def _route_mavsdk_logs() -> None:
 
 
 @dataclass(slots=True)
-class _State(LinkState):
-    yaw_deg: float = math.nan
+class _Plugins:
+    telemetry: MsTelemetry
+    action: Action
+    direct: MavlinkDirect
+    offboard: Offboard
 
 
-class MavsdkLink(AutopilotStateView, BlockingCommands):
+class MavsdkLink(VehicleLink):
     """VehicleLink over MAVSDK 4 (see the module docstring)."""
-
-    _state: _State  # LinkState plus the yaw MAVSDK's offboard setpoints need
 
     def __init__(self, settings: LinkSettings) -> None:
         if settings.signing_configured:
             raise LinkError("MAVSDK has no message signing: use backend 'pymavlink'")
-        from mavsdk import Configuration, Mavsdk
-
         _route_mavsdk_logs()
         self.settings = settings
         self._cfg = Configuration.create_manual(settings.own_sysid,
@@ -131,13 +128,12 @@ class MavsdkLink(AutopilotStateView, BlockingCommands):
             self._mavsdk.destroy()
             self._cfg.destroy()
             raise LinkError(f"MAVSDK cannot open {url}: {result.name}")
-        self._lock = threading.Condition()
-        self._state_cond = self._lock  # AutopilotStateView reads the state under it
-        self._state = _State()
-        self._plugins: dict[str, Any] = {}
+        self._lock = threading.Lock()
+        self._stats = LinkStats()
+        self._view = AutopilotView(settings, self._stats)
+        self._plugins: _Plugins | None = None
         self._system: Any = None
-        self._counts = dict.fromkeys(("setpoints_sent", "heartbeats_sent", "commands_sent",
-                                      "command_timeouts", "received", "watchdog_trips"), 0)
+        self._yaw_deg = math.nan
         self._last_sp_s: float | None = None  # None: MAVSDK is not re-sending anything
         self._braked = False
         self._stream_yaw_deg: float | None = None
@@ -151,15 +147,25 @@ class MavsdkLink(AutopilotStateView, BlockingCommands):
                  settings.own_sysid, settings.resolved_own_compid, settings.target_sysid,
                  settings.target_compid)
 
+    # ---------------------------------------------------------------- telemetry
+    def telemetry(self) -> Telemetry | None:
+        return self._view.telemetry()
+
+    def autopilot_alive(self) -> bool:
+        return self._view.autopilot_alive()
+
+    def wait_autopilot(self, timeout_s: float) -> bool:
+        return self._view.wait_autopilot(timeout_s)
+
     # ---------------------------------------------------------------- attach + watchdog
     def _run(self) -> None:
         while not self._stop.wait(WATCH_S):
             try:
-                if self._system is None:
+                if self._plugins is None:
                     self._try_attach()
                 else:
                     self._watchdog(time.monotonic())
-            except Exception:  # a MAVSDK error must not kill the watchdog
+            except MavsdkError:  # a MAVSDK error must not kill the watchdog
                 log.exception("MAVSDK link thread")
 
     def _try_attach(self) -> None:
@@ -172,32 +178,26 @@ class MavsdkLink(AutopilotStateView, BlockingCommands):
                 system.destroy()
         if chosen is None:
             return
-        from mavsdk.plugins.action import Action
-        from mavsdk.plugins.mavlink_direct import MavlinkDirect
-        from mavsdk.plugins.telemetry import Telemetry as MsTelemetry
-
-        tel, direct = MsTelemetry(chosen), MavlinkDirect(chosen)
-        self._plugins = {"telemetry": tel, "action": Action(chosen), "direct": direct,
-                         "offboard": self._new_offboard(chosen)}
-        direct.subscribe_message("HEARTBEAT", self._on_heartbeat)
-        tel.subscribe_position_velocity_ned(self._on_position)
-        tel.subscribe_landed_state(self._on_landed)
-        tel.subscribe_attitude_euler(self._on_attitude)
-        tel.subscribe_home(self._on_home)
+        plugins = _Plugins(MsTelemetry(chosen), Action(chosen), MavlinkDirect(chosen),
+                           Offboard(chosen))
+        plugins.direct.subscribe_message("HEARTBEAT", self._on_heartbeat)
+        plugins.direct.subscribe_message("LOCAL_POSITION_NED", self._on_position)
+        plugins.telemetry.subscribe_landed_state(self._on_landed)
+        plugins.telemetry.subscribe_attitude_euler(self._on_attitude)
+        plugins.telemetry.subscribe_home(self._on_home)
         with self._lock:
-            self._system = chosen
+            self._system, self._plugins = chosen, plugins
         log.info("MAVSDK: autopilot %d attached", self.settings.target_sysid)
 
-    @staticmethod
-    def _new_offboard(system: Any) -> Any:
-        from mavsdk.plugins.offboard import Offboard
-
-        return Offboard(system)
+    def _offboard(self) -> Offboard:
+        with self._lock:
+            if self._plugins is None:
+                raise LinkError("MAVSDK has not found the autopilot yet")
+            return self._plugins.offboard
 
     def _watchdog(self, now: float) -> None:
         with self._lock:
-            last = self._last_sp_s
-            braked = self._braked
+            last, braked = self._last_sp_s, self._braked
         if last is None:
             return
         wd = self.settings.setpoint_watchdog_s
@@ -205,10 +205,10 @@ class MavsdkLink(AutopilotStateView, BlockingCommands):
             log.warning("no setpoint for %.2f s: watchdog sets zero velocity", now - last)
             with self._lock:
                 self._braked = True
-                self._counts["watchdog_trips"] += 1
+                self._stats.watchdog_trips += 1
             self._set_velocity(np.zeros(3))
         elif braked and now - last > 2 * wd:
-            offboard = self._plugins["offboard"]
+            offboard = self._offboard()
             if offboard.is_active() and self._in_offboard_mode():
                 log.warning("still no setpoint: watchdog hands over to hold (offboard stop)")
                 self._call(offboard.stop)
@@ -216,53 +216,61 @@ class MavsdkLink(AutopilotStateView, BlockingCommands):
 
     def _in_offboard_mode(self) -> bool:
         """Is the vehicle (last heartbeat) in OFFBOARD (PX4) / GUIDED (ArduPilot)?"""
-        with self._lock:
-            s = self._state
-            dialect, vehicle = dialect_of(s.autopilot), vehicle_of(s.mav_type)
-            custom = s.custom_mode
-        if dialect == "unknown":
+        dv, custom = self._view.dialect_vehicle(), self._view.custom_mode()
+        if dv is None or dv[0] == "unknown":
             return False
-        kind = "rover" if vehicle == "rover" else "multicopter"
-        return custom == modes.mode_table(dialect, kind)[modes.OFFBOARD_MODE[dialect]]
+        table = p.mode_table(dv[0], p.table_kind(dv[1]))
+        return custom == table[p.OFFBOARD_MODE[dv[0]]]
 
     # ---------------------------------------------------------------- callbacks (MAVSDK)
-    def _on_heartbeat(self, msg: Any, _ud: Any) -> None:
-        if (msg.system_id, msg.component_id) != (self.settings.target_sysid,
-                                                 self.settings.target_compid):
-            return
-        f = json.loads(msg.fields_json)
+    def _pinned(self, msg: MavlinkMessage) -> bool:
+        ok = (msg.system_id, msg.component_id) == (self.settings.target_sysid,
+                                                   self.settings.target_compid)
         with self._lock:
-            s = self._state
-            s.hb_time_s = time.monotonic()
-            s.custom_mode = int(f["custom_mode"])
-            s.base_mode = int(f["base_mode"])
-            s.autopilot = int(f["autopilot"])
-            s.mav_type = int(f["type"])
-            self._counts["received"] += 1
-            self._lock.notify_all()
+            self._stats.received += 1
+            if not ok:
+                self._stats.foreign += 1
+        return ok
 
-    def _on_position(self, pv: Any, _ud: Any) -> None:
-        p, v = pv.position, pv.velocity
-        with self._lock:
-            self._state.pos = (p.north_m, p.east_m, p.down_m)
-            self._state.vel = (v.north_m_s, v.east_m_s, v.down_m_s)
-            self._state.pos_time_s = time.monotonic()
-            self._counts["received"] += 1
-            self._lock.notify_all()
+    def _fields(self, msg: MavlinkMessage) -> dict[str, Any] | None:
+        try:
+            fields = json.loads(msg.fields_json)
+        except (TypeError, ValueError):
+            fields = None
+        if not isinstance(fields, dict):
+            with self._lock:
+                self._stats.telemetry_invalid += 1
+            return None
+        return fields
+
+    def _on_heartbeat(self, msg: MavlinkMessage, _ud: Any) -> None:
+        now = time.monotonic()
+        if not self._pinned(msg) or (f := self._fields(msg)) is None:
+            return
+        self._view.on_heartbeat(f.get("custom_mode"), f.get("base_mode"), f.get("autopilot"),
+                                f.get("type"), now)
+
+    def _on_position(self, msg: MavlinkMessage, _ud: Any) -> None:
+        now = time.monotonic()
+        if not self._pinned(msg) or (f := self._fields(msg)) is None:
+            return
+        self._view.on_local_position(f.get("time_boot_ms"),
+                                     (f.get("x"), f.get("y"), f.get("z")),
+                                     (f.get("vx"), f.get("vy"), f.get("vz")), now)
 
     def _on_landed(self, landed: Any, _ud: Any) -> None:
-        with self._lock:
-            self._state.landed = {1: True, 2: False, 3: False, 4: False}.get(int(landed))
+        self._view.on_landed(int(landed))
 
     def _on_home(self, home: Any, _ud: Any) -> None:
         alt = float(home.absolute_altitude_m)
-        if math.isfinite(alt):
-            with self._lock:
-                self._state.home_alt_amsl_m = alt
+        if math.isfinite(alt):  # NaN is MAVSDK's "not known yet"
+            self._view.on_home(alt)
 
     def _on_attitude(self, euler: Any, _ud: Any) -> None:
-        with self._lock:
-            self._state.yaw_deg = float(euler.yaw_deg)
+        yaw = float(euler.yaw_deg)
+        if math.isfinite(yaw) and abs(yaw) <= 360.0:
+            with self._lock:
+                self._yaw_deg = yaw
 
     # ---------------------------------------------------------------- setpoints
     def send_velocity(self, vel_ned_m_s: np.ndarray, acc_ned_m_s2: np.ndarray | None = None,
@@ -275,33 +283,29 @@ class MavsdkLink(AutopilotStateView, BlockingCommands):
             check_vector("acc_ned_m_s2", acc_ned_m_s2)
         if self._closed:
             raise LinkError("the MAVLink link is closed")
-        if self._system is None:
-            log.debug("setpoint dropped: MAVSDK has not found the autopilot yet")
-            return
         with self._lock:
+            if self._plugins is None:
+                self._stats.unsent_no_peer += 1
+                return
             self._last_sp_s = time.monotonic()
             self._braked = False
         self._set_velocity(vel)
-        self._counts["setpoints_sent"] += 1
+        with self._lock:
+            self._stats.setpoints_sent += 1
 
     def _set_velocity(self, vel: np.ndarray) -> None:
-        from mavsdk.plugins.offboard import VelocityNedYaw
-
         with self._lock:
             if self._stream_yaw_deg is None:
-                yaw = self._state.yaw_deg
+                yaw = self._yaw_deg
                 self._stream_yaw_deg = yaw if math.isfinite(yaw) else 0.0
             yaw_deg = self._stream_yaw_deg
         setpoint = VelocityNedYaw(float(vel[0]), float(vel[1]), float(vel[2]), yaw_deg)
-        from mavsdk import MavsdkError
-
         for _ in range(2):  # the plugin may be replaced by stop_setpoints() meanwhile
-            with self._lock:
-                offboard = self._plugins["offboard"]
+            offboard = self._offboard()
             try:
                 offboard.set_velocity_ned(setpoint)
                 return
-            except RuntimeError:
+            except RuntimeError:  # destroyed under us: take the fresh one
                 continue
             except MavsdkError as e:
                 raise LinkError(f"MAVSDK refused the setpoint: {e}") from e
@@ -311,10 +315,10 @@ class MavsdkLink(AutopilotStateView, BlockingCommands):
         """Stop MAVSDK re-sending the last setpoint, without any mode change: the Offboard
         plugin is replaced by a fresh one. The next ``send_velocity`` starts again."""
         with self._lock:
-            if self._system is None:
+            if self._plugins is None:
                 return
-            old = self._plugins["offboard"]
-            self._plugins["offboard"] = self._new_offboard(self._system)
+            old = self._plugins.offboard
+            self._plugins.offboard = Offboard(self._system)
             self._last_sp_s = None
             self._braked = False
             self._stream_yaw_deg = None
@@ -322,145 +326,138 @@ class MavsdkLink(AutopilotStateView, BlockingCommands):
 
     def send_heartbeat(self, state_ok: bool) -> None:
         """Recorded only: MAVSDK sends the companion's HEARTBEAT itself (module docstring)."""
-        self._counts["heartbeats_sent"] += 1
+        with self._lock:
+            self._stats.heartbeats_sent += 1
         if not state_ok:
             log.debug("loop reports not OK (MAVSDK heartbeats cannot carry it)")
 
     # ---------------------------------------------------------------- commands
-    def _submit(self, command: int, fn: Callable[[], tuple[int | None, str]],
+    def _submit(self, command: int, fn: Callable[[_Plugins], tuple[int | None, str]],
                 ) -> Future[CommandResult]:
-        if self._closed or self._system is None:
+        with self._lock:
+            plugins = self._plugins
+        if self._closed or plugins is None:
             why = "link closed" if self._closed else "autopilot not found yet"
             return resolved_future(CommandResult(command, None, 0, 0.0, why))
         fut: Future[CommandResult] = Future()
         started = time.monotonic()
-        self._counts["commands_sent"] += 1
+        with self._lock:
+            self._stats.commands_sent += 1
+            self._outstanding[fut] = command
 
         def task() -> None:
             try:
-                result, detail = fn()
-            except Exception as e:  # any MAVSDK failure becomes a result, never a raise
+                result, detail = fn(plugins)
+            except (MavsdkError, LinkError, RuntimeError) as e:  # a result, never a raise
                 result, detail = None, f"{type(e).__name__}: {e}"
-            if result is None:
-                self._counts["command_timeouts"] += 1
+            with self._lock:
+                if result is None:
+                    self._stats.command_timeouts += 1
+                self._outstanding.pop(fut, None)
             if not fut.done():
                 fut.set_result(CommandResult(command, result, 1, time.monotonic() - started,
                                              detail))
-            self._outstanding.pop(fut, None)
 
-        self._outstanding[fut] = command
         self._pool.submit(task)
         return fut
 
     @staticmethod
-    def _call(method: Callable[..., Any], *args: Any) -> tuple[int | None, str]:
-        """Run a MAVSDK blocking call; map its result enum to a MAV_RESULT."""
-        from mavsdk import MavsdkError
-
+    def _call(method: Callable[[], Any]) -> tuple[int | None, str]:
+        """Run a MAVSDK Action/Offboard blocking call; its result as a MAV_RESULT."""
         try:
-            method(*args)
-        except MavsdkError as e:
-            name = getattr(getattr(e, "result", None), "name", "FAILED")
-            return _RESULT_BY_NAME.get(name, MAV_RESULT_FAILED), name
-        return MAV_RESULT_ACCEPTED, ""
+            method()
+        except ActionError as e:
+            return _ACTION_RESULTS.get(e.result, _R.FAILED), e.result.name
+        except OffboardError as e:
+            return _OFFBOARD_RESULTS.get(e.result, _R.FAILED), e.result.name
+        return _R.ACCEPTED, ""
 
-    def _direct_command(self, command: int, params: tuple[float, ...]) -> tuple[int | None, str]:
-        from mavsdk.plugins.mavlink_direct import MavlinkDirectError, MavlinkMessage
-
-        p = list(params) + [0.0] * (7 - len(params))
+    def _direct_command(self, plugins: _Plugins, command: int,
+                        params: tuple[float, ...]) -> tuple[int | None, str]:
+        full = list(params) + [0.0] * (7 - len(params))
         fields = {"target_system": self.settings.target_sysid,
                   "target_component": self.settings.target_compid, "command": command,
                   "confirmation": 0,
                   # libmav reads JSON null as NaN (PX4's "unset"); NaN is not JSON, and the
                   # string "nan" would silently become 0.0 (lat/lon 0!)
-                  **{f"param{i + 1}": p[i] if math.isfinite(p[i]) else None
+                  **{f"param{i + 1}": full[i] if math.isfinite(full[i]) else None
                      for i in range(7)}}
         msg = MavlinkMessage("COMMAND_LONG", self.settings.own_sysid,
                              self.settings.resolved_own_compid, self.settings.target_sysid,
                              self.settings.target_compid, json.dumps(fields))
         try:
-            ack = self._plugins["direct"].send_command(msg)
+            ack = plugins.direct.send_command(msg)
         except MavlinkDirectError as e:
             return None, e.result.name
-        return int(json.loads(ack.fields_json)["result"]), ""
+        result = json.loads(ack.fields_json).get("result")
+        return (int(result), "") if isinstance(result, int) else (None, "bad ACK")
 
     def send_command_async(self, command: int, params: tuple[float, ...] = (),
                            ) -> Future[CommandResult]:
         if len(params) > 7 or not all(isinstance(x, int | float) for x in params):
             raise ValueError(f"COMMAND_LONG takes up to 7 numeric params, got {params!r}")
         fp = tuple(float(x) for x in params)
-        return self._submit(command, lambda: self._direct_command(command, fp))
+        return self._submit(command, lambda pl: self._direct_command(pl, command, fp))
 
     def set_mode_async(self, name: str) -> Future[CommandResult]:
         """A plain DO_SET_MODE through MavlinkDirect (ValueError for a mode the dialect has
         not). To fly offboard use :meth:`offboard_start_async` (MAVSDK's Offboard.start(),
-        which also arms MAVSDK's own mode watch); ArduCopter takes GUIDED here first to arm
-        and take off."""
-        dv = self._dialect_vehicle()
+        which also arms MAVSDK's own mode watch)."""
+        dv = self._view.dialect_vehicle()
         if dv is None or dv[0] == "unknown":
-            return resolved_future(CommandResult(MAV_CMD_DO_SET_MODE, None, 0, 0.0,
+            return resolved_future(CommandResult(p.MAV_CMD_DO_SET_MODE, None, 0, 0.0,
                                                  "autopilot dialect not known yet"))
-        params = mode_params(dv[0], dv[1], name)
-        return self._submit(MAV_CMD_DO_SET_MODE,
-                            lambda: self._direct_command(MAV_CMD_DO_SET_MODE, params))
+        return self.send_command_async(p.MAV_CMD_DO_SET_MODE, p.mode_params(*dv, name))
 
     def arm_async(self, force: bool = False) -> Future[CommandResult]:
         if force:
-            return self.send_command_async(MAV_CMD_COMPONENT_ARM_DISARM, (1.0, ARM_FORCE_MAGIC))
-        return self._submit(MAV_CMD_COMPONENT_ARM_DISARM,
-                            lambda: self._call(self._plugins["action"].arm))
+            return self.send_command_async(p.MAV_CMD_COMPONENT_ARM_DISARM,
+                                           (1.0, p.ARM_FORCE_MAGIC))
+        return self._submit(p.MAV_CMD_COMPONENT_ARM_DISARM,
+                            lambda pl: self._call(pl.action.arm))
 
     def disarm_async(self, force: bool = False) -> Future[CommandResult]:
         if force:
-            return self.send_command_async(MAV_CMD_COMPONENT_ARM_DISARM, (0.0, ARM_FORCE_MAGIC))
-        return self._submit(MAV_CMD_COMPONENT_ARM_DISARM,
-                            lambda: self._call(self._plugins["action"].disarm))
+            return self.send_command_async(p.MAV_CMD_COMPONENT_ARM_DISARM,
+                                           (0.0, p.ARM_FORCE_MAGIC))
+        return self._submit(p.MAV_CMD_COMPONENT_ARM_DISARM,
+                            lambda pl: self._call(pl.action.disarm))
 
     def takeoff_async(self, alt_m: float) -> Future[CommandResult]:
-        """MAV_CMD_NAV_TAKEOFF through MavlinkDirect with the pymavlink backend's params
-        (PX4: AMSL from the home altitude); Action.takeoff would need the PX4 parameter
+        """MAV_CMD_NAV_TAKEOFF through MavlinkDirect with the protocol's params (PX4: AMSL
+        from the home altitude); Action.takeoff would need the PX4 parameter
         MIS_TAKEOFF_ALT, which not every autopilot has."""
-        with self._lock:
-            home = self._state.home_alt_amsl_m
-        return self.send_command_async(MAV_CMD_NAV_TAKEOFF,
-                                       takeoff_params(self._dialect_vehicle(), alt_m, home))
+        dv = self._view.dialect_vehicle()
+        params = p.takeoff_params(dv[0] if dv else None, alt_m, self._view.home_alt_amsl_m())
+        return self.send_command_async(p.MAV_CMD_NAV_TAKEOFF, params)
 
     def land_async(self) -> Future[CommandResult]:
-        dv = self._dialect_vehicle()
+        dv = self._view.dialect_vehicle()
         if dv is not None and dv[1] == "rover":
-            return self.set_mode_async(modes.HOLD_MODE.get((dv[0], "rover"), "HOLD"))
-        return self._submit(MAV_CMD_NAV_LAND, lambda: self._call(self._plugins["action"].land))
+            return self.set_mode_async(p.HOLD_MODE[(dv[0], "rover")] if dv[0] != "unknown"
+                                       else "HOLD")
+        return self._submit(p.MAV_CMD_NAV_LAND, lambda pl: self._call(pl.action.land))
 
     def offboard_start_async(self) -> Future[CommandResult]:
         """Offboard.start(): needs a send_velocity first (else DENIED, NO_SETPOINT_SET)."""
-        return self._submit(MAV_CMD_DO_SET_MODE,
-                            lambda: self._call(self._plugins["offboard"].start))
+        return self._submit(p.MAV_CMD_DO_SET_MODE,
+                            lambda pl: self._call(self._offboard().start))
 
     def offboard_stop_async(self) -> Future[CommandResult]:
         """Offboard.stop(): MAVSDK stops re-sending and switches to its hold mode."""
-        def run() -> tuple[int | None, str]:
-            res = self._call(self._plugins["offboard"].stop)
+        def run(pl: _Plugins) -> tuple[int | None, str]:
+            res = self._call(self._offboard().stop)
             self.stop_setpoints()
             return res
 
-        return self._submit(MAV_CMD_DO_SET_MODE, run)
+        return self._submit(p.MAV_CMD_DO_SET_MODE, run)
 
     # ---------------------------------------------------------------- state
-    def offboard_active(self) -> bool:
-        """MAVSDK's own view: True while it streams offboard setpoints in offboard mode."""
-        off = self._plugins.get("offboard")
-        return bool(off is not None and off.is_active())
-
     @property
     def stats(self) -> LinkStats:
-        c = dict(self._counts)
-        return LinkStats(received=c["received"], setpoints_sent=c["setpoints_sent"],
-                         heartbeats_sent=c["heartbeats_sent"],
-                         commands_sent=c["commands_sent"],
-                         command_timeouts=c["command_timeouts"],
-                         watchdog_trips=c["watchdog_trips"])
+        with self._lock:
+            return self._stats.snapshot()
 
-    # ---------------------------------------------------------------- lifecycle
     def close(self) -> None:
         """Stop the watchdog, wait for commands in flight (bounded by MAVSDK's own
         timeouts), resolve the rest as "link closed", then destroy MAVSDK."""
@@ -470,14 +467,10 @@ class MavsdkLink(AutopilotStateView, BlockingCommands):
         self._stop.set()
         self._thread.join(timeout=5.0)
         self._pool.shutdown(wait=True, cancel_futures=True)
-        for fut, command in list(self._outstanding.items()):
+        with self._lock:
+            outstanding = list(self._outstanding.items())
+        for fut, command in outstanding:
             if not fut.done():
                 fut.set_result(CommandResult(command, None, 0, 0.0, "link closed"))
         self._mavsdk.destroy()
         self._cfg.destroy()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()

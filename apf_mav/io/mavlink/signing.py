@@ -66,7 +66,7 @@ def parse_key(data: bytes, where: str) -> bytes:
     raise SigningKeyError(
         f"{where}: a signing key must be 32 raw bytes or 64 hex digits, got {len(data)} "
         "bytes; make one with `python -c 'import secrets; print(secrets.token_hex(32))'` "
-        "or from a passphrase with apf_mav.io.signing.key_from_passphrase")
+        "or from a passphrase with apf_mav.io.mavlink.signing.key_from_passphrase")
 
 
 def load_key_file(path: Path) -> bytes:
@@ -149,16 +149,33 @@ class SecureMAVLink(mavlink2.MAVLink):
         self.signing.timestamp = max(self.signing.timestamp, timestamp)
         return True
 
+    def discard_partial(self) -> None:
+        """Forget a partial packet held from earlier input.
+
+        For datagram links (UDP): a MAVLink packet never spans two datagrams (PX4,
+        ArduPilot, MAVSDK and mavlink-router send whole packets), so each datagram is
+        parsed from a clean state and a truncated packet in one datagram cannot swallow
+        the next datagram's bytes. For stream links: after a reconnect. (Resets the
+        generated parser's own buffer fields; this class is our subclass of it.)
+        """
+        self.buf = bytearray()
+        self.buf_index = 0
+        self.expected_length = mavlink2.HEADER_LEN_V1 + 2
+
 
 UnsignedCallback = Callable[[Any, int], bool]
+
+
+_MESSAGE_IDS = {cls.msgname: msg_id for msg_id, cls in mavlink2.mavlink_map.items()}
 
 
 def allow_unsigned_by_name(names: Iterable[str]) -> UnsignedCallback | None:
     """pymavlink ``allow_unsigned_callback`` accepting only the named message types."""
     ids = set()
     for name in names:
-        cls = _message_class(name)
-        ids.add(cls.id)
+        if name not in _MESSAGE_IDS:
+            raise SigningKeyError(f"accept_unsigned: {name!r} is not a MAVLink message name")
+        ids.add(_MESSAGE_IDS[name])
     if not ids:
         return None
     frozen = frozenset(ids)
@@ -167,13 +184,6 @@ def allow_unsigned_by_name(names: Iterable[str]) -> UnsignedCallback | None:
         return msg_id in frozen
 
     return allow
-
-
-def _message_class(name: str) -> Any:
-    cls = getattr(mavlink2, f"MAVLink_{name.lower()}_message", None)
-    if cls is None:
-        raise SigningKeyError(f"accept_unsigned: {name!r} is not a MAVLink message name")
-    return cls
 
 
 def enable_signing(mav: mavlink2.MAVLink, key: bytes, link_id: int,
