@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 from conftest import free_udp_port
 
-from apf_mav.io.mavlink import protocol as modes
 from apf_mav.io.mavlink import CommandResult, LinkSettings, VehicleLink, connect_link
+from apf_mav.io.mavlink import protocol as modes
 from sitl.autopilot import MockAutopilot
 from sitl.autopilot_config import AutopilotConfig
 

@@ -15,8 +15,8 @@ import pytest
 from conftest import free_udp_port
 from link_peer import PeerAutopilot, PeerConfig, wait_until
 
-from apf_mav.io.mavlink import protocol as modes
 from apf_mav.io.mavlink import LinkSettings, VehicleLink, connect_link
+from apf_mav.io.mavlink import protocol as modes
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
 

@@ -26,8 +26,8 @@ from conftest import free_udp_port
 from link_peer import PeerAutopilot, PeerConfig
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from apf_mav.io.mavlink import signing
-from apf_mav.io.mavlink import LinkSettings, VehicleLink, connect_link
+from apf_mav.io.mavlink import LinkSettings, VehicleLink, connect_link, signing
+from apf_mav.io.mavlink import protocol as modes
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
 
@@ -225,3 +225,40 @@ def test_forged_future_timestamp_blinds_plain_pymavlink_not_us(
         attacker.close()
         peer2.stop()
         plain.close()
+
+
+def _unsigned(build) -> bytes:  # type: ignore[no-untyped-def]
+    out: list[bytes] = []
+
+    class Sink:
+        def write(self, b: bytes) -> None:
+            out.append(bytes(b))
+
+    mav = mavlink2.MAVLink(Sink(), srcSystem=1, srcComponent=1)
+    mav.send(build(mav))
+    return out[0]
+
+
+def test_unsigned_spoofs_from_the_autopilots_address_change_nothing(key_file: Path) -> None:
+    """Issue 12.12's attack with signing on: a HEARTBEAT claiming POSCTL and an ACK for
+    our arm, unsigned, arrive from the autopilot's own address (an on-path forger, or
+    a spoofed source address). Neither counts: the mode stays, the arm times out."""
+    port = free_udp_port()
+    link = signed_link(port, key_file, command_timeout_s=0.2, command_retries=1)
+    peer = PeerAutopilot(PeerConfig(port, key=KEY, ack_policy="never")).start()
+    try:
+        assert link.wait_autopilot(10.0)
+        assert link.telemetry().mode == "LOITER"  # type: ignore[union-attr]
+        fut = link.arm_async()
+        rejected = link.stats.unsigned_rejected
+        posctl = modes.PX4_MODES["POSCTL"]
+        peer.send_raw(_unsigned(lambda m: m.heartbeat_encode(2, 12, 1, posctl, 4)))
+        peer.send_raw(_unsigned(lambda m: m.command_ack_encode(400, 0, 0, 0, 1, 191)))
+        assert wait_until(lambda: link.stats.unsigned_rejected >= rejected + 2)
+        assert fut.result(timeout=10).timed_out
+        t0 = time.monotonic()
+        assert wait_until(lambda: time.monotonic() - link.telemetry().heartbeat_age_s > t0)  # type: ignore[union-attr]
+        assert link.telemetry().mode == "LOITER"  # type: ignore[union-attr]
+    finally:
+        link.close()
+        peer.stop()

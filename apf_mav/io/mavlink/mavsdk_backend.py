@@ -26,7 +26,8 @@ MavlinkDirect), not the old gRPC API.
   takes the mode from a pilot who took it).
 - :meth:`MavsdkLink.stop_setpoints` stops MAVSDK's re-sending without a mode change (the
   Offboard plugin is destroyed and a fresh one made).
-- Commands run on a 2-thread pool (MAVSDK's blocking calls: 0.5 s timeout, 3 retries).
+- Commands run on a 2-thread pool (:mod:`~apf_mav.io.mavlink.mavsdk_commands`;
+  MAVSDK's blocking calls: 0.5 s timeout, 3 retries).
 - Transport: MAVSDK's own. On ``udpin`` it answers every address that spoke valid
   MAVLink to it (docs/companion.md says what to configure); signing is not available.
 """
@@ -39,19 +40,26 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from mavsdk import Configuration, LogLevel, Mavsdk, MavsdkError, log_subscribe
-from mavsdk.plugins.action import Action, ActionError, ActionResult
-from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkDirectError, MavlinkMessage
-from mavsdk.plugins.offboard import Offboard, OffboardError, OffboardResult, VelocityNedYaw
+from mavsdk import Configuration, Mavsdk, MavsdkError
+from mavsdk.plugins.action import Action
+from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
+from mavsdk.plugins.offboard import Offboard, VelocityNedYaw
 from mavsdk.plugins.telemetry import Telemetry as MsTelemetry
 
 from apf_mav.io.mavlink import protocol as p
 from apf_mav.io.mavlink.interfaces import VehicleLink
+from apf_mav.io.mavlink.mavsdk_commands import (
+    CommandPool,
+    Outcome,
+    call,
+    direct_command,
+    route_mavsdk_logs,
+)
 from apf_mav.io.mavlink.settings import LinkSettings
 from apf_mav.io.mavlink.state import AutopilotView
 from apf_mav.io.mavlink.types import (
@@ -64,44 +72,7 @@ from apf_mav.io.mavlink.types import (
 )
 
 log = logging.getLogger(__name__)
-_mavsdk_log = logging.getLogger("mavsdk")
 WATCH_S = 0.02  # watchdog/attach thread period
-_log_routed = False
-_log_lock = threading.Lock()
-
-_R = p.MavResult
-_ACTION_RESULTS: dict[ActionResult, int | None] = {
-    ActionResult.SUCCESS: _R.ACCEPTED, ActionResult.BUSY: _R.TEMPORARILY_REJECTED,
-    ActionResult.COMMAND_DENIED: _R.DENIED,
-    ActionResult.COMMAND_DENIED_LANDED_STATE_UNKNOWN: _R.DENIED,
-    ActionResult.COMMAND_DENIED_NOT_LANDED: _R.DENIED,
-    ActionResult.UNSUPPORTED: _R.UNSUPPORTED, ActionResult.TIMEOUT: None,
-    ActionResult.NO_SYSTEM: None, ActionResult.CONNECTION_ERROR: None,
-}
-_OFFBOARD_RESULTS: dict[OffboardResult, int | None] = {
-    OffboardResult.SUCCESS: _R.ACCEPTED, OffboardResult.BUSY: _R.TEMPORARILY_REJECTED,
-    OffboardResult.COMMAND_DENIED: _R.DENIED, OffboardResult.NO_SETPOINT_SET: _R.DENIED,
-    OffboardResult.TIMEOUT: None, OffboardResult.NO_SYSTEM: None,
-    OffboardResult.CONNECTION_ERROR: None,
-}
-
-
-def _route_mavsdk_logs() -> None:
-    """Send MAVSDK's own log lines to Python logging (logger ``mavsdk``), once."""
-    global _log_routed
-    levels = {LogLevel.DEBUG: logging.DEBUG, LogLevel.INFO: logging.INFO,
-              LogLevel.WARN: logging.WARNING, LogLevel.ERROR: logging.ERROR}
-    with _log_lock:
-        if _log_routed:
-            return
-
-        def on_log(level: Any, message: str, file: str | None, line: int) -> bool:
-            _mavsdk_log.log(levels.get(level, logging.INFO), "%s (%s:%d)", message, file, line)
-            return True
-
-        log_subscribe(on_log)
-        _log_routed = True
-
 
 @dataclass(slots=True)
 class _Plugins:
@@ -117,7 +88,7 @@ class MavsdkLink(VehicleLink):
     def __init__(self, settings: LinkSettings) -> None:
         if settings.signing_configured:
             raise LinkError("MAVSDK has no message signing: use backend 'pymavlink'")
-        _route_mavsdk_logs()
+        route_mavsdk_logs()
         self.settings = settings
         self._cfg = Configuration.create_manual(settings.own_sysid,
                                                 settings.resolved_own_compid, True)
@@ -137,8 +108,7 @@ class MavsdkLink(VehicleLink):
         self._last_sp_s: float | None = None  # None: MAVSDK is not re-sending anything
         self._braked = False
         self._stream_yaw_deg: float | None = None
-        self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="mavsdk-cmd")
-        self._outstanding: dict[Future[CommandResult], int] = {}
+        self._commands = CommandPool(self._stats, self._lock)
         self._closed = False
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="mavsdk-watch", daemon=True)
@@ -211,7 +181,7 @@ class MavsdkLink(VehicleLink):
             offboard = self._offboard()
             if offboard.is_active() and self._in_offboard_mode():
                 log.warning("still no setpoint: watchdog hands over to hold (offboard stop)")
-                self._call(offboard.stop)
+                call(offboard.stop)
             self.stop_setpoints()  # never a mode change when someone else has the mode
 
     def _in_offboard_mode(self) -> bool:
@@ -332,72 +302,22 @@ class MavsdkLink(VehicleLink):
             log.debug("loop reports not OK (MAVSDK heartbeats cannot carry it)")
 
     # ---------------------------------------------------------------- commands
-    def _submit(self, command: int, fn: Callable[[_Plugins], tuple[int | None, str]],
+    def _submit(self, command: int, fn: Callable[[_Plugins], Outcome],
                 ) -> Future[CommandResult]:
         with self._lock:
             plugins = self._plugins
         if self._closed or plugins is None:
             why = "link closed" if self._closed else "autopilot not found yet"
             return resolved_future(CommandResult(command, None, 0, 0.0, why))
-        fut: Future[CommandResult] = Future()
-        started = time.monotonic()
-        with self._lock:
-            self._stats.commands_sent += 1
-            self._outstanding[fut] = command
-
-        def task() -> None:
-            try:
-                result, detail = fn(plugins)
-            except (MavsdkError, LinkError, RuntimeError) as e:  # a result, never a raise
-                result, detail = None, f"{type(e).__name__}: {e}"
-            with self._lock:
-                if result is None:
-                    self._stats.command_timeouts += 1
-                self._outstanding.pop(fut, None)
-            if not fut.done():
-                fut.set_result(CommandResult(command, result, 1, time.monotonic() - started,
-                                             detail))
-
-        self._pool.submit(task)
-        return fut
-
-    @staticmethod
-    def _call(method: Callable[[], Any]) -> tuple[int | None, str]:
-        """Run a MAVSDK Action/Offboard blocking call; its result as a MAV_RESULT."""
-        try:
-            method()
-        except ActionError as e:
-            return _ACTION_RESULTS.get(e.result, _R.FAILED), e.result.name
-        except OffboardError as e:
-            return _OFFBOARD_RESULTS.get(e.result, _R.FAILED), e.result.name
-        return _R.ACCEPTED, ""
-
-    def _direct_command(self, plugins: _Plugins, command: int,
-                        params: tuple[float, ...]) -> tuple[int | None, str]:
-        full = list(params) + [0.0] * (7 - len(params))
-        fields = {"target_system": self.settings.target_sysid,
-                  "target_component": self.settings.target_compid, "command": command,
-                  "confirmation": 0,
-                  # libmav reads JSON null as NaN (PX4's "unset"); NaN is not JSON, and the
-                  # string "nan" would silently become 0.0 (lat/lon 0!)
-                  **{f"param{i + 1}": full[i] if math.isfinite(full[i]) else None
-                     for i in range(7)}}
-        msg = MavlinkMessage("COMMAND_LONG", self.settings.own_sysid,
-                             self.settings.resolved_own_compid, self.settings.target_sysid,
-                             self.settings.target_compid, json.dumps(fields))
-        try:
-            ack = plugins.direct.send_command(msg)
-        except MavlinkDirectError as e:
-            return None, e.result.name
-        result = json.loads(ack.fields_json).get("result")
-        return (int(result), "") if isinstance(result, int) else (None, "bad ACK")
+        return self._commands.submit(command, lambda: fn(plugins))
 
     def send_command_async(self, command: int, params: tuple[float, ...] = (),
                            ) -> Future[CommandResult]:
         if len(params) > 7 or not all(isinstance(x, int | float) for x in params):
             raise ValueError(f"COMMAND_LONG takes up to 7 numeric params, got {params!r}")
         fp = tuple(float(x) for x in params)
-        return self._submit(command, lambda pl: self._direct_command(pl, command, fp))
+        return self._submit(command, lambda pl: direct_command(pl.direct, self.settings,
+                                                                command, fp))
 
     def set_mode_async(self, name: str) -> Future[CommandResult]:
         """A plain DO_SET_MODE through MavlinkDirect (ValueError for a mode the dialect has
@@ -414,14 +334,14 @@ class MavsdkLink(VehicleLink):
             return self.send_command_async(p.MAV_CMD_COMPONENT_ARM_DISARM,
                                            (1.0, p.ARM_FORCE_MAGIC))
         return self._submit(p.MAV_CMD_COMPONENT_ARM_DISARM,
-                            lambda pl: self._call(pl.action.arm))
+                            lambda pl: call(pl.action.arm))
 
     def disarm_async(self, force: bool = False) -> Future[CommandResult]:
         if force:
             return self.send_command_async(p.MAV_CMD_COMPONENT_ARM_DISARM,
                                            (0.0, p.ARM_FORCE_MAGIC))
         return self._submit(p.MAV_CMD_COMPONENT_ARM_DISARM,
-                            lambda pl: self._call(pl.action.disarm))
+                            lambda pl: call(pl.action.disarm))
 
     def takeoff_async(self, alt_m: float) -> Future[CommandResult]:
         """MAV_CMD_NAV_TAKEOFF through MavlinkDirect with the protocol's params (PX4: AMSL
@@ -436,17 +356,17 @@ class MavsdkLink(VehicleLink):
         if dv is not None and dv[1] == "rover":
             return self.set_mode_async(p.HOLD_MODE[(dv[0], "rover")] if dv[0] != "unknown"
                                        else "HOLD")
-        return self._submit(p.MAV_CMD_NAV_LAND, lambda pl: self._call(pl.action.land))
+        return self._submit(p.MAV_CMD_NAV_LAND, lambda pl: call(pl.action.land))
 
     def offboard_start_async(self) -> Future[CommandResult]:
         """Offboard.start(): needs a send_velocity first (else DENIED, NO_SETPOINT_SET)."""
         return self._submit(p.MAV_CMD_DO_SET_MODE,
-                            lambda pl: self._call(self._offboard().start))
+                            lambda pl: call(self._offboard().start))
 
     def offboard_stop_async(self) -> Future[CommandResult]:
         """Offboard.stop(): MAVSDK stops re-sending and switches to its hold mode."""
-        def run(pl: _Plugins) -> tuple[int | None, str]:
-            res = self._call(self._offboard().stop)
+        def run(pl: _Plugins) -> Outcome:
+            res = call(self._offboard().stop)
             self.stop_setpoints()
             return res
 
@@ -466,11 +386,6 @@ class MavsdkLink(VehicleLink):
         self._closed = True
         self._stop.set()
         self._thread.join(timeout=5.0)
-        self._pool.shutdown(wait=True, cancel_futures=True)
-        with self._lock:
-            outstanding = list(self._outstanding.items())
-        for fut, command in outstanding:
-            if not fut.done():
-                fut.set_result(CommandResult(command, None, 0, 0.0, "link closed"))
+        self._commands.close()
         self._mavsdk.destroy()
         self._cfg.destroy()
