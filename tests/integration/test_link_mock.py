@@ -276,3 +276,22 @@ def test_tcp_link_reconnects_when_the_autopilot_restarts() -> None:
     finally:
         link.close()
         ap.stop()
+
+
+def test_udpout_to_an_autopilot_that_listens() -> None:
+    """udpout://: the peer is configured; the link introduces itself with a heartbeat
+    (the mock's udpin link answers whoever talks), then hears and commands it."""
+    ap = MockAutopilot(AutopilotConfig(links=["udpin://127.0.0.1:0"])).start()
+    try:
+        port = ap.port("udpin://127.0.0.1:0")
+        link = connect_link(LinkSettings(url=f"udpout://127.0.0.1:{port}"))
+        try:
+            assert wait(lambda: (link.send_heartbeat(True), link.autopilot_alive())[1])
+            assert link.wait_autopilot(15.0)
+            assert link.arm().accepted
+            assert wait(lambda: ap.truth().armed)
+            assert link.stats.foreign_address == 0 and link.stats.unsent_no_peer == 0
+        finally:
+            link.close()
+    finally:
+        ap.stop()

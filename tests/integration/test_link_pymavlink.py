@@ -346,3 +346,44 @@ def test_in_progress_without_a_final_ack_times_out(port: int) -> None:
     finally:
         link.close()
         peer.stop()
+
+
+def test_an_autopilot_back_on_a_new_port_is_found_again(port: int) -> None:
+    """The pinned autopilot falls silent (restart); after heartbeat_timeout_s a valid
+    heartbeat from a new address re-pins, counted, and the link talks to the new one."""
+    link = connect_link(LinkSettings(url=f"udpin://127.0.0.1:{port}",
+                                     heartbeat_timeout_s=0.5))
+    first = PeerAutopilot(PeerConfig(port)).start()
+    try:
+        assert link.wait_autopilot(10.0)
+        first.stop()
+        assert wait_until(lambda: not link.autopilot_alive())
+        second = PeerAutopilot(PeerConfig(port)).start()
+        try:
+            assert wait_until(link.autopilot_alive)
+            assert link.stats.repins == 1
+            assert link.arm().accepted and second.armed
+        finally:
+            second.stop()
+    finally:
+        link.close()
+
+
+def test_a_configured_udp_peer_is_talked_to_at_once_and_alone(port: int) -> None:
+    peer = PeerAutopilot(PeerConfig(port))
+    peer_port = int(peer.sock.getsockname()[1])
+    link = connect_link(LinkSettings(url=f"udpin://127.0.0.1:{port}",
+                                     udp_peer=f"127.0.0.1:{peer_port}"))
+    impostor = PeerAutopilot(PeerConfig(port)).start()  # same ids, another address
+    try:
+        link.send_heartbeat(True)  # before the autopilot said anything
+        peer.start()
+        assert peer.wait_for(lambda: peer.messages("HEARTBEAT"))
+        assert link.wait_autopilot(10.0)
+        assert wait_until(lambda: link.stats.foreign_address >= 20)
+        assert link.arm().accepted
+        assert impostor.received == [] and link.stats.unsent_no_peer == 0
+    finally:
+        link.close()
+        peer.stop()
+        impostor.stop()

@@ -152,8 +152,9 @@ class PymavlinkLink(VehicleLink):
 
     def send_heartbeat(self, state_ok: bool) -> None:
         status = p.MAV_STATE_ACTIVE if state_ok else p.MAV_STATE_CRITICAL
-        self._send(self._mav.heartbeat_encode(p.MAV_TYPE_ONBOARD_CONTROLLER, 8, 0, 0, status),
-                   "heartbeat")  # autopilot 8 = MAV_AUTOPILOT_INVALID: not a flight stack
+        self._send(self._mav.heartbeat_encode(p.MAV_TYPE_ONBOARD_CONTROLLER,
+                                              p.MAV_AUTOPILOT_INVALID, 0, 0, status),
+                   "heartbeat")
 
     # ---------------------------------------------------------------- commands
     def send_command_async(self, command: int, params: tuple[float, ...] = (),
