@@ -3,8 +3,11 @@
 SIGTERM and SIGINT only set a flag: the loop then brakes, hands over the hold mode and
 exits within 2 s (``failsafe.shutdown_*``). A second signal forces the exit at once (the
 vehicle still gets a zero setpoint and a hold request on the way out if the companion
-owned it). Exit status: 0 clean stop; 1 a runtime failure (link or Zenoh could not be
-opened); 2 a config that cannot be used (every problem listed with its key path).
+owned it). Under systemd (``Type=notify``) it sends ``READY=1`` once the link and Zenoh
+are up, ``WATCHDOG=1`` from the loop while it keeps its deadlines, ``STATUS=`` with the
+engagement state and ``STOPPING=1`` (:mod:`apf_mav.ops.systemd`). Exit status: 0 clean
+stop; 1 a runtime failure (link or Zenoh could not be opened); 2 a config that cannot be
+used (every problem listed with its key path).
 """
 
 from __future__ import annotations
@@ -45,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
     from apf_mav.companion.config import ConfigError, load_config
     from apf_mav.companion.service import Companion
     from apf_mav.io.mavlink import LinkError
+    from apf_mav.ops.systemd import Notifier
 
     try:
         cfg = load_config(args.config)
@@ -52,10 +56,15 @@ def run(args: argparse.Namespace) -> int:
         print(f"apf-mav run: {exc}", file=sys.stderr)
         return 2
     companion = Companion(cfg)
-    with _signals(companion.request_stop):
+    notifier = Notifier()  # systemd Type=notify; a no-op outside systemd
+    with _signals(companion.request_stop), contextlib.closing(notifier):
         try:
             with companion:
-                return companion.run()
+                notifier.ready(companion.state.value)
+                try:
+                    return companion.run(on_tick=notifier.tick)
+                finally:
+                    notifier.stopping()
         except (LinkError, ConnectionError) as exc:
             print(f"apf-mav run: {exc}", file=sys.stderr)
             return 1

@@ -34,6 +34,7 @@ import logging
 import math
 import threading
 import time
+from collections.abc import Callable
 from concurrent.futures import Future
 from types import TracebackType
 from typing import Any
@@ -233,15 +234,23 @@ class Companion:
     def state(self) -> State:
         return self._machine.state.state
 
-    def run(self) -> int:
+    def run(self, on_tick: Callable[[bool, str], None] | None = None) -> int:
         """Tick until the machine is done after a stop request; 0 on a clean stop.
+
+        ``on_tick(met_deadline, state)`` is called after every tick (the systemd
+        watchdog, :class:`apf_mav.ops.systemd.Notifier`): ``met_deadline`` = the tick
+        ended before the next one was due, ``state`` = the engagement state's name.
 
         If anything escapes a tick (a bug, a second Ctrl-C), the vehicle gets a zero
         setpoint and a hold-mode request on the way out when the companion owned it.
         """
         try:
             while True:
-                decision = self.tick(self._scheduler.wait())
+                info = self._scheduler.wait()
+                decision = self.tick(info)
+                if on_tick is not None:
+                    on_tick(time.monotonic() < info.deadline_s + self._scheduler.period_s,
+                            decision.state.value)
                 if decision.done:
                     log.info("companion %s stopped (%s)", self.vehicle,
                              decision.reason or "stop requested")

@@ -1,13 +1,18 @@
-"""``trajectory.png``: a run drawn like the paper's Figs. 7-17 (Yin et al. 2009).
+"""``trajectory.png``: the one plotter, drawn like the paper's Figs. 7-17 (Yin et al. 2009).
+
+Both the offline runner (``apf-mav scenario run``: a :class:`~apf_mav.sim.runner.RunResult`)
+and the real-time demo (``apf-mav demo``: the world's ``trajectory.csv`` per vehicle) have
+DESIGN.md's trajectory columns, so both are drawn by :func:`draw` from named columns:
 
 The x-y plane (the paper's x1, x2): the goal's and the robot's trajectories, the robot's
-position at every moving interval (dots, like the paper's discrete process), labelled
-positions ``q<step>`` at marked times, obstacles drawn with their size at the marked
-times and, at the step its repulsion first acts, its influence range (robot centre within
-``R_obs + R_rob + rho_0``) dashed. The marked times are t = 0, the first step each
+position at every moving interval (dots, like the paper's discrete process; offline only),
+labelled positions at marked times, obstacles drawn with their size at the marked times
+and, at the step its repulsion first acts, its influence range (robot centre within
+``R_obs + R_rob + rho_0``) dashed. Offline, the marked times are t = 0, the first step each
 obstacle's repulsion is active (the paper's q3 at 0.9 s and q6 at 1.8 s in Fig. 12), each
-change of the local-minimum mode, and the end. When everything fits, the axes
-are the paper's x1 in [0, 50], x2 in [0, 30].
+change of the local-minimum mode, and the end; in the demo (which cannot see the
+companion's repulsion), t = 0, the moment of the smallest clearance (with the robot's disc)
+and the end. When everything fits, the axes are the paper's x1 in [0, 50], x2 in [0, 30].
 
 Matplotlib's Agg canvas on a bare ``Figure`` (no pyplot, no global state); nothing is
 shown on screen.
@@ -15,6 +20,9 @@ shown on screen.
 
 from __future__ import annotations
 
+import csv
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -23,22 +31,51 @@ import numpy as np
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
 
+    from apf_mav.scenario import Scenario
     from apf_mav.sim.runner import RunResult
 
 PAPER_XLIM = (0.0, 50.0)
 PAPER_YLIM = (0.0, 30.0)
 OBSTACLE_COLOURS = ("tab:red", "tab:purple", "tab:brown", "tab:olive", "tab:cyan")
+VEHICLE_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:pink", "tab:gray")
+Columns = Mapping[str, np.ndarray]
 
 
+@dataclass(frozen=True, slots=True)
+class ObstacleArt:
+    """How to draw obstacle ``k`` (columns ``obs<k>_x``, ``obs<k>_y``)."""
+
+    label: str
+    radius_m: float
+    vertices: np.ndarray | None = None  # convex polygon relative to the centre
+    first_active: int | None = None  # row of the first active repulsion
+    reach_m: float | None = None  # influence range of the robot centre (dashed)
+
+
+@dataclass(frozen=True, slots=True)
+class Figure2D:
+    """Everything :func:`draw` draws. ``vehicles``: (name, columns) per robot, the
+    obstacles' columns are read from the first."""
+
+    vehicles: Sequence[tuple[str, Columns]]
+    obstacles: Sequence[ObstacleArt]
+    marks: Sequence[int]
+    title: str
+    note: str = ""
+    robot_radius_m: float = 0.0
+    disc_rows: Sequence[int] = ()  # rows where the robot's disc is drawn
+    modes: Sequence[str] | None = None  # per row; a non-"field" mode is labelled
+    step_labels: bool = True  # label marks "q<row>" (rows are planner steps)
+    dots: bool = True  # a dot per row (the discrete process)
+
+
+# ------------------------------------------------------------------ from the offline runner
 def marked_steps(result: RunResult) -> list[int]:
     """Row indices to mark: the start, each obstacle's first active step, each change of
     the local-minimum mode, the end; a step within two rows of a kept one is dropped."""
     last = len(result.rows) - 1
     wanted = [0, last]
-    for k in range(result.active.shape[1]):
-        hits = np.flatnonzero(result.active[:, k])
-        if hits.size:
-            wanted.append(int(hits[0]))
+    wanted += [n for n in encounter_steps(result) if n is not None]
     wanted += [n for n in range(1, last + 1) if result.modes[n] != result.modes[n - 1]]
     kept: list[int] = []
     for n in wanted:
@@ -56,12 +93,97 @@ def encounter_steps(result: RunResult) -> list[int | None]:
     return out
 
 
-def _limits(result: RunResult) -> tuple[tuple[float, float], tuple[float, float]]:
-    xs = [result.column("robot_x"), result.column("goal_x")]
-    ys = [result.column("robot_y"), result.column("goal_y")]
-    for k in range(1, len(result.scenario.obstacles) + 1):
-        xs.append(result.column(f"obs{k}_x"))
-        ys.append(result.column(f"obs{k}_y"))
+def _influence_m(result: RunResult) -> float:
+    """The planner's influence distance rho_0 (the field the run used)."""
+    cfg = result.config
+    return {"yin2009": cfg.rho_0, "khatib1986": cfg.khatib_rho_0,
+            "ge_cui2002": cfg.gecui_rho_0}[cfg.name]
+
+
+def _obstacle_art(scenario: Scenario, first: Sequence[int | None] = (),
+                  reach_extra_m: float | None = None) -> list[ObstacleArt]:
+    from apf_mav.scenario import PolygonShape
+
+    out = []
+    for k, obs in enumerate(scenario.obstacles):
+        verts = (np.asarray(obs.shape.vertices, float) if isinstance(obs.shape, PolygonShape)
+                 else None)
+        f = first[k] if k < len(first) else None
+        out.append(ObstacleArt(obs.id, obs.radius_m, verts, f,
+                               None if reach_extra_m is None else obs.radius_m + reach_extra_m))
+    return out
+
+
+def plot_trajectory(result: RunResult, path: Path) -> None:
+    """Draw an offline run into the PNG file ``path`` (see the module docstring)."""
+    cols = {name: result.column(name) for name in result.columns}
+    t = cols["t"]
+    s = result.summary
+    draw(Figure2D(
+        vehicles=[("robot", cols)],
+        obstacles=_obstacle_art(result.scenario, encounter_steps(result),
+                                result.config.robot_radius_m + _influence_m(result)),
+        marks=marked_steps(result), modes=result.modes,
+        title=f"{s['scenario']} ({s['planner']}): robot and goal, t = 0 to {t[-1]:.1f} s, "
+              f"dt = {result.scenario.spec.dt_s:g} s",
+        note=f"at t = {t[-1]:.1f} s: position error {s['final_position_error_m']:.2f} m, "
+             f"velocity error {s['final_velocity_error_m_s']:.2f} m/s; collisions "
+             f"{s['collisions']}"), path)
+
+
+# ------------------------------------------------------------------ from trajectory.csv
+def read_columns(path: Path) -> dict[str, np.ndarray]:
+    """A trajectory CSV as float columns by header name (empty dict for no rows)."""
+    with open(path, encoding="utf-8", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        return {}
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+def plot_world_csv(out: Path, names: Sequence[str], scenario: Scenario | None = None,
+                   title: str = "demo") -> Path:
+    """``out/trajectory.png`` from the world's ``trajectory.csv`` (one vehicle) or
+    ``trajectory_<name>.csv`` (several); obstacle sizes from ``scenario``. Returns the
+    PNG's path; ``ValueError`` when no CSV has a row."""
+    vehicles = []
+    for name in names:
+        path = out / ("trajectory.csv" if len(names) == 1 else f"trajectory_{name}.csv")
+        cols = read_columns(path)
+        if cols:
+            vehicles.append((name, cols))
+    if not vehicles:
+        raise ValueError(f"no trajectory rows in {out}")
+    first = vehicles[0][1]
+    clearance = first.get("min_clearance_m")
+    last = len(first["t"]) - 1
+    marks = [0, last]
+    if clearance is not None and np.isfinite(clearance).any():
+        i_min = int(np.nanargmin(np.where(np.isfinite(clearance), clearance, np.nan)))
+        marks = sorted({0, i_min, last})
+        disc_rows: list[int] = [i_min]
+    else:
+        disc_rows = []
+    target = out / "trajectory.png"
+    draw(Figure2D(
+        vehicles=vehicles, obstacles=_obstacle_art(scenario) if scenario else [],
+        marks=marks, disc_rows=disc_rows, step_labels=False, dots=False,
+        robot_radius_m=scenario.spec.robot.radius_m if scenario else 0.0,
+        title=f"{title}: real processes over Zenoh and MAVLink, t = 0 to "
+              f"{first['t'][-1]:.1f} s"), target)
+    return target
+
+
+# ------------------------------------------------------------------ drawing
+def _limits(fig: Figure2D) -> tuple[tuple[float, float], tuple[float, float]]:
+    xs, ys = [], []
+    for _, cols in fig.vehicles:
+        xs += [cols["robot_x"], cols["goal_x"]]
+        ys += [cols["robot_y"], cols["goal_y"]]
+    cols = fig.vehicles[0][1]
+    for k in range(1, len(fig.obstacles) + 1):
+        xs.append(cols[f"obs{k}_x"])
+        ys.append(cols[f"obs{k}_y"])
     x, y = np.concatenate(xs), np.concatenate(ys)
     if x.min() >= PAPER_XLIM[0] and x.max() <= PAPER_XLIM[1] and y.min() >= PAPER_YLIM[0] \
             and y.max() <= PAPER_YLIM[1]:
@@ -71,79 +193,84 @@ def _limits(result: RunResult) -> tuple[tuple[float, float], tuple[float, float]
                                                           float(y.max()) + pad)
 
 
-def _draw_obstacles(ax: Axes, result: RunResult, steps: list[int]) -> None:
+def _draw_obstacles(ax: Axes, fig: Figure2D) -> None:
     from matplotlib.patches import Circle, Polygon
 
-    from apf_mav.scenario import PolygonShape
-
-    cfg = result.config
-    rho0 = {"yin2009": cfg.rho_0, "khatib1986": cfg.khatib_rho_0,
-            "ge_cui2002": cfg.gecui_rho_0}[result.config.name]
-    t = result.column("t")
-    encounters = encounter_steps(result)
-    for k, obs in enumerate(result.scenario.obstacles, start=1):
+    cols = fig.vehicles[0][1]
+    t = cols["t"]
+    for k, obs in enumerate(fig.obstacles, start=1):
         colour = OBSTACLE_COLOURS[(k - 1) % len(OBSTACLE_COLOURS)]
-        ox, oy = result.column(f"obs{k}_x"), result.column(f"obs{k}_y")
-        ax.plot(ox, oy, ":", color=colour, lw=1.0, label=f"trajectory of {obs.id}")
-        for idx, s in enumerate(steps):
+        ox, oy = cols[f"obs{k}_x"], cols[f"obs{k}_y"]
+        ax.plot(ox, oy, ":", color=colour, lw=1.0, label=f"trajectory of {obs.label}")
+        for idx, s in enumerate(fig.marks):
             centre = (float(ox[s]), float(oy[s]))
-            if isinstance(obs.shape, PolygonShape):
-                verts = np.asarray(obs.shape.vertices, float) + np.array(centre)
-                ax.add_patch(Polygon(verts, closed=True, fc=colour, ec="k", alpha=0.35))
+            if obs.vertices is not None:
+                ax.add_patch(Polygon(obs.vertices + np.array(centre), closed=True, fc=colour,
+                                     ec="k", alpha=0.35))
             else:
                 ax.add_patch(Circle(centre, obs.radius_m, fc=colour, ec="k", alpha=0.35))
-            ax.annotate(f"{obs.id} t={t[s]:.1f}s", centre, fontsize=6, color=colour,
+            ax.annotate(f"{obs.label} t={t[s]:.1f}s", centre, fontsize=6, color=colour,
                         xytext=(3, -9 - 8 * (idx % 2)), textcoords="offset points")
-        first = encounters[k - 1]
-        if first is not None:
-            reach = obs.radius_m + cfg.robot_radius_m + rho0
-            ax.add_patch(Circle((float(ox[first]), float(oy[first])), reach, fill=False,
+        if obs.first_active is not None and obs.reach_m is not None:
+            s = obs.first_active
+            ax.add_patch(Circle((float(ox[s]), float(oy[s])), obs.reach_m, fill=False,
                                 ls="--", ec=colour, lw=0.8))
-        ax.plot([], [], "--", color=colour, lw=0.8,
-                label=f"{obs.id}: influence range rho_0 (robot centre) at first repulsion")
+            ax.plot([], [], "--", color=colour, lw=0.8,
+                    label=f"{obs.label}: influence range rho_0 (robot centre) at first "
+                          "repulsion")
 
 
-def plot_trajectory(result: RunResult, path: Path) -> None:
-    """Draw ``result`` into the PNG file ``path`` (see the module docstring)."""
+def _draw_vehicle(ax: Axes, fig: Figure2D, name: str, cols: Columns, colour: str,
+                  single: bool) -> None:
+    from matplotlib.patches import Circle
+
+    t, rx, ry = cols["t"], cols["robot_x"], cols["robot_y"]
+    gx, gy = cols["goal_x"], cols["goal_y"]
+    who = "" if single else f" {name}"
+    goal_colour = "tab:green" if single else colour
+    ax.plot(gx, gy, "-" if single else "--", color=goal_colour, lw=1.5, alpha=1 if single
+            else 0.6, label=f"trajectory of the goal{who}")
+    ax.plot(rx, ry, "-", color=colour, lw=1.2, label=f"trajectory of the robot{who}")
+    if fig.dots:
+        ax.plot(rx, ry, ".", color=colour, ms=3)
+    for idx, s in enumerate(fig.marks):
+        ax.plot(rx[s], ry[s], "o", color=colour, ms=5)
+        ax.plot(gx[s], gy[s], "*", color=goal_colour, ms=9)
+        mode = "" if fig.modes is None or fig.modes[s] == "field" else f" ({fig.modes[s]})"
+        label = f"q{s} t={t[s]:.1f}s{mode}" if fig.step_labels else f"t={t[s]:.1f}s"
+        ax.annotate(label, (rx[s], ry[s]), fontsize=7, xytext=(-6, 6 + 9 * (idx % 3)),
+                    textcoords="offset points", color=colour)
+        if s in (0, len(t) - 1):
+            ax.annotate(f"goal t={t[s]:.1f}s", (gx[s], gy[s]), fontsize=7, xytext=(4, 4),
+                        textcoords="offset points", color=goal_colour)
+    for s in fig.disc_rows:
+        if fig.robot_radius_m > 0 and s < len(t):
+            ax.add_patch(Circle((rx[s], ry[s]), fig.robot_radius_m, color=colour, alpha=0.5))
+
+
+def draw(fig: Figure2D, path: Path) -> None:
+    """Draw ``fig`` into the PNG file ``path``."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    steps = marked_steps(result)
-    t = result.column("t")
-    rx, ry = result.column("robot_x"), result.column("robot_y")
-    gx, gy = result.column("goal_x"), result.column("goal_y")
-    fig = Figure(figsize=(8.0, 5.2), dpi=120)
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
-    ax.plot(gx, gy, "-", color="tab:green", lw=1.5, label="trajectory of the goal")
-    ax.plot(rx, ry, "-", color="tab:blue", lw=1.2, label="trajectory of the robot")
-    ax.plot(rx, ry, ".", color="tab:blue", ms=3)
-    _draw_obstacles(ax, result, steps)
-    for idx, s in enumerate(steps):
-        ax.plot(rx[s], ry[s], "o", color="tab:blue", ms=5)
-        ax.plot(gx[s], gy[s], "*", color="tab:green", ms=9)
-        mode = "" if result.modes[s] == "field" else f" ({result.modes[s]})"
-        ax.annotate(f"q{s} t={t[s]:.1f}s{mode}", (rx[s], ry[s]), fontsize=7,
-                    xytext=(-6, 6 + 9 * (idx % 3)), textcoords="offset points",
-                    color="tab:blue")
-        if s in (0, len(t) - 1):
-            ax.annotate(f"goal t={t[s]:.1f}s", (gx[s], gy[s]), fontsize=7,
-                        xytext=(4, 4), textcoords="offset points", color="tab:green")
-    xlim, ylim = _limits(result)
+    figure = Figure(figsize=(8.0, 5.2), dpi=120)
+    FigureCanvasAgg(figure)
+    ax = figure.add_subplot()
+    single = len(fig.vehicles) == 1
+    for i, (name, cols) in enumerate(fig.vehicles):
+        _draw_vehicle(ax, fig, name, cols, VEHICLE_COLOURS[i % len(VEHICLE_COLOURS)], single)
+    _draw_obstacles(ax, fig)
+    xlim, ylim = _limits(fig)
     ax.set_xlim(*xlim)
     ax.set_ylim(*ylim)
     ax.set_aspect("equal", adjustable="box")
-    ax.set_xlabel("x1 (m)")
-    ax.set_ylabel("x2 (m)")
-    summary = result.summary
-    ax.set_title(f"{summary['scenario']} ({summary['planner']}): robot and goal, t = 0 to "
-                 f"{t[-1]:.1f} s, dt = {result.scenario.spec.dt_s:g} s", fontsize=9)
-    ax.text(0.99, 0.98, f"at t = {t[-1]:.1f} s: position error "
-            f"{summary['final_position_error_m']:.2f} m, velocity error "
-            f"{summary['final_velocity_error_m_s']:.2f} m/s; collisions "
-            f"{summary['collisions']}", transform=ax.transAxes, ha="right", va="top",
-            fontsize=7)
+    ax.set_xlabel("x1 = north (m)")
+    ax.set_ylabel("x2 = east (m)")
+    ax.set_title(fig.title, fontsize=9)
+    if fig.note:
+        ax.text(0.99, 0.98, fig.note, transform=ax.transAxes, ha="right", va="top",
+                fontsize=7)
     ax.grid(True, lw=0.3, alpha=0.5)
     ax.legend(loc="lower left", fontsize=7, framealpha=0.8)
-    fig.tight_layout()
-    fig.savefig(path)
+    figure.tight_layout()
+    figure.savefig(path)

@@ -28,7 +28,7 @@ from conftest import free_port, free_udp_port
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from apf_mav.companion.demo import to_toml
+from apf_mav.demo.configs import to_toml
 from apf_mav.io.codec import encode_track
 from apf_mav.io.mavlink.protocol import PX4_MODES
 from apf_mav.io.zenoh_io import (
