@@ -25,6 +25,8 @@ def run(args: argparse.Namespace) -> int:
     path = Path(args.file)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return _report(str(path), [("(file)", "no such config file")])
     except (OSError, UnicodeDecodeError) as exc:
         return _report(str(path), [("(file)", f"cannot read it: {exc}")])
     except tomllib.TOMLDecodeError as exc:

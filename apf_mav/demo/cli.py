@@ -26,7 +26,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
+import time
 from contextlib import ExitStack
 from pathlib import Path
 from typing import IO, Any
@@ -75,6 +77,9 @@ def run(args: argparse.Namespace) -> int:
     except ScenarioError as exc:
         print(f"apf-mav demo: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
+    except ConnectionError as exc:
+        print(f"apf-mav demo: {exc}", file=sys.stderr)
+        return 1
     if summary is None:
         return 1
     ok = bool(summary.get("captured")) and summary.get("collisions") == 0
@@ -107,6 +112,22 @@ def _session_settings(configs: DemoConfigs) -> Any:
     return loopback_settings(connect=configs.zenoh_endpoint)
 
 
+def _open_client_when_up(configs: DemoConfigs, router: subprocess.Popen[bytes],
+                         timeout_s: float = 30.0) -> Any:
+    """The demo's client session, retried until the router accepts it."""
+    from apf_mav.io.zenoh_io import open_session
+
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return open_session(_session_settings(configs))
+        except ConnectionError:
+            if router.poll() is not None or time.monotonic() > deadline:
+                raise ConnectionError(f"the Zenoh router did not come up on "
+                                      f"{configs.zenoh_endpoint} (see router.log)") from None
+            time.sleep(0.2)
+
+
 def run_demo(opts: DemoOptions, out: IO[str]) -> dict[str, Any] | None:
     """Run the demo; returns the summary (None if the run produced none).
 
@@ -130,9 +151,12 @@ def run_demo(opts: DemoOptions, out: IO[str]) -> dict[str, Any] | None:
           f"{', through a Zenoh router' if opts.router else ''} -> {opts.out}",
           file=out, flush=True)
     with ExitStack() as stack:
+        session = None
         if configs.router is not None:
-            stack.enter_context(managed(apf_cmd("router", "--config", str(configs.router)),
-                                        opts.out / "router.log"))
+            # clients fail at once while nothing listens: the router first, then everyone
+            router = stack.enter_context(managed(
+                apf_cmd("router", "--config", str(configs.router)), opts.out / "router.log"))
+            session = stack.enter_context(_open_client_when_up(configs, router))
         sitl = stack.enter_context(managed(apf_cmd("sitl", "--config", str(configs.sitl)),
                                            opts.out / "sitl.log"))
         env = dict(os.environ)
@@ -141,7 +165,8 @@ def run_demo(opts: DemoOptions, out: IO[str]) -> dict[str, Any] | None:
         procs = {n: stack.enter_context(managed(apf_cmd("run", "--config", str(p)),
                                                 opts.out / f"companion_{n}.log", env))
                  for n, p in configs.companions}
-        session = stack.enter_context(open_session(_session_settings(configs)))
+        if session is None:
+            session = stack.enter_context(open_session(_session_settings(configs)))
         progress = Progress(session, names, out)
         stack.callback(progress.close)
         follow(progress, sitl, procs, out, START_TIMEOUT_S)

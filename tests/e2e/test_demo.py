@@ -3,7 +3,8 @@ Zenoh on loopback and real MAVLink over UDP. The paper's two moving obstacles (F
 shortened to 10 s of scenario time (11 s with faults): the goal is captured with zero
 collisions with both MAVLink backends, on a PX4 multicopter and on an ArduPilot rover,
 and again with 10 % loss and 50 ms delay injected on the MAVLink link (both directions).
-Three vehicles with their own companions cross without an inter-vehicle collision."""
+Three vehicles with their own companions cross without an inter-vehicle collision, as
+peers and as clients of one Zenoh router."""
 
 from __future__ import annotations
 
@@ -115,6 +116,33 @@ def test_three_vehicles_cross_without_collision(tmp_path: Path) -> None:
         assert f"companion {name} exited with status 0" in res.stdout
     sitl = tomllib.loads((tmp_path / "config" / "sitl.toml").read_text())
     assert [v["name"] for v in sitl["vehicles"]] == ["uav1", "uav2", "uav3"]
+
+
+def test_three_vehicles_through_one_router(tmp_path: Path) -> None:
+    """``--router``: one ``apf-mav router``, and the world, the three companions and the
+    demo itself all Zenoh clients of it (no listen endpoint of their own, so they share
+    only the router): every vehicle still sees the other two and none collides."""
+    res = subprocess.run(
+        [sys.executable, "-m", "apf_mav", "demo", "--scenario", "crossing3", "--router",
+         "--out", str(tmp_path), "--duration", "14"], capture_output=True, text=True,
+        timeout=200, check=False)
+    logs = {p.name: p.read_text(errors="replace")[-2000:] for p in tmp_path.glob("*.log")}
+    assert res.returncode == 0, (res.stdout[-3000:], res.stderr[-2000:], logs)
+    assert "through a Zenoh router" in res.stdout
+    router = tomllib.loads((tmp_path / "config" / "router.toml").read_text())
+    endpoint = router["zenoh"]["listen"][0]
+    sitl = tomllib.loads((tmp_path / "config" / "sitl.toml").read_text())
+    assert sitl["world"]["zenoh"]["mode"] == "client"
+    assert sitl["world"]["zenoh"]["connect"] == [endpoint]
+    statuses = json.loads((tmp_path / "companions.json").read_text())
+    for name in ("uav1", "uav2", "uav3"):
+        comp = tomllib.loads((tmp_path / "config" / f"companion_{name}.toml").read_text())
+        assert comp["zenoh"]["mode"] == "client" and comp["zenoh"]["connect"] == [endpoint]
+        assert comp["zenoh"]["listen"] == []
+        assert statuses[name]["tracks"]["fleet"] == 2, statuses[name]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["collisions"] == 0 and summary["min_clearance_m"] > 0.0
+    assert all(per["captured"] is True for per in summary["vehicles"].values()), summary
 
 
 def test_signed_link_end_to_end(tmp_path: Path) -> None:

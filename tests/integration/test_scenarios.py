@@ -1,7 +1,7 @@
 """Closed-loop runs of the paper's scenarios: the relations the paper reports, as tests.
 
 No network: the offline runner drives the real planner over the scenario files in
-``config/scenarios``. Oscillation is measured as the error's rebound: the sum of every
+``apf_mav/data/scenarios``. Oscillation is measured as the error's rebound: the sum of every
 increase of the robot-goal distance from one step to the next (m); a run that closes in
 monotonically has 0.
 """
@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from apf_mav.paths import scenarios_dir
 from apf_mav.scenario import Scenario, load_scenario
 from apf_mav.sim.runner import run_scenario, trajectory_columns, write_outputs
 
@@ -176,7 +177,7 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
 
 def test_cli_runs_fig9(tmp_path: Path) -> None:
     out = tmp_path / "fig9"
-    proc = _cli("config/scenarios/yin2009_fig9.toml", "--out", str(out))
+    proc = _cli(str(scenarios_dir() / "yin2009_fig9.toml"), "--out", str(out))
     assert proc.returncode == 0, proc.stderr
     assert "captured: True" in proc.stdout
     assert {p.name for p in out.iterdir()} == {"summary.json", "trajectory.csv",

@@ -18,7 +18,7 @@ from apf_mav.io.codec import (
     measurement_to_json,
     track_object,
 )
-from apf_mav.paths import schemas_dir
+from apf_mav.paths import config_dir, schemas_dir
 
 pytestmark = pytest.mark.unit
 
@@ -229,7 +229,7 @@ def test_docs_show_the_shipped_schema_and_the_secure_example():
     root = schemas_dir().parents[1]
     doc = (root / "docs" / "tracks.md").read_text()
     assert (schemas_dir() / "track-v1.json").read_text().strip() in doc
-    example = (root / "config" / "zenoh-secure-example.toml").read_text()
+    example = (config_dir() / "zenoh-secure-example.toml").read_text()
     assert example[example.index("\n[zenoh]\n"):].strip() in doc
 
 
