@@ -23,7 +23,8 @@ from types import FrameType
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", required=True, type=Path, metavar="FILE",
-                        help="companion config (TOML), e.g. config/companion.toml")
+                        help="companion config (TOML), e.g. /etc/apf-mav/companion.toml "
+                        "(a copy to edit: apf-mav config show companion)")
 
 
 @contextlib.contextmanager

@@ -16,7 +16,7 @@ PLANNERS = ("yin2009", "ge_cui2002", "khatib1986")
 
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", metavar="SCENARIO",
-                        help="scenario file, or a name in config/scenarios (yin2009_fig9)")
+                        help="scenario file, or a shipped scenario name (yin2009_fig9)")
     parser.add_argument("--out", required=True, metavar="DIR",
                         help="directory for summary.json, trajectory.csv, trajectory.png")
     parser.add_argument("--planner", choices=PLANNERS, default=None,
