@@ -17,11 +17,10 @@ import socket
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import tomli_w
-
-from apf_mav.scenario import Scenario, ScenarioError, load_scenario, resolve_scenario
+if TYPE_CHECKING:  # imported where used: `apf-mav --help` stays light
+    from apf_mav.scenario import Scenario
 
 DEFAULT_SCENARIO = "yin2009_fig12"
 SIGNING_ENV = "APF_MAV_SIGNING_KEY_FILE"
@@ -74,6 +73,8 @@ class DemoConfigs:
 def to_toml(data: Mapping[str, Any]) -> str:
     """``data`` as TOML (tomli-w); ``ValueError`` for a NaN or infinity anywhere (a config
     never carries one)."""
+    import tomli_w
+
     _check_finite(data, "")
     return tomli_w.dumps(data)
 
@@ -98,6 +99,7 @@ def resolve_demo_scenario(name: str) -> Path:
         One line naming what was asked and every known name.
     """
     from apf_mav.paths import demo_scenarios_dir, names_in, scenarios_dir
+    from apf_mav.scenario import ScenarioError, resolve_scenario
 
     try:
         return resolve_scenario(name)
@@ -212,6 +214,8 @@ def _write(path: Path, data: Mapping[str, Any]) -> Path:
 
 def write_configs(opts: DemoOptions) -> DemoConfigs:
     """Generate every config into ``<out>/config`` (ports chosen free now)."""
+    from apf_mav.scenario import load_scenario
+
     path = resolve_demo_scenario(opts.scenario)
     scenario = load_scenario(path)
     names = vehicle_names(scenario)
