@@ -21,6 +21,7 @@ shown on screen.
 from __future__ import annotations
 
 import csv
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -240,7 +241,8 @@ def _draw_vehicle(ax: Axes, fig: Figure2D, name: str, cols: Columns, colour: str
         label = f"q{s} t={t[s]:.1f}s{mode}" if fig.step_labels else f"t={t[s]:.1f}s"
         ax.annotate(label, (rx[s], ry[s]), fontsize=7, xytext=(-6, 6 + 9 * (idx % 3)),
                     textcoords="offset points", color=colour)
-        if s in (0, len(t) - 1):
+        moved = math.hypot(gx[-1] - gx[0], gy[-1] - gy[0]) > 0.5
+        if s == 0 or (s == len(t) - 1 and moved):  # a goal that stays: one label
             ax.annotate(f"goal t={t[s]:.1f}s", (gx[s], gy[s]), fontsize=7, xytext=(4, 4),
                         textcoords="offset points", color=goal_colour)
     for s in fig.disc_rows:
