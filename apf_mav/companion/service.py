@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from apf_mav.companion.commands import parse_command
 from apf_mav.companion.config import CompanionConfig
 from apf_mav.companion.engagement import (
     Action,
@@ -55,7 +56,6 @@ from apf_mav.companion.loop import DeadlineScheduler, Every, RateMeter, TickInfo
 from apf_mav.companion.status import (
     StatusInputs,
     VehicleGeometry,
-    parse_command,
     setpoint_vectors,
     status_message,
 )
@@ -63,7 +63,7 @@ from apf_mav.core.planner import Planner, PlannerError, PlanStep, RobotState
 from apf_mav.estimation import TrackEstimate, TrackTable
 from apf_mav.estimation.convert import to_obstacles, to_target
 from apf_mav.io import zenoh_io
-from apf_mav.io.codec import decode, encode_track
+from apf_mav.io.codec import CodecLimits, decode, encode_track
 from apf_mav.io.mavlink import CommandResult, Telemetry, VehicleLink, connect_link
 
 log = logging.getLogger(__name__)
@@ -101,6 +101,8 @@ class TrackInput:
         self.goal_key = goal_key
         self.own_fleet_key = own_fleet_key
         self.fleet_prefix = fleet_prefix
+        # the config's skew budget and max age reach the codec (issue 12 item 9)
+        self.limits = CodecLimits.for_estimation(table.config)
         self.rejected: dict[str, int] = {"codec": 0, "role": 0, "table": 0}
         self.last_goal_s: float | None = None
         self._logged = 0
@@ -112,7 +114,7 @@ class TrackInput:
         for key, payload, recv_s in received:
             if key == self.own_fleet_key:
                 continue
-            for d in decode(payload, recv_s, source_key=key):
+            for d in decode(payload, recv_s, self.limits, source_key=key):
                 m = d.measurement
                 if m is None:
                     self._reject("codec", key, d.reason or "rejected")
@@ -265,12 +267,17 @@ class Companion:
         link = self._require_link()
         now_m, now_w = info.started_s, time.time()
         self._rate.tick(now_m)
+        step = self._input.table.observe_clocks(now_w, now_m)  # wall-clock step: re-base
+        if step and self._input.last_goal_s is not None:
+            self._input.last_goal_s += step
         self._input.ingest(self._tracks.drain())
         command = self._drain_commands()
         estimates = self._input.table.estimates(now_w)
         goal = _newest_goal(estimates, self.keys["goal"])
         obstacles = [e for e in estimates if e.role == "obstacle"]
         tel = link.telemetry()
+        if tel is not None:  # ranks threats when the table is full (next tick's ingest)
+            self._input.table.set_vehicle(tel.pos_ned_m, tel.vel_ned_m_s)
         plan, error = None, None
         if self._machine.state.state == State.ENGAGED:
             plan, error = self._plan(tel, goal, obstacles, now_m)

@@ -137,17 +137,3 @@ def status_message(s: StatusInputs) -> bytes:
     }
     return json.dumps(body, separators=(",", ":"), allow_nan=False).encode()
 
-
-def parse_command(payload: bytes) -> str | None:
-    """An operator command from ``{"command": "engage"}`` or the bare word; None if not
-    one of ``engage|disengage|hold|land``."""
-    from apf_mav.companion.engagement import COMMANDS
-
-    text = payload.decode("utf-8", errors="replace").strip()
-    word: object = text
-    if text.startswith("{"):
-        try:
-            word = json.loads(text).get("command")
-        except (ValueError, AttributeError):
-            return None
-    return word if isinstance(word, str) and word in COMMANDS else None

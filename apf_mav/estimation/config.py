@@ -41,11 +41,25 @@ class EstimationConfig(BaseModel):
         Stamps more than this far in the future (relative to the receive clock) are
         rejected.
     max_age_s : float
-        Stamps older than this are rejected.
+        Stamps older than this, or than ``delete_after_s`` if that is smaller, are
+        rejected (``effective_max_age_s``).
     k_sigma : float
         Effective radius inflation: radius + k_sigma * (largest position sigma).
     max_tracks : int
-        New tracks beyond this many are refused (a flood of ids cannot exhaust memory).
+        At most this many tracks (a flood of ids cannot exhaust memory). When the table
+        is full a new obstacle evicts the least threatening obstacle if it is itself more
+        threatening (see ``TrackTable``), else it is refused; both are counted.
+    max_goal_tracks : int
+        At most this many goal-role tracks (``min(max_goal_tracks, max_tracks)``): goals
+        are never evicted by obstacles, so a cap keeps a flood of goal ids from taking
+        the table. New goal ids beyond it are refused (``rejected_full``).
+    evict_horizon_s : float
+        Threat of a track for eviction: its closest approach to the vehicle within this
+        horizon (both moving at their estimated velocities), minus its radius.
+    clock_step_threshold_s : float
+        A change of the wall-minus-monotonic clock offset larger than this between two
+        ``TrackTable.observe_clocks`` calls is a wall-clock step: the tracks' stamps are
+        re-based by it (counted as ``clock_steps``).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -66,7 +80,16 @@ class EstimationConfig(BaseModel):
     skew_budget_s: float = Field(default=0.5, ge=0.0)
     max_age_s: float = Field(default=5.0, gt=0.0)
     k_sigma: float = Field(default=3.0, ge=0.0, le=10.0)
-    max_tracks: int = Field(default=1000, ge=1)
+    max_tracks: int = Field(default=1000, ge=1, le=1_000_000)
+    max_goal_tracks: int = Field(default=16, ge=1)
+    evict_horizon_s: float = Field(default=2.0, ge=0.0, le=60.0)
+    clock_step_threshold_s: float = Field(default=0.25, gt=0.0)
+
+    @property
+    def effective_max_age_s(self) -> float:
+        """The oldest stamp accepted: ``min(max_age_s, delete_after_s)`` (an older one
+        would make a track that the next prune deletes)."""
+        return min(self.max_age_s, self.delete_after_s)
 
     @model_validator(mode="after")
     def _check_relations(self) -> EstimationConfig:

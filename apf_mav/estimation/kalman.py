@@ -1,59 +1,41 @@
-"""Constant-acceleration Kalman filter: pure functions over numpy arrays.
+"""Constant-acceleration Kalman filter, per axis and vectorised over tracks.
 
-State per track, ordered by axis (filterpy's ``order_by_dim=True``)::
-
-    x = [p_n, v_n, a_n, p_e, v_e, a_e(, p_d, v_d, a_d)]      shape (3 * ndim,)
-
-Each axis is a triple integrator driven by white-noise jerk of spectral density q, so the
-exact discretisation over an interval dt is (per axis)::
+Each axis is a triple integrator ``[p, v, a]`` driven by white-noise jerk of spectral
+density q, so the exact discretisation over an interval dt is (per axis)::
 
     F1(dt) = [[1, dt, dt^2/2],       Q1(dt) = q * [[dt^5/20, dt^4/8, dt^3/6],
               [0,  1, dt    ],                     [dt^4/8,  dt^3/3, dt^2/2],
               [0,  0, 1     ]]                     [dt^3/6,  dt^2/2, dt    ]]
 
-``Q1`` is filterpy's ``Q_continuous_white_noise(3, dt, q)`` (its coefficients are taken
-from filterpy and evaluated vectorised). Predict and update are the textbook equations
-written in numpy, because filterpy's ``predict``/``update`` functions cost about 100 us a
-call here against about 15 us; the unit tests check all three against filterpy.
-Because it is the exact discretisation, predicting over dt1 then dt2 equals predicting
-over dt1 + dt2, so predictions to arbitrary tick times are consistent.
+``Q1`` is filterpy's ``Q_continuous_white_noise(3, dt, q)`` (the coefficients are written
+out here so that the daemon does not import filterpy, whose package import pulls in
+scipy.stats; the tests check them against filterpy). Because it is the exact
+discretisation, predicting over dt1 then dt2 equals predicting over dt1 + dt2.
+
+**Separability.** The model, the prior and the measurement noise are the same on every
+axis (a message carries one ``position_std`` for all axes), so the filterpy state
+``x = [p_n, v_n, a_n, p_e, v_e, a_e(, p_d, v_d, a_d)]`` with covariance ``P`` keeps
+``P = I_ndim (x) P1``: one 3x3 block shared by all axes. The table therefore stores per
+track ``x`` as ``(ndim, 3)`` and ``P1`` as ``(3, 3)``, and every function here works on
+stacks of m tracks: ``x (m, ndim, 3)``, ``p (m, 3, 3)``. The results equal filterpy's
+``predict``/``update`` on the full matrices (tests/unit/test_kalman.py). A future
+measurement with different noise per axis would need ``p (m, ndim, 3, 3)``.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from filterpy.common import Q_continuous_white_noise
 
 from apf_mav.estimation.types import FloatArray
 
 ORDER = 3  # position, velocity, acceleration per axis
 
-# filterpy's Q_continuous_white_noise(3, dt, q) is q * C_ij * dt^(5 - i - j): take C from
-# filterpy once (dt = 1, q = 1) and evaluate the polynomial vectorised below.
-_Q_COEF = np.asarray(Q_continuous_white_noise(dim=ORDER, dt=1.0, spectral_density=1.0),
-                     dtype=float)
-_Q_POW = 5 - np.add.outer(np.arange(ORDER), np.arange(ORDER))
-
-
-_EYE = {ORDER * n: np.eye(ORDER * n) for n in (1, 2, 3)}
-
-
-def _block_diag(block: FloatArray, ndim: int) -> FloatArray:
-    out = np.zeros((ORDER * ndim, ORDER * ndim))
-    for axis in range(ndim):
-        out[ORDER * axis:ORDER * (axis + 1), ORDER * axis:ORDER * (axis + 1)] = block
-    return out
-
-
-def transition(dt_s: float, ndim: int) -> FloatArray:
-    """F(dt) of shape (3 ndim, 3 ndim): block-diagonal copies of F1(dt)."""
-    f1 = np.array([[1.0, dt_s, 0.5 * dt_s * dt_s], [0.0, 1.0, dt_s], [0.0, 0.0, 1.0]])
-    return _block_diag(f1, ndim)
-
-
-def process_noise(dt_s: float, ndim: int, jerk_psd: float) -> FloatArray:
-    """Q(dt) of shape (3 ndim, 3 ndim): filterpy's continuous white-noise-jerk model."""
-    return _block_diag(jerk_psd * _Q_COEF * float(dt_s) ** _Q_POW, ndim)
+#: filterpy's Q_continuous_white_noise(3, dt, q) is q * Q_COEF * dt ** Q_POW.
+Q_COEF = np.array([[1.0 / 20.0, 1.0 / 8.0, 1.0 / 6.0],
+                   [1.0 / 8.0, 1.0 / 3.0, 1.0 / 2.0],
+                   [1.0 / 6.0, 1.0 / 2.0, 1.0]])
+Q_POW = 5 - np.add.outer(np.arange(ORDER), np.arange(ORDER))
+_EYE3 = np.eye(ORDER)
 
 
 def transition_batch(dt_s: FloatArray) -> FloatArray:
@@ -67,52 +49,26 @@ def transition_batch(dt_s: FloatArray) -> FloatArray:
 
 
 def process_noise_batch(dt_s: FloatArray, jerk_psd: float) -> FloatArray:
-    """Per-axis Q1 for each interval, shape (m, 3, 3): the same filterpy closed form."""
-    return jerk_psd * _Q_COEF * dt_s[:, None, None] ** _Q_POW
+    """Per-axis Q1 for each interval, shape (m, 3, 3): filterpy's closed form."""
+    return jerk_psd * Q_COEF * dt_s[:, None, None] ** Q_POW
 
 
-def predict_one(x: FloatArray, p: FloatArray, dt_s: float, ndim: int,
-                jerk_psd: float) -> tuple[FloatArray, FloatArray]:
-    """Predict one track over ``dt_s`` >= 0: x = Fx, P = FPF' + Q (new arrays)."""
-    f = transition(dt_s, ndim)
-    # x = Fx ; P = FPF' + Q
-    return f @ x, f @ p @ f.T + process_noise(dt_s, ndim, jerk_psd)
+def _block_diag(block: FloatArray, ndim: int) -> FloatArray:
+    return np.asarray(np.kron(np.eye(ndim), block), dtype=np.float64)
 
 
-def predict_batch(x: FloatArray, p: FloatArray, dt_s: FloatArray, ndim: int,
-                  jerk_psd: float) -> tuple[FloatArray, FloatArray]:
-    """Predict m tracks at once, each over its own interval.
+def transition(dt_s: float, ndim: int) -> FloatArray:
+    """Full F(dt) of shape (3 ndim, 3 ndim), filterpy's state order (for reference/tests)."""
+    return _block_diag(transition_batch(np.array([float(dt_s)]))[0], ndim)
 
-    Parameters
-    ----------
-    x : ndarray (m, 3 ndim)
-    p : ndarray (m, 3 ndim, 3 ndim)
-    dt_s : ndarray (m,)
-        Intervals in seconds. A negative interval (a tick just before the last
-        measurement, within the skew budget) moves the mean backwards and, to stay
-        conservative, still adds Q(|dt|) to the covariance.
 
-    Returns
-    -------
-    x, p : predicted arrays of the same shapes. The inputs are not modified.
-    """
-    m = x.shape[0]
-    f1 = transition_batch(dt_s)
-    q1 = process_noise_batch(np.abs(dt_s), jerk_psd)
-    f = np.zeros((m, ORDER * ndim, ORDER * ndim))
-    q = np.zeros_like(f)
-    for axis in range(ndim):
-        s = slice(ORDER * axis, ORDER * (axis + 1))
-        f[:, s, s] = f1
-        q[:, s, s] = q1
-    # x = Fx ; P = FPF' + Q
-    x_new = np.einsum("mij,mj->mi", f, x)
-    p_new = f @ p @ np.swapaxes(f, 1, 2) + q
-    return x_new, p_new
+def process_noise(dt_s: float, ndim: int, jerk_psd: float) -> FloatArray:
+    """Full Q(dt) of shape (3 ndim, 3 ndim): filterpy's continuous white-noise-jerk model."""
+    return _block_diag(process_noise_batch(np.array([float(dt_s)]), jerk_psd)[0], ndim)
 
 
 def measurement_matrix(ndim: int, derivatives: tuple[int, ...]) -> FloatArray:
-    """H selecting the measured derivatives (0 = position, 1 = velocity, 2 = acceleration).
+    """Full H selecting the measured derivatives (0 = position, 1 = velocity, 2 = acc.).
 
     Rows are ordered by derivative, then axis: z = [p_n, p_e, (p_d), v_n, v_e, ...].
     """
@@ -123,28 +79,72 @@ def measurement_matrix(ndim: int, derivatives: tuple[int, ...]) -> FloatArray:
     return h
 
 
-def innovation(x: FloatArray, p: FloatArray, z: FloatArray, r: FloatArray,
-               h: FloatArray) -> tuple[FloatArray, FloatArray, float]:
-    """Residual y = z - Hx, S^-1 with S = HPH' + R, and d^2 = y' S^-1 y (Mahalanobis)."""
-    y = z - h @ x
-    s_inv = np.asarray(np.linalg.inv(h @ p @ h.T + r), dtype=np.float64)
-    return y, s_inv, float(y @ s_inv @ y)
+def to_full(x: FloatArray, p: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """One track's per-axis ``x (ndim, 3)`` and ``p (3, 3)`` as filterpy's full state."""
+    return x.reshape(-1).copy(), _block_diag(p, x.shape[0])
 
 
-def apply_update(x: FloatArray, p: FloatArray, y: FloatArray, s_inv: FloatArray,
-                 r: FloatArray, h: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """The update from an innovation (y, S^-1) of :func:`innovation`, in Joseph form.
+def predict(x: FloatArray, p: FloatArray, dt_s: FloatArray,
+            jerk_psd: float) -> tuple[FloatArray, FloatArray]:
+    """Predict m tracks, each over its own interval: x = F x, P = F P F' + Q.
 
-    K = PH'S^-1 ; x = x + Ky ; P = (I-KH)P(I-KH)' + KRK'
+    ``x (m, ndim, 3)``, ``p (m, 3, 3)``, ``dt_s (m,)``. A negative interval (a tick just
+    before the last measurement, within the skew budget) moves the mean backwards and,
+    to stay conservative, still adds Q(|dt|). New arrays; the inputs are not modified.
     """
-    k = p @ h.T @ s_inv
-    i_kh = _EYE[x.shape[0]] - k @ h
-    p_new = i_kh @ p @ i_kh.T + k @ r @ k.T
-    return x + k @ y, 0.5 * (p_new + p_new.T)  # keep P symmetric against round-off
+    f = transition_batch(dt_s)
+    x_new = np.einsum("mij,maj->mai", f, x)
+    p_new = f @ p @ np.swapaxes(f, 1, 2) + process_noise_batch(np.abs(dt_s), jerk_psd)
+    return x_new, p_new
 
 
-def update_one(x: FloatArray, p: FloatArray, z: FloatArray, r: FloatArray,
-               h: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Kalman update, equal to filterpy's ``update(x, P, z, R, H)`` (the tests check)."""
-    y, s_inv, _ = innovation(x, p, z, r, h)
-    return apply_update(x, p, y, s_inv, r, h)
+def predict_mean(x: FloatArray, dt_s: FloatArray) -> FloatArray:
+    """Only the predicted mean (m, ndim, 3), in closed form (cheaper than :func:`predict`)."""
+    dt = dt_s[:, None]
+    out = np.empty_like(x)
+    out[:, :, 2] = x[:, :, 2]
+    out[:, :, 1] = x[:, :, 1] + x[:, :, 2] * dt
+    out[:, :, 0] = x[:, :, 0] + x[:, :, 1] * dt + 0.5 * x[:, :, 2] * dt * dt
+    return out
+
+
+def predict_position_variance(p: FloatArray, dt_s: FloatArray, jerk_psd: float) -> FloatArray:
+    """Only the predicted position variance per axis, (m,): ``(F P F' + Q)[0, 0]``."""
+    f0 = np.stack([np.ones_like(dt_s), dt_s, 0.5 * dt_s * dt_s], axis=1)
+    return np.einsum("mi,mij,mj->m", f0, p, f0) + jerk_psd * np.abs(dt_s) ** 5 / 20.0
+
+
+def update(x: FloatArray, p: FloatArray, z: FloatArray, r_var: FloatArray,
+           derivatives: tuple[int, ...]) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Kalman update of m tracks that measured the same derivatives, in Joseph form.
+
+    Parameters
+    ----------
+    x : (m, ndim, 3), p : (m, 3, 3)
+        Predicted states.
+    z : (m, ndim, k)
+        Measured values per axis, one column per entry of ``derivatives``.
+    r_var : (m, k)
+        Measurement variance of each derivative (the same on every axis).
+    derivatives : tuple of k ints
+        Measured derivatives (0 = position, 1 = velocity, 2 = acceleration).
+
+    Returns
+    -------
+    x, p, d2
+        Updated states and each track's squared Mahalanobis distance of the innovation,
+        ``d2 = sum over axes of y' S^-1 y`` (the full-state d^2 with ndim * k degrees of
+        freedom). As filterpy: K = P H' S^-1, x += K y, P = (I-KH) P (I-KH)' + K R K'.
+    """
+    d = list(derivatives)
+    hp = p[:, d, :]                                     # H1 P    (m, k, 3)
+    s = hp[:, :, d] + r_var[:, :, None] * np.eye(len(d))  # H1 P H1' + R1
+    s_inv = 1.0 / s if len(d) == 1 else np.linalg.inv(s)
+    y = z - x[:, :, d]                                  # (m, ndim, k)
+    d2 = np.einsum("mak,mkl,mal->m", y, s_inv, y)
+    k = np.swapaxes(hp, 1, 2) @ s_inv                   # P H1' S^-1   (m, 3, k)
+    x_new = x + np.einsum("mik,mak->mai", k, y)
+    i_kh = np.broadcast_to(_EYE3, p.shape).copy()
+    i_kh[:, :, d] -= k
+    p_new = i_kh @ p @ np.swapaxes(i_kh, 1, 2) + (k * r_var[:, None, :]) @ np.swapaxes(k, 1, 2)
+    return x_new, 0.5 * (p_new + np.swapaxes(p_new, 1, 2)), d2

@@ -1,70 +1,67 @@
-"""The track table: one constant-acceleration Kalman filter per (source, role, id).
+"""The track table: constant-acceleration Kalman tracks keyed by (source, role, id), as arrays.
 
-Single-threaded by design: the daemon's loop drains the Zenoh ring buffer, calls
-:meth:`TrackTable.ingest` for each decoded measurement, then :meth:`TrackTable.estimates`
-at its tick time. Nothing here blocks, sleeps or does I/O.
+Single-threaded by design. Per tick the daemon calls, in this order::
+
+    table.observe_clocks(wall_s, monotonic_s)   # re-bases stamps after a wall-clock step
+    table.set_vehicle(pos_ned_m, vel_ned_m_s)   # for eviction when the table is full
+    table.ingest_many(measurements, recv_s)     # or ingest(m, now_s) one at a time
+    table.prune(wall_s)                         # delete expired tracks (explicit)
+    snap = table.snapshot(wall_s)               # every track predicted to now, as arrays
+
+Nothing here blocks, sleeps or does I/O. The filter math is :mod:`apf_mav.estimation.kalman`
+(filterpy's equations, per axis, vectorised over tracks); the storage is
+:class:`~apf_mav.estimation.store.TrackStore` (stacked arrays, one row per track).
 
 Lifecycle of a track::
 
     first measurement -> tentative --(M of first N accepted)--> confirmed
     tentative that misses M of N -> deleted
     no update for coast_after_s -> coasting (prediction only, covariance grows)
-    no update for delete_after_s -> deleted (on the next estimates() call)
+    no update for delete_after_s -> deleted by prune()
+
+A full table (``max_tracks``) never refuses the obstacle that matters: a new obstacle
+evicts the least threatening obstacle kept (:mod:`apf_mav.estimation.evict`) when it is
+itself more threatening, and is refused otherwise; goal-role tracks are capped
+(``max_goal_tracks``) and never evicted by obstacles. Every eviction and refusal is
+counted.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field
-from functools import lru_cache
+from collections.abc import Sequence
 
 import numpy as np
-from scipy.stats import chi2
 
+from apf_mav.estimation import bounds as B
 from apf_mav.estimation import kalman
+from apf_mav.estimation.chi2 import quantile
 from apf_mav.estimation.config import EstimationConfig
-from apf_mav.estimation.types import FloatArray, Measurement, Role, Shape, TrackEstimate
+from apf_mav.estimation.evict import choose_victim
+from apf_mav.estimation.snapshots import build_estimates, build_snapshot
+from apf_mav.estimation.store import GOAL, TrackKey, TrackStore
+from apf_mav.estimation.types import FloatArray, Measurement, Shape, TrackEstimate, TrackSnapshot
 
 log = logging.getLogger(__name__)
 
 COUNTER_NAMES = ("accepted", "rejected_gate", "dropped_old", "dropped_duplicate",
                  "rejected_skew", "rejected_full", "rejected_invalid", "created", "confirmed",
-                 "deleted", "reinitialised")
+                 "deleted", "reinitialised", "evicted", "clock_steps")
+#: the counters of which exactly one is incremented per ingested measurement
+OUTCOME_COUNTERS = ("accepted", "rejected_gate", "dropped_old", "dropped_duplicate",
+                    "rejected_skew", "rejected_full", "rejected_invalid")
 
-TrackKey = tuple[str | None, str, str]
-
-
-@dataclass(slots=True)
-class _Track:
-    """Mutable filter state of one track (internal to the table)."""
-
-    track_id: str
-    role: Role
-    source_key: str | None
-    x: FloatArray            # (3 ndim,) state at last_stamp_s
-    p: FloatArray            # (3 ndim, 3 ndim)
-    last_stamp_s: float
-    down_m: float            # last measured down position (2-D mode reports it)
-    down_var_m2: float
-    shape: Shape
-    confirmed: bool = False
-    hits: int = 1
-    trials: int = 1
-    gated_in_row: int = 0
-    base_radius_m: float = field(default=0.0)
+Result = tuple[bool, str | None]
 
 
-@lru_cache(maxsize=64)
-def _gate_threshold(probability: float, dof: int) -> float:
-    return float(chi2.ppf(probability, dof))
+def _key(m: Measurement) -> TrackKey:
+    return (m.source_key, m.role, m.track_id)
 
 
-@lru_cache(maxsize=16)
-def _h_matrix(ndim: int, derivatives: tuple[int, ...]) -> FloatArray:
-    h = kalman.measurement_matrix(ndim, derivatives)
-    h.setflags(write=False)
-    return h
+def _pattern(m: Measurement) -> tuple[int, ...]:
+    return (0,) + ((1,) if m.vel_ned_m_s is not None else ()) + \
+        ((2,) if m.acc_ned_m_s2 is not None else ())
 
 
 class TrackTable:
@@ -78,30 +75,76 @@ class TrackTable:
     ----------
     counters : dict[str, int]
         ``accepted``, ``rejected_gate``, ``dropped_old`` (older than the track's last
-        update), ``dropped_duplicate`` (same stamp as the last update), ``rejected_skew``
-        (stamp outside [now - max_age_s, now + skew_budget_s]), ``rejected_full`` (table
-        at ``max_tracks``), ``rejected_invalid`` (non-finite or wrongly shaped values: the
-        codec never lets those through, this guards other callers), ``created``,
-        ``confirmed``, ``deleted``, ``reinitialised``. Every ingest increments exactly one
-        of ``accepted``, ``rejected_*`` or ``dropped_*``.
+        update), ``dropped_duplicate``, ``rejected_skew``, ``rejected_full`` (a new track
+        the full table would not take), ``rejected_invalid`` (non-finite or out of the
+        physical bounds), ``created``, ``confirmed``, ``deleted`` (expired or failed
+        M-of-N), ``reinitialised``, ``evicted`` (dropped to make room for a more
+        threatening one), ``clock_steps``. Every ingest increments exactly one of
+        :data:`OUTCOME_COUNTERS`.
     """
 
     def __init__(self, config: EstimationConfig | None = None) -> None:
-        self.config = config or EstimationConfig()
+        self.config = cfg = config or EstimationConfig()
         self.counters: dict[str, int] = dict.fromkeys(COUNTER_NAMES, 0)
-        self._tracks: dict[TrackKey, _Track] = {}
+        self._store = TrackStore(cfg.ndim, cfg.max_tracks)
+        self._vehicle_pos: FloatArray | None = None
+        self._vehicle_vel = np.zeros(3)
+        self._clock_offset_s: float | None = None
+        self._goal_quota = min(cfg.max_goal_tracks, cfg.max_tracks)
 
     def __len__(self) -> int:
-        return len(self._tracks)
+        return self._store.n
 
-    # ------------------------------------------------------------------ ingest
-    def ingest(self, m: Measurement, now_s: float) -> tuple[bool, str | None]:
+    # ------------------------------------------------------------- tick inputs
+    def set_vehicle(self, pos_ned_m: FloatArray, vel_ned_m_s: FloatArray | None = None) -> None:
+        """The vehicle's position (and velocity) for ranking threats when the table is full.
+
+        Non-finite values are ignored (the previous ones are kept).
+        """
+        pos = np.asarray(pos_ned_m, dtype=float).reshape(-1)
+        if pos.shape == (3,) and np.isfinite(pos).all():
+            self._vehicle_pos = pos.copy()
+        if vel_ned_m_s is not None:
+            vel = np.asarray(vel_ned_m_s, dtype=float).reshape(-1)
+            if vel.shape == (3,) and np.isfinite(vel).all():
+                self._vehicle_vel = vel.copy()
+
+    def observe_clocks(self, wall_s: float, monotonic_s: float) -> float:
+        """Detect a wall-clock step and re-base the tracks' stamps by it.
+
+        The tracks' stamps are wall-clock (UNIX) times. If ``wall_s - monotonic_s`` moved
+        by more than ``clock_step_threshold_s`` since the last call, the wall clock was
+        stepped (NTP, an operator, a VM resume): every stored stamp is shifted by the
+        same step, so each track keeps its age instead of all of them looking stale (or
+        fresh) at once; the step is logged and counted (``clock_steps``). Slow changes
+        (NTP slewing) are followed silently. Returns the step applied (0.0 if none).
+        Sources that stamp by the same stepped clock then line up again; a source whose
+        clock did not step looks old or new by the step and its samples are judged by the
+        skew and age checks as usual.
+        """
+        offset = float(wall_s) - float(monotonic_s)
+        if not math.isfinite(offset):
+            return 0.0
+        previous, self._clock_offset_s = self._clock_offset_s, offset
+        if previous is None:
+            return 0.0
+        step = offset - previous
+        if abs(step) <= self.config.clock_step_threshold_s:
+            return 0.0
+        n = self._store.n
+        self._store.stamp[:n] += step
+        self.counters["clock_steps"] += 1
+        log.warning("wall clock stepped by %+.3f s: %d track stamps re-based", step, n)
+        return step
+
+    # ---------------------------------------------------------------- ingest
+    def ingest(self, m: Measurement, now_s: float) -> Result:
         """Fold one measurement into its track (creating it if new).
 
         Parameters
         ----------
         m : Measurement
-            Already validated (finite, right shapes); see :mod:`apf_mav.io.codec`.
+            Normally from the codec (already validated); checked again here.
         now_s : float
             The receive clock, UNIX epoch seconds, for the skew check.
 
@@ -110,210 +153,286 @@ class TrackTable:
         (accepted, reason) : reason is ``None`` when accepted, else a sentence saying
         why the measurement was not used (and the matching counter was incremented).
         """
-        cfg = self.config
+        return self.ingest_many((m,), now_s)[0]
+
+    def ingest_many(self, measurements: Sequence[Measurement],
+                    now_s: float | Sequence[float]) -> list[Result]:
+        """Fold measurements in, in order, as :meth:`ingest` would one by one.
+
+        The filter math runs in batches: each round takes at most one measurement per
+        track (the next in order), predicts and updates all of them at once. ``now_s`` is
+        one receive time for all, or one per measurement.
+        """
+        ms = list(measurements)
+        nows = [float(now_s)] * len(ms) if isinstance(now_s, int | float) \
+            else [float(t) for t in now_s]
+        if len(nows) != len(ms):
+            raise ValueError(f"{len(ms)} measurements but {len(nows)} receive times")
+        results: list[Result | None] = [None] * len(ms)
+        pending = []
+        for i, m in enumerate(ms):
+            early = self._precheck(m, nows[i])
+            if early is None:
+                pending.append(i)
+            else:
+                results[i] = early
+        while pending:
+            this_round, later, seen = [], [], set()
+            for i in pending:
+                key = _key(ms[i])
+                if key in seen:
+                    later.append(i)
+                else:
+                    seen.add(key)
+                    this_round.append(i)
+            pending = self._round(ms, this_round, results) + later
+        return [r if r is not None else (False, "internal: not processed") for r in results]
+
+    def _reject(self, counter: str, reason: str) -> Result:
+        self.counters[counter] += 1
+        return False, reason
+
+    def _precheck(self, m: Measurement, now_s: float) -> Result | None:
         invalid = _invalid(m)
         if invalid is not None:
             return self._reject("rejected_invalid", invalid)
+        cfg = self.config
         skew = m.stamp_s - now_s
         if skew > cfg.skew_budget_s:
             return self._reject("rejected_skew", f"stamp {skew:.3f} s in the future "
                                 f"(skew budget {cfg.skew_budget_s} s)")
-        if -skew > cfg.max_age_s:
+        if -skew > cfg.effective_max_age_s:
             return self._reject("rejected_skew", f"stamp {-skew:.3f} s old "
-                                f"(max age {cfg.max_age_s} s)")
-        key: TrackKey = (m.source_key, m.role, m.track_id)
-        track = self._tracks.get(key)
-        if track is None:
-            return self._create(key, m)
-        if m.stamp_s == track.last_stamp_s:
-            return self._reject("dropped_duplicate", f"duplicate of the update at stamp "
-                                f"{m.stamp_s:.6f}")
-        if m.stamp_s < track.last_stamp_s:
-            return self._reject("dropped_old", f"stamp {track.last_stamp_s - m.stamp_s:.3f} s "
-                                f"older than the track's last update")
-        return self._update(key, track, m)
+                                f"(max age {cfg.effective_max_age_s} s)")
+        return None
 
-    def _reject(self, counter: str, reason: str) -> tuple[bool, str]:
-        self.counters[counter] += 1
-        return False, reason
+    def _round(self, ms: list[Measurement], idx: list[int],
+               results: list[Result | None]) -> list[int]:
+        """One measurement per track: creations first (they may evict), then the updates
+        in batches of the same measured derivatives. Returns indices to retry (a track
+        evicted by a creation in this round)."""
+        st = self._store
+        for i in idx:
+            if _key(ms[i]) not in st.row:
+                results[i] = self._create(_key(ms[i]), ms[i])
+        groups: dict[tuple[int, ...], list[tuple[int, int]]] = {}
+        retry = []
+        for i in idx:
+            if results[i] is not None:
+                continue
+            m = ms[i]
+            row = st.row.get(_key(m))
+            if row is None:
+                retry.append(i)
+                continue
+            last = float(st.stamp[row])
+            if m.stamp_s == last:
+                results[i] = self._reject("dropped_duplicate", "duplicate of the update at "
+                                          f"stamp {m.stamp_s:.6f}")
+            elif m.stamp_s < last:
+                results[i] = self._reject("dropped_old", f"stamp {last - m.stamp_s:.3f} s "
+                                          "older than the track's last update")
+            else:
+                groups.setdefault(_pattern(m), []).append((i, row))
+        doomed: list[int] = []
+        for pattern, group in groups.items():
+            self._update_group(ms, pattern, group, results, doomed)
+        if doomed:
+            st.remove_rows(np.array(doomed, dtype=np.intp))
+            self.counters["deleted"] += len(doomed)
+        return retry
 
-    def _measurement(self, m: Measurement) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """z, R and H for a measurement (position, then velocity / acceleration if given)."""
+    def _measured(self, ms: list[Measurement], pattern: tuple[int, ...],
+                  idx: list[int]) -> tuple[FloatArray, FloatArray]:
+        """z (m, ndim, k) and the variances r (m, k) of a group with one pattern."""
         cfg, n = self.config, self.config.ndim
-        parts = [m.pos_ned_m[:n]]
-        variances = [np.full(n, (m.pos_std_m or cfg.default_pos_std_m) ** 2)]
-        derivatives = [0]
-        if m.vel_ned_m_s is not None:
-            parts.append(m.vel_ned_m_s[:n])
-            variances.append(np.full(n, (m.vel_std_m_s or cfg.default_vel_std_m_s) ** 2))
-            derivatives.append(1)
-        if m.acc_ned_m_s2 is not None:
-            parts.append(m.acc_ned_m_s2[:n])
-            variances.append(np.full(n, cfg.default_acc_std_m_s2**2))
-            derivatives.append(2)
-        z = np.concatenate(parts)
-        return z, np.diag(np.concatenate(variances)), _h_matrix(n, tuple(derivatives))
+        cols = [np.stack([ms[i].pos_ned_m[:n] for i in idx])]
+        var = [[(ms[i].pos_std_m or cfg.default_pos_std_m) ** 2 for i in idx]]
+        if 1 in pattern:
+            cols.append(np.stack([ms[i].vel_ned_m_s[:n] for i in idx]))  # type: ignore[index]
+            var.append([(ms[i].vel_std_m_s or cfg.default_vel_std_m_s) ** 2 for i in idx])
+        if 2 in pattern:
+            cols.append(np.stack([ms[i].acc_ned_m_s2[:n] for i in idx]))  # type: ignore[index]
+            var.append([cfg.default_acc_std_m_s2 ** 2] * len(idx))
+        return np.stack(cols, axis=2), np.array(var).T
 
-    def _initial_state(self, m: Measurement) -> tuple[FloatArray, FloatArray]:
-        cfg, n = self.config, self.config.ndim
-        x = np.zeros(kalman.ORDER * n)
-        var = np.empty(kalman.ORDER * n)
-        pos_var = (m.pos_std_m or cfg.default_pos_std_m) ** 2
-        vel_var = ((m.vel_std_m_s or cfg.default_vel_std_m_s) ** 2 if m.vel_ned_m_s is not None
-                   else cfg.init_vel_std_m_s**2)
-        acc_var = (cfg.default_acc_std_m_s2**2 if m.acc_ned_m_s2 is not None
-                   else cfg.init_acc_std_m_s2**2)
-        for axis in range(n):
-            i = kalman.ORDER * axis
-            x[i] = m.pos_ned_m[axis]
-            if m.vel_ned_m_s is not None:
-                x[i + 1] = m.vel_ned_m_s[axis]
-            if m.acc_ned_m_s2 is not None:
-                x[i + 2] = m.acc_ned_m_s2[axis]
-            var[i:i + 3] = (pos_var, vel_var, acc_var)
-        return x, np.diag(var)
-
-    def _create(self, key: TrackKey, m: Measurement,
-                reinitialised: bool = False) -> tuple[bool, str | None]:
-        if len(self._tracks) >= self.config.max_tracks:
-            return self._reject("rejected_full", f"track table full ({self.config.max_tracks} "
-                                "tracks); new track refused")
-        x, p = self._initial_state(m)
-        track = _Track(track_id=m.track_id, role=m.role, source_key=m.source_key, x=x, p=p,
-                       last_stamp_s=m.stamp_s, down_m=float(m.pos_ned_m[2]),
-                       down_var_m2=(m.pos_std_m or self.config.default_pos_std_m) ** 2,
-                       shape=m.shape, base_radius_m=_base_radius(m.shape))
-        self._tracks[key] = track
-        if not reinitialised:
-            self.counters["created"] += 1
-        self.counters["accepted"] += 1
-        self._maybe_confirm(key, track)
-        log.debug("track %s created", key)
-        return True, None
-
-    def _update(self, key: TrackKey, track: _Track, m: Measurement) -> tuple[bool, str | None]:
-        cfg = self.config
-        x, p = kalman.predict_one(track.x, track.p, m.stamp_s - track.last_stamp_s, cfg.ndim,
-                                  cfg.jerk_psd_m2_s5)
-        z, r, h = self._measurement(m)
-        y, s, d2 = kalman.innovation(x, p, z, r, h)
-        threshold = _gate_threshold(cfg.gate_probability, z.shape[0])
-        if not track.confirmed:
-            track.trials += 1
-        if d2 > threshold:
-            track.gated_in_row += 1
-            if track.gated_in_row >= cfg.max_consecutive_gated:
-                del self._tracks[key]
+    def _update_group(self, ms: list[Measurement], pattern: tuple[int, ...],
+                      group: list[tuple[int, int]], results: list[Result | None],
+                      doomed: list[int]) -> None:
+        cfg, st = self.config, self._store
+        idx = [i for i, _ in group]
+        rows = np.array([r for _, r in group], dtype=np.intp)
+        stamps = np.array([ms[i].stamp_s for i in idx])
+        x, p = kalman.predict(st.x[rows], st.p[rows], stamps - st.stamp[rows],
+                              cfg.jerk_psd_m2_s5)
+        z, r_var = self._measured(ms, pattern, idx)
+        x_new, p_new, d2 = kalman.update(x, p, z, r_var, pattern)
+        threshold = quantile(cfg.gate_probability, cfg.ndim * len(pattern))
+        accept = d2 <= threshold
+        tentative = ~st.confirmed[rows]
+        st.trials[rows[tentative]] += 1
+        for j in np.flatnonzero(~accept).tolist():
+            i, row = group[j]
+            st.gated[row] += 1
+            if st.gated[row] >= cfg.max_consecutive_gated:
+                self._init_row(row, ms[i])  # the object jumped: start again from here
                 self.counters["reinitialised"] += 1
-                return self._create(key, m, reinitialised=True)
-            self._fail_tentative(key, track)
-            return self._reject("rejected_gate", f"outside the gate (Mahalanobis d^2 "
-                                f"{d2:.1f} > {threshold:.1f})")
-        track.x, track.p = kalman.apply_update(x, p, y, s, r, h)
-        track.last_stamp_s = m.stamp_s
-        track.down_m = float(m.pos_ned_m[2])
-        track.down_var_m2 = (m.pos_std_m or cfg.default_pos_std_m) ** 2
-        track.gated_in_row = 0
-        # The latest shape wins (a polygon's vertices are an array: no != comparison).
-        track.shape, track.base_radius_m = m.shape, _base_radius(m.shape)
-        if not track.confirmed:
-            track.hits += 1
+                self.counters["accepted"] += 1
+                results[i] = (True, None)
+                continue
+            if tentative[j] and (st.hits[row] + cfg.confirm_n - st.trials[row]) < cfg.confirm_m:
+                doomed.append(row)  # can no longer reach M of N
+                log.debug("tentative track %s deleted (missed M of N)", st.keys[row])
+            results[i] = self._reject("rejected_gate", "outside the gate (Mahalanobis d^2 "
+                                      f"{d2[j]:.1f} > {threshold:.1f})")
+        ok = rows[accept]
+        if ok.size == 0:
+            return
+        st.x[ok], st.p[ok], st.stamp[ok] = x_new[accept], p_new[accept], stamps[accept]
+        st.gated[ok] = 0
+        st.hits[rows[accept & tentative]] += 1
+        for j in np.flatnonzero(accept).tolist():
+            i, row = group[j]
+            m = ms[i]
+            st.down[row] = m.pos_ned_m[2]
+            st.down_var[row] = (m.pos_std_m or cfg.default_pos_std_m) ** 2
+            self._set_shape(row, m.shape)  # the latest shape wins
+            results[i] = (True, None)
+        self.counters["accepted"] += int(ok.size)
+        self._confirm(ok)
+
+    def _confirm(self, rows: np.ndarray) -> None:
+        st = self._store
+        new = rows[~st.confirmed[rows] & (st.hits[rows] >= self.config.confirm_m)]
+        if new.size:
+            st.confirmed[new] = True
+            self.counters["confirmed"] += int(new.size)
+
+    def _set_shape(self, row: int, shape: Shape) -> None:
+        st = self._store
+        if shape is not None and shape[0] == "polygon" and isinstance(shape[1], np.ndarray):
+            st.polygons[row], st.is_polygon[row] = shape[1], True
+            st.base_radius[row] = 0.0
+            st.reach[row] = float(np.sqrt(np.max(np.sum(shape[1] ** 2, axis=1))))
+        else:
+            radius = float(shape[1]) if shape is not None and shape[0] == "sphere" else 0.0
+            st.polygons[row], st.is_polygon[row] = None, False
+            st.base_radius[row] = st.reach[row] = radius
+
+    def _init_row(self, row: int, m: Measurement) -> None:
+        """A track's state from its first measurement (new, or re-initialised)."""
+        cfg, st, n = self.config, self._store, self.config.ndim
+        pos_var = (m.pos_std_m or cfg.default_pos_std_m) ** 2
+        x = st.x[row]
+        x[:] = 0.0
+        x[:, 0] = m.pos_ned_m[:n]
+        if m.vel_ned_m_s is not None:
+            x[:, 1] = m.vel_ned_m_s[:n]
+            vel_var = (m.vel_std_m_s or cfg.default_vel_std_m_s) ** 2
+        else:
+            vel_var = cfg.init_vel_std_m_s ** 2
+        if m.acc_ned_m_s2 is not None:
+            x[:, 2] = m.acc_ned_m_s2[:n]
+            acc_var = cfg.default_acc_std_m_s2 ** 2
+        else:
+            acc_var = cfg.init_acc_std_m_s2 ** 2
+        st.p[row] = np.diag([pos_var, vel_var, acc_var])
+        st.stamp[row] = m.stamp_s
+        st.down[row], st.down_var[row] = m.pos_ned_m[2], pos_var
+        st.confirmed[row] = False
+        st.hits[row] = st.trials[row] = 1
+        st.gated[row] = 0
+        self._set_shape(row, m.shape)
+        self._confirm(np.array([row], dtype=np.intp))
+
+    def _create(self, key: TrackKey, m: Measurement) -> Result:
+        cfg, st = self.config, self._store
+        if m.role == "goal":
+            goals = int(np.count_nonzero(st.role[:st.n] == GOAL))
+            if goals >= self._goal_quota:
+                return self._reject("rejected_full", f"goal track quota full ({goals} goal "
+                                    "tracks); new goal track refused")
+        if st.n >= cfg.max_tracks:
+            refusal = self._make_room(m)
+            if refusal is not None:
+                return self._reject("rejected_full", refusal)
+        row = st.add(key)
+        self.counters["created"] += 1
         self.counters["accepted"] += 1
-        self._maybe_confirm(key, track)
+        self._init_row(row, m)
         return True, None
 
-    def _maybe_confirm(self, key: TrackKey, track: _Track) -> None:
-        if not track.confirmed and track.hits >= self.config.confirm_m:
-            track.confirmed = True
-            self.counters["confirmed"] += 1
-            log.debug("track %s confirmed", key)
+    def _make_room(self, m: Measurement) -> str | None:
+        """Evict one obstacle for ``m`` if it is the less threatening; else the refusal."""
+        st, cfg = self._store, self.config
+        victim, reason = choose_victim(st, m, self._vehicle_pos, self._vehicle_vel, cfg)
+        if victim is None:
+            return reason
+        self.counters["evicted"] += 1
+        evicted = self.counters["evicted"]
+        level = logging.WARNING if evicted == 1 or evicted % 1000 == 0 else logging.DEBUG
+        log.log(level, "track table full: evicted %s for %s (%s; %d evictions so far)",
+                st.keys[victim], _key(m), reason, evicted)
+        st.swap_remove(victim)
+        return None
 
-    def _fail_tentative(self, key: TrackKey, track: _Track) -> None:
-        """Delete a tentative track that can no longer reach M hits in its first N."""
-        cfg = self.config
-        if track.confirmed:
-            return
-        if track.hits + (cfg.confirm_n - track.trials) < cfg.confirm_m:
-            del self._tracks[key]
-            self.counters["deleted"] += 1
-            log.debug("tentative track %s deleted (missed %d of %d)", key, cfg.confirm_m,
-                      cfg.confirm_n)
+    # ---------------------------------------------------------------- output
+    def prune(self, t_s: float) -> int:
+        """Delete the tracks not updated for ``delete_after_s`` at ``t_s``; their count."""
+        st = self._store
+        expired = np.flatnonzero(t_s - st.stamp[:st.n] > self.config.delete_after_s)
+        if expired.size:
+            st.remove_rows(expired)
+            self.counters["deleted"] += int(expired.size)
+            log.debug("%d tracks deleted (no update for %.1f s)", expired.size,
+                      self.config.delete_after_s)
+        return int(expired.size)
 
-    # --------------------------------------------------------------- estimates
-    def estimates(self, t_s: float) -> list[TrackEstimate]:
-        """Every live track predicted to ``t_s`` (UNIX epoch seconds), vectorised.
+    def snapshot(self, t_s: float) -> TrackSnapshot:
+        """Every live track predicted to ``t_s`` as stacked arrays (see TrackSnapshot).
 
-        Tracks not updated for ``delete_after_s`` are deleted first. The table's
-        filter states are not changed by prediction: asking for any time, in any order,
-        gives the same answers.
+        Reading changes nothing: any time, in any order, gives the same answers; expired
+        tracks are included until :meth:`prune` deletes them.
         """
-        cfg = self.config
-        expired = [k for k, tr in self._tracks.items()
-                   if t_s - tr.last_stamp_s > cfg.delete_after_s]
-        for k in expired:
-            del self._tracks[k]
-            self.counters["deleted"] += 1
-            log.debug("track %s deleted (no update for %.1f s)", k, cfg.delete_after_s)
-        if not self._tracks:
-            return []
-        tracks = list(self._tracks.values())
-        ages = t_s - np.array([tr.last_stamp_s for tr in tracks])
-        xs, ps = kalman.predict_batch(np.stack([tr.x for tr in tracks]),
-                                      np.stack([tr.p for tr in tracks]), ages, cfg.ndim,
-                                      cfg.jerk_psd_m2_s5)
-        return self._estimates_from(tracks, xs, ps, ages, t_s)
+        return build_snapshot(self._store, self.config, t_s)
 
-    def _estimates_from(self, tracks: list[_Track], xs: FloatArray, ps: FloatArray,
-                        ages: FloatArray, t_s: float) -> list[TrackEstimate]:
-        """Build the estimates of predicted states ``xs`` (m, 3n), ``ps`` (m, 3n, 3n)."""
-        cfg, n, m = self.config, self.config.ndim, len(tracks)
-        pos, vel, acc = np.zeros((m, 3)), np.zeros((m, 3)), np.zeros((m, 3))
-        pos[:, :n], vel[:, :n], acc[:, :n] = xs[:, 0::3], xs[:, 1::3], xs[:, 2::3]
-        cov = np.zeros((m, 3, 3))
-        cov[:, :n, :n] = ps[:, 0::3, 0::3]
-        if n == 2:
-            pos[:, 2] = [tr.down_m for tr in tracks]
-            cov[:, 2, 2] = [tr.down_var_m2 for tr in tracks]
-        sigma = np.sqrt(np.maximum(np.linalg.eigvalsh(cov[:, :n, :n])[:, -1], 0.0))
-        radius = (np.array([tr.base_radius_m for tr in tracks]) + cfg.k_sigma * sigma).tolist()
-        coast = cfg.coast_after_s
-        return [TrackEstimate(
-                    track_id=tr.track_id, role=tr.role, stamp_s=t_s, pos_ned_m=p_, vel_ned_m_s=v_,
-                    acc_ned_m_s2=a_, pos_cov=c_,
-                    status=("coasting" if age > coast else
-                            "confirmed" if tr.confirmed else "tentative"),
-                    radius_m=r_, polygon=_polygon_of(tr.shape), age_s=age,
-                    source_key=tr.source_key)
-                for tr, p_, v_, a_, c_, age, r_ in zip(tracks, pos, vel, acc, cov, ages.tolist(),
-                                                       radius, strict=True)]
+    def estimates(self, t_s: float) -> list[TrackEstimate]:
+        """Compatibility: :meth:`prune` then one :class:`TrackEstimate` per track.
+
+        The daemon's tick (``companion/service.py``), ``tracks echo --estimate`` and
+        ``bench/compute.py`` still call this; new code uses :meth:`prune` +
+        :meth:`snapshot` and the converters in :mod:`apf_mav.estimation.convert`.
+        """
+        self.prune(t_s)
+        return build_estimates(self._store, self.config, self.snapshot(t_s))
+
+    def track_state(self, key: TrackKey) -> tuple[FloatArray, FloatArray] | None:
+        """The filter state of the track ``(source_key, role, id)`` at its last update, in
+        filterpy's full layout (x (3 ndim,), P (3 ndim, 3 ndim)), or None if absent."""
+        row = self._store.row.get(key)
+        if row is None:
+            return None
+        return kalman.to_full(self._store.x[row], self._store.p[row])
 
 
-def _polygon_of(shape: Shape) -> FloatArray | None:
-    if shape is not None and shape[0] == "polygon" and isinstance(shape[1], np.ndarray):
-        return shape[1]
-    return None
-
-
-def _finite_vector(v: FloatArray | None) -> bool:
-    return v is None or (isinstance(v, np.ndarray) and v.shape == (3,)
-                         and bool(np.isfinite(v).all()))
+def _in_bounds(v: object, bound: float) -> bool:
+    """A (3,) float array with every |component| <= bound (False for NaN)."""
+    return (isinstance(v, np.ndarray) and v.shape == (3,)
+            and bool(np.all(np.abs(v) <= bound)))
 
 
 def _invalid(m: Measurement) -> str | None:
-    """Why a measurement cannot enter a filter (non-finite, wrong shape), or None."""
-    if not math.isfinite(m.stamp_s):
-        return "stamp is not finite"
-    if m.pos_ned_m is None or not _finite_vector(m.pos_ned_m):
-        return "position must be 3 finite numbers"
-    if not (_finite_vector(m.vel_ned_m_s) and _finite_vector(m.acc_ned_m_s2)):
-        return "velocity and acceleration must be 3 finite numbers when given"
-    for name, std in (("position_std", m.pos_std_m), ("velocity_std", m.vel_std_m_s)):
-        if std is not None and not (math.isfinite(std) and std > 0.0):
-            return f"{name} must be finite and > 0"
+    """Why a measurement cannot enter a filter (non-finite, out of bounds), or None."""
+    if not (isinstance(m.stamp_s, int | float) and B.MIN_STAMP_S <= m.stamp_s <= B.MAX_STAMP_S):
+        return "stamp is not finite or out of range"
+    if not _in_bounds(m.pos_ned_m, B.MAX_ABS_POSITION_M):
+        return "position must be 3 finite numbers within the bounds"
+    if not ((m.vel_ned_m_s is None or _in_bounds(m.vel_ned_m_s, B.MAX_ABS_VELOCITY_M_S))
+            and (m.acc_ned_m_s2 is None
+                 or _in_bounds(m.acc_ned_m_s2, B.MAX_ABS_ACCELERATION_M_S2))):
+        return "velocity and acceleration must be 3 finite numbers within the bounds"
+    for name, std, hi in (("position_std", m.pos_std_m, B.MAX_POSITION_STD_M),
+                          ("velocity_std", m.vel_std_m_s, B.MAX_VELOCITY_STD_M_S)):
+        if std is not None and not B.MIN_STD <= std <= hi:
+            return f"{name} must be in [{B.MIN_STD:g}, {hi:g}]"
     return None
-
-
-def _base_radius(shape: Shape) -> float:
-    if shape is not None and shape[0] == "sphere":
-        return float(shape[1])
-    return 0.0

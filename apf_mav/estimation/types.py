@@ -95,3 +95,66 @@ class TrackEstimate:
     polygon: FloatArray | None
     age_s: float
     source_key: str | None = None
+
+
+#: The names behind the codes of :attr:`TrackSnapshot.status` and ``roles``.
+STATUS_NAMES: tuple[Status, ...] = ("tentative", "confirmed", "coasting")
+ROLE_NAMES: tuple[Role, ...] = ("goal", "obstacle")
+ObjectArray = npt.NDArray[np.object_]
+
+
+@dataclass(frozen=True, slots=True)
+class TrackSnapshot:
+    """Every live track predicted to ``t_s``, as stacked arrays (one row per track).
+
+    Built once per tick by :meth:`TrackTable.snapshot` without a Python object per track.
+    Rows are in the table's storage order (creation order until a deletion moves the
+    last track into the freed row). All arrays are the snapshot's own (copies).
+
+    Attributes
+    ----------
+    t_s : float
+        The time everything is predicted to (UNIX epoch seconds).
+    ids, source_keys : ndarray (N,) of object
+        Track ids (str) and the Zenoh key each came on (str or None).
+    roles, status : ndarray (N,) of str
+        ``'goal'``/``'obstacle'``; ``'tentative'``/``'confirmed'``/``'coasting'``
+        (vectorised comparisons work: ``snap.roles == 'goal'``).
+    pos_ned_m, vel_ned_m_s, acc_ned_m_s2 : ndarray (N, 3)
+        Local NED; in 2-D mode the down position is the last measured one, rates 0.
+    pos_sigma_m : ndarray (N,)
+        Largest position standard deviation over the filtered axes (they are equal).
+    radius_m : ndarray (N,)
+        Shape radius (0 for a point or polygon) + ``k_sigma * pos_sigma_m``.
+    polygons : ndarray (N,) of object
+        The (v, 2) vertices relative to the position, or None.
+    has_polygons : bool
+        Whether any row has a polygon.
+    age_s : ndarray (N,)
+        ``t_s`` minus the stamp of the last accepted measurement.
+    """
+
+    t_s: float
+    ids: ObjectArray
+    roles: npt.NDArray[np.str_]
+    source_keys: ObjectArray
+    pos_ned_m: FloatArray
+    vel_ned_m_s: FloatArray
+    acc_ned_m_s2: FloatArray
+    pos_sigma_m: FloatArray
+    radius_m: FloatArray
+    polygons: ObjectArray
+    has_polygons: bool
+    status: npt.NDArray[np.str_]
+    age_s: FloatArray
+
+    def __len__(self) -> int:
+        return int(self.age_s.shape[0])
+
+    @classmethod
+    def empty(cls, t_s: float) -> TrackSnapshot:
+        z3, z = np.zeros((0, 3)), np.zeros(0)
+        obj = np.empty(0, dtype=object)
+        return cls(t_s, obj, np.zeros(0, dtype="<U8"), obj.copy(), z3, z3.copy(), z3.copy(),
+                   z, z.copy(), obj.copy(), False, np.zeros(0, dtype="<U9"),
+                   z.copy())

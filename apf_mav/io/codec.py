@@ -4,20 +4,24 @@ The wire format (``../shared/DESIGN.md``, schema ``apf_mav/schemas/track-v1.json
 UTF-8 JSON object, one track per Zenoh sample, or a batch ``{"tracks": [...]}``.
 :func:`decode` checks, in this order, and stops at the first failure of each track:
 
-1. payload size (``CodecLimits.max_payload_bytes``), UTF-8, JSON syntax, no NaN/Infinity
-   literals, no number overflowing to infinity, no duplicate keys;
-2. structure and types, exactly as the JSON Schema says (which the tests check);
-3. what a schema cannot say: convex, non-degenerate polygons; stamps no further in the
-   future than the skew budget and no older than the maximum age.
+1. before parsing: payload size (``CodecLimits.max_payload_bytes``) and nesting depth
+   (``max_depth``); then UTF-8, JSON syntax, no NaN/Infinity literals, no number
+   overflowing to infinity, no duplicate keys (:mod:`apf_mav.io.strictjson`);
+2. structure, types and physical ranges (:mod:`apf_mav.estimation.bounds`), exactly as
+   the JSON Schema says (which the tests check);
+3. what a schema cannot say: strictly convex, simple polygons (:mod:`apf_mav.io.shapes`);
+   stamps no further in the future than the skew budget and no older than the maximum
+   age.
 
 A batch gives one :class:`Decoded` per element (a bad element does not spoil the good
-ones); an unparseable sample gives one rejected :class:`Decoded`. Nothing here raises on
-bad input.
+ones); an unparseable sample gives one rejected :class:`Decoded`. :func:`decode` is total:
+it never raises, whatever the bytes (fuzzed in ``tests/property/test_fuzz_inputs.py``).
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -25,8 +29,15 @@ from typing import Any
 
 import numpy as np
 
+from apf_mav.estimation import bounds as B
 from apf_mav.estimation.config import EstimationConfig
 from apf_mav.estimation.types import FloatArray, Measurement, Role, Shape
+from apf_mav.io.shapes import is_convex, polygon_problem
+from apf_mav.io.strictjson import StrictJsonError, loads_strict
+
+log = logging.getLogger(__name__)
+__all__ = ["CodecLimits", "Decoded", "decode", "encode_batch", "encode_track", "is_convex",
+           "measurement_to_json", "polygon_problem", "track_object"]
 
 SCHEMA_V1 = "apf-mav/track/1"
 FRAMES = ("local_ned",)
@@ -48,6 +59,9 @@ class CodecLimits:
         Most tracks in one ``{"tracks": [...]}`` batch.
     max_vertices : int
         Most vertices of a polygon shape.
+    max_depth : int
+        Deepest JSON nesting, checked on the bytes before parsing (a batch of polygons
+        needs 6).
     skew_budget_s : float
         A stamp more than this many seconds ahead of the receive clock is rejected.
     max_age_s : float
@@ -57,13 +71,21 @@ class CodecLimits:
     max_payload_bytes: int = 65536
     max_batch: int = 256
     max_vertices: int = 64
+    max_depth: int = 8
     skew_budget_s: float = 0.5
     max_age_s: float = 5.0
 
     @classmethod
     def for_estimation(cls, config: EstimationConfig) -> CodecLimits:
-        """Limits whose skew budget and maximum age are the estimation config's."""
-        return cls(skew_budget_s=config.skew_budget_s, max_age_s=config.max_age_s)
+        """Limits whose skew budget and maximum age are the estimation config's.
+
+        Build it once where the config is read (the daemon does) and pass it to every
+        :func:`decode`: the table's and the codec's stamp checks then agree. The maximum
+        age is ``min(max_age_s, delete_after_s)``: an older measurement would make a track
+        that the next prune deletes (issue 12 item 9: stamps lagging 3-5 s were accepted,
+        then deleted every tick, unseen); it is refused at decode with its reason instead.
+        """
+        return cls(skew_budget_s=config.skew_budget_s, max_age_s=config.effective_max_age_s)
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,52 +109,6 @@ class _Reject(ValueError):
     """Internal: the reason a payload or track is rejected."""
 
 
-# ---------------------------------------------------------------- JSON parsing
-def _parse_constant(name: str) -> float:
-    raise _Reject(f"invalid JSON: non-finite number {name} (NaN and Infinity are not allowed)")
-
-
-def _parse_float(text: str) -> float:
-    value = float(text)
-    if not math.isfinite(value):
-        raise _Reject(f"invalid JSON: number {text[:40]} overflows to infinity")
-    return value
-
-
-def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    obj: dict[str, Any] = {}
-    for k, v in pairs:
-        if k in obj:
-            raise _Reject(f"invalid JSON: duplicate field {k!r}")
-        obj[k] = v
-    return obj
-
-
-def _parse(payload: bytes, limits: CodecLimits) -> Any:
-    if len(payload) > limits.max_payload_bytes:
-        raise _Reject(f"payload of {len(payload)} bytes exceeds the limit of "
-                      f"{limits.max_payload_bytes} bytes")
-    if not payload.strip():
-        raise _Reject("empty payload")
-    try:
-        text = payload.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise _Reject(f"payload is not valid UTF-8 (byte 0x{payload[exc.start]:02x} at "
-                      f"position {exc.start})") from None
-    try:
-        return json.loads(text, parse_constant=_parse_constant, parse_float=_parse_float,
-                          object_pairs_hook=_no_duplicates)
-    except json.JSONDecodeError as exc:
-        raise _Reject(f"invalid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") \
-            from None
-    except RecursionError:
-        raise _Reject("invalid JSON: nested too deeply") from None
-    except _Reject:
-        raise
-    except ValueError:  # Python refuses integer literals of more than 4300 digits
-        raise _Reject("invalid JSON: integer literal too long") from None
-
-
 # ------------------------------------------------------------ field checking
 def _json_type(value: Any) -> str:
     if value is None:
@@ -148,7 +124,8 @@ def _json_type(value: Any) -> str:
     return "object" if isinstance(value, dict) else type(value).__name__
 
 
-def _number(value: Any, where: str) -> float:
+def _number(value: Any, where: str, lo: float, hi: float, unit: str) -> float:
+    """A JSON number in [lo, hi] as a float, else a reason naming ``where`` and the range."""
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise _Reject(f"{where}: expected a number, got {_json_type(value)}")
     try:
@@ -157,30 +134,44 @@ def _number(value: Any, where: str) -> float:
         raise _Reject(f"{where}: number too large") from None
     if not math.isfinite(number):
         raise _Reject(f"{where}: number {number} is not finite")
+    if not lo <= number <= hi:
+        raise _Reject(f"{where}: {number:g} {unit} is outside [{lo:g}, {hi:g}] {unit}")
     return number
 
 
-def _vector(value: Any, where: str, length: int) -> FloatArray:
+def _vector(value: Any, where: str, length: int, bound: float, unit: str) -> FloatArray:
+    # fast path: the usual list of floats in range (inf fails the range test, and a JSON
+    # parser never produces NaN); anything else takes the element-wise path for a reason
+    if (type(value) is list and len(value) == length
+            and all(type(v) is float for v in value)
+            and -bound <= min(value) and max(value) <= bound):
+        return np.array(value)
     if not isinstance(value, list):
         raise _Reject(f"{where}: expected a list of {length} numbers, got {_json_type(value)}")
     if len(value) != length:
         raise _Reject(f"{where}: expected {length} numbers, got {len(value)}")
-    return np.array([_number(v, f"{where}[{i}]") for i, v in enumerate(value)])
+    return np.array([_number(v, f"{where}[{i}]", -bound, bound, unit)
+                     for i, v in enumerate(value)])
+
+
+_VECTOR_BOUNDS = {"position": (B.MAX_ABS_POSITION_M, "m"),
+                  "velocity": (B.MAX_ABS_VELOCITY_M_S, "m/s"),
+                  "acceleration": (B.MAX_ABS_ACCELERATION_M_S2, "m/s^2")}
+_STD_BOUNDS = {"position_std": (B.MAX_POSITION_STD_M, "m"),
+               "velocity_std": (B.MAX_VELOCITY_STD_M_S, "m/s")}
 
 
 def _optional_vector(obj: dict[str, Any], name: str) -> FloatArray | None:
     value = obj.get(name)
-    return None if value is None else _vector(value, name, 3)
+    return None if value is None else _vector(value, name, 3, *_VECTOR_BOUNDS[name])
 
 
 def _optional_std(obj: dict[str, Any], name: str) -> float | None:
     value = obj.get(name)
     if value is None:
         return None
-    std = _number(value, name)
-    if std <= 0.0:
-        raise _Reject(f"{name}: must be > 0, got {std}")
-    return std
+    hi, unit = _STD_BOUNDS[name]
+    return _number(value, name, B.MIN_STD, hi, unit)
 
 
 def _choice(value: Any, where: str, noun: str, choices: Sequence[str]) -> str:
@@ -223,7 +214,7 @@ def _check_header(obj: dict[str, Any]) -> tuple[str, Role]:
 def _stamp(obj: dict[str, Any], now_s: float, limits: CodecLimits) -> float:
     if obj.get("stamp") is None:
         return now_s
-    stamp = _number(obj["stamp"], "stamp")
+    stamp = _number(obj["stamp"], "stamp", B.MIN_STAMP_S, B.MAX_STAMP_S, "s")
     ahead = stamp - now_s
     if ahead > limits.skew_budget_s:
         raise _Reject(f"stamp {ahead:.1f} s in the future (skew budget "
@@ -231,37 +222,6 @@ def _stamp(obj: dict[str, Any], now_s: float, limits: CodecLimits) -> float:
     if -ahead > limits.max_age_s:
         raise _Reject(f"stamp {-ahead:.1f} s in the past (max age {limits.max_age_s} s)")
     return stamp
-
-
-def is_convex(vertices: FloatArray | Sequence[Sequence[float]]) -> bool:
-    """True if the closed polygon (v, 2) is convex, simple and of non-zero area.
-
-    Consecutive edges must all turn the same way (collinear vertices allowed, repeated
-    vertices not) and the turns must add up to one full revolution, which rules out
-    self-intersecting stars. Pure Python: faster than numpy for a few dozen vertices.
-    """
-    pts = [(float(v[0]), float(v[1])) for v in vertices]
-    n = len(pts)
-    if n < 3:
-        return False
-    edges = [(pts[(i + 1) % n][0] - pts[i][0], pts[(i + 1) % n][1] - pts[i][1])
-             for i in range(n)]
-    if any(ex == 0.0 and ey == 0.0 for ex, ey in edges):
-        return False
-    scale = max(max(abs(x), abs(y)) for x, y in pts) ** 2
-    tol = 1e-12 * scale
-    turning, area2, sign = 0.0, 0.0, 0
-    for i in range(n):
-        (ax, ay), (bx, by) = edges[i], edges[(i + 1) % n]
-        cross = ax * by - ay * bx
-        if abs(cross) > tol:
-            s = 1 if cross > 0 else -1
-            if sign and s != sign:
-                return False
-            sign = s
-        turning += math.atan2(cross, ax * bx + ay * by)
-        area2 += pts[i][0] * pts[(i + 1) % n][1] - pts[(i + 1) % n][0] * pts[i][1]
-    return abs(abs(turning) - 2.0 * math.pi) < 1e-6 and abs(area2) > 2.0 * tol
 
 
 def _shape(obj: dict[str, Any], limits: CodecLimits) -> Shape:
@@ -281,10 +241,7 @@ def _shape(obj: dict[str, Any], limits: CodecLimits) -> Shape:
     if kind == "sphere":
         if "radius" not in shape:
             raise _Reject("shape: missing required field 'radius'")
-        radius = _number(shape["radius"], "shape.radius")
-        if radius < 0.0:
-            raise _Reject(f"shape.radius: must be >= 0, got {radius}")
-        return ("sphere", radius)
+        return ("sphere", _number(shape["radius"], "shape.radius", 0.0, B.MAX_RADIUS_M, "m"))
     return ("polygon", _polygon(shape.get("vertices"), limits))
 
 
@@ -296,10 +253,11 @@ def _polygon(value: Any, limits: CodecLimits) -> FloatArray:
         raise _Reject(f"{where}: expected a list of [x, y] pairs, got {_json_type(value)}")
     if not 3 <= len(value) <= limits.max_vertices:
         raise _Reject(f"{where}: expected 3-{limits.max_vertices} vertices, got {len(value)}")
-    vertices = np.stack([_vector(v, f"{where}[{i}]", 2) for i, v in enumerate(value)])
-    if not is_convex(vertices):
-        raise _Reject(f"{where}: polygon is not convex (or is degenerate or "
-                      "self-intersecting)")
+    vertices = np.stack([_vector(v, f"{where}[{i}]", 2, B.MAX_ABS_VERTEX_M, "m")
+                         for i, v in enumerate(value)])
+    problem = polygon_problem(vertices)
+    if problem is not None:
+        raise _Reject(f"{where}: {problem}")
     return vertices
 
 
@@ -307,7 +265,7 @@ def _track(obj: Any, now_s: float, limits: CodecLimits, source_key: str | None) 
     if not isinstance(obj, dict):
         raise _Reject(f"expected a JSON object, got {_json_type(obj)}")
     track_id, role = _check_header(obj)
-    pos = _vector(obj["position"], "position", 3)
+    pos = _vector(obj["position"], "position", 3, *_VECTOR_BOUNDS["position"])
     vel = _optional_vector(obj, "velocity")
     acc = _optional_vector(obj, "acceleration")
     pos_std = _optional_std(obj, "position_std")
@@ -347,10 +305,23 @@ def decode(payload: bytes, now_s: float, limits: CodecLimits = CodecLimits(),
     -------
     list of Decoded
         Never empty. A batch element that fails is reported as ``tracks[i]: <reason>``.
+        Never raises: a failure nothing above foresaw (a bug) is logged and reported as
+        ``decoder error: ...`` (the fuzz tests assert it never happens).
     """
     try:
-        obj = _parse(payload, limits)
-    except _Reject as exc:
+        return _decode(payload, now_s, limits, source_key)
+    except Exception as exc:  # the codec is total: the loop must never see a raise
+        log.exception("track decoder error")
+        return [Decoded(None, f"decoder error: {type(exc).__name__}", None)]
+
+
+def _decode(payload: bytes, now_s: float, limits: CodecLimits,
+            source_key: str | None) -> list[Decoded]:
+    if not math.isfinite(now_s):
+        return [Decoded(None, f"receive time {now_s} is not finite", None)]
+    try:
+        obj = loads_strict(payload, limits.max_payload_bytes, limits.max_depth)
+    except StrictJsonError as exc:
         return [Decoded(None, str(exc), None)]
     if not (isinstance(obj, dict) and "tracks" in obj):
         return [_one(obj, now_s, limits, source_key)]

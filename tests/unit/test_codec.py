@@ -122,17 +122,36 @@ REASONS = [
     (good(frame="enu"), "frame: unsupported frame 'enu' (only 'local_ned' for now)", True),
     (good(colour="red"), "unknown field 'colour' (allowed: schema, id, role, stamp, frame, "
      "position, velocity, acceleration, position_std, velocity_std, shape)", True),
-    (good(position_std=-1.0), "position_std: must be > 0, got -1.0", True),
-    (good(velocity_std=0), "velocity_std: must be > 0, got 0.0", True),
+    (good(position_std=-1.0), "position_std: -1 m is outside [0.001, 10000] m", True),
+    (good(velocity_std=0), "velocity_std: 0 m/s is outside [0.001, 1000] m/s", True),
+    (good(position_std=1e-200), "position_std: 1e-200 m is outside [0.001, 10000] m", True),
+    # issue 12 item 2: every number has a physical range (apf_mav/estimation/bounds.py)
+    (good(position=[1e308, 0, 0]), "position[0]: 1e+308 m is outside [-1e+06, 1e+06] m", True),
+    (good(velocity=[0, 2000, 0]), "velocity[1]: 2000 m/s is outside [-1000, 1000] m/s", True),
+    (good(acceleration=[0, 0, -1e4]),
+     "acceleration[2]: -10000 m/s^2 is outside [-1000, 1000] m/s^2", True),
+    (good(stamp=-1.0), "stamp: -1 s is outside [0, 1e+10] s", True),
+    (good(stamp=1e300), "stamp: 1e+300 s is outside [0, 1e+10] s", True),
+    (good(shape={"type": "sphere", "radius": 1e5}),
+     "shape.radius: 100000 m is outside [0, 10000] m", True),
+    (good(shape={"type": "polygon", "vertices": [[1e200, 0], [0, 1e200], [-1e200, 0]]}),
+     "shape.vertices[0][0]: 1e+200 m is outside [-10000, 10000] m", True),
+    (good(shape={"type": "polygon", "vertices": [[0, 0], [1, 0], [2, 0], [2, 1], [0, 1]]}),
+     "shape.vertices: vertex 1 is collinear with its neighbours", False),
+    (good(shape={"type": "polygon", "vertices": [[0, 0], [1, 0], [1, 0], [0, 1]]}),
+     "shape.vertices: vertices 1 and 2 are repeated", False),
+    (good(shape={"type": "polygon", "vertices": [
+        [np.cos(a), np.sin(a)] for a in np.linspace(0, 4 * np.pi, 5, endpoint=False)]}),
+     "shape.vertices: polygon is self-intersecting (its boundary winds 2 times)", False),
     (good(stamp="now"), "stamp: expected a number, got string", True),
     (good(stamp=NOW + 3600.0), "stamp 3600.0 s in the future (skew budget 0.5 s)", False),
     (good(stamp=NOW - 86400.0), "stamp 86400.0 s in the past (max age 5.0 s)", False),
-    (good(shape={"type": "sphere", "radius": -0.5}), "shape.radius: must be >= 0, got -0.5",
-     True),
+    (good(shape={"type": "sphere", "radius": -0.5}),
+     "shape.radius: -0.5 m is outside [0, 10000] m", True),
     (good(shape={"type": "box"}),
      "shape.type: unknown shape type 'box' (expected 'sphere' or 'polygon')", True),
     (good(shape={"type": "polygon", "vertices": [[0, 0], [2, 0], [0, 2], [2, 2]]}),
-     "shape.vertices: polygon is not convex (or is degenerate or self-intersecting)", False),
+     "shape.vertices: polygon is not convex (it turns the other way at vertex 2)", False),
     (good(shape={"type": "polygon", "vertices": [[0, 0], [1, 0]]}),
      "shape.vertices: expected 3-64 vertices, got 2", True),
     (good(shape={"type": "sphere", "radius": 1, "height": 2}),
@@ -165,13 +184,13 @@ def test_reasons_are_distinct():
      "invalid JSON: non-finite number NaN (NaN and Infinity are not allowed)"),
     (b'{"position": [-Infinity, 0, 0]}',
      "invalid JSON: non-finite number -Infinity (NaN and Infinity are not allowed)"),
-    (b'{"position": [1e400, 0, 0]}', "invalid JSON: number 1e400 overflows to infinity"),
     (b'{"id": "a", "id": "b"}', "invalid JSON: duplicate field 'id'"),
     (b'{"id": "a",', "invalid JSON: Expecting property name enclosed in double quotes at "
      "line 1 column 12"),
     (b"\xff\xfe{}", "payload is not valid UTF-8 (byte 0xff at position 0)"),
     (b"", "empty payload"),
-    (b"[" * 5000 + b"]" * 5000, "invalid JSON: nested too deeply"),
+    (b"[" * 5000 + b"]" * 5000, "invalid JSON: nested 5000 levels deep (limit 8)"),
+    (b'{"a": ' * 9 + b"1" + b"}" * 9, "invalid JSON: nested 9 levels deep (limit 8)"),
     (b"9" * 5000, "invalid JSON: integer literal too long"),
 ])
 def test_unparseable_payloads(payload, reason):
@@ -191,6 +210,12 @@ def test_batch_length_limit():
     objs = [good(id=f"o{i}") for i in range(5)]
     (d,) = decode(encode_batch(objs), NOW, CodecLimits(max_batch=4))
     assert d.reason == "tracks: batch of 5 tracks exceeds the limit of 4"
+
+
+def test_number_overflowing_to_infinity_is_rejected():
+    payload = json.dumps(good()).replace("[1.0, 2.0, -3.0]", "[1e400, 2.0, -3.0]").encode()
+    (d,) = decode(payload, NOW)
+    assert d.reason == "position[0]: number inf is not finite"
 
 
 def test_huge_integer_coordinate_is_rejected_not_raised():
@@ -214,7 +239,7 @@ def test_encode_refuses_what_decode_would_reject(kwargs, words):
 @pytest.mark.parametrize(("vertices", "convex"), [
     (SQUARE, True),
     (SQUARE[::-1], True),                               # clockwise
-    ([[0, 0], [1, 0], [2, 0], [2, 1], [0, 1]], True),   # a collinear vertex
+    ([[0, 0], [1, 0], [2, 0], [2, 1], [0, 1]], False),  # a collinear vertex
     ([[0, 0], [2, 0], [0, 2], [2, 2]], False),          # bow tie
     ([[0, 0], [2, 0], [1, 0.5], [2, 2], [0, 2]], False),  # dented
     ([[0, 0], [1, 0], [2, 0]], False),                  # degenerate, zero area
@@ -240,3 +265,58 @@ def test_limits_follow_the_estimation_config():
     assert (limits.skew_budget_s, limits.max_age_s) == (0.2, 1.0)
     (d,) = decode(json.dumps(good(stamp=NOW - 1.5)).encode(), NOW, limits)
     assert d.reason == "stamp 1.5 s in the past (max age 1.0 s)"
+
+
+def test_schema_ranges_are_the_bounds_module():
+    """The JSON Schema's numbers and apf_mav.estimation.bounds say the same thing."""
+    from apf_mav.estimation import bounds as b
+
+    d = json.loads((schemas_dir() / "track-v1.json").read_text())["$defs"]
+    assert d["position"]["items"]["maximum"] == -d["position"]["items"]["minimum"] \
+        == b.MAX_ABS_POSITION_M
+    assert d["velocity"]["items"]["maximum"] == b.MAX_ABS_VELOCITY_M_S
+    assert d["acceleration"]["items"]["maximum"] == b.MAX_ABS_ACCELERATION_M_S2
+    assert (d["position_std"]["minimum"], d["position_std"]["maximum"]) == \
+        (b.MIN_STD, b.MAX_POSITION_STD_M)
+    assert (d["velocity_std"]["minimum"], d["velocity_std"]["maximum"]) == \
+        (b.MIN_STD, b.MAX_VELOCITY_STD_M_S)
+    assert d["sphere"]["properties"]["radius"]["maximum"] == b.MAX_RADIUS_M
+    vertex = d["polygon"]["properties"]["vertices"]["items"]["items"]
+    assert vertex["maximum"] == -vertex["minimum"] == b.MAX_ABS_VERTEX_M
+    stamp = d["track"]["properties"]["stamp"]
+    assert (stamp["minimum"], stamp["maximum"]) == (b.MIN_STAMP_S, b.MAX_STAMP_S)
+
+
+def test_values_at_the_bounds_are_accepted(validator):
+    from apf_mav.estimation import bounds as b
+
+    obj = good(position=[b.MAX_ABS_POSITION_M, -b.MAX_ABS_POSITION_M, 0.0],
+               velocity=[b.MAX_ABS_VELOCITY_M_S, 0, 0],
+               acceleration=[0, 0, -b.MAX_ABS_ACCELERATION_M_S2], position_std=b.MIN_STD,
+               velocity_std=b.MAX_VELOCITY_STD_M_S,
+               shape={"type": "polygon", "vertices": [[-b.MAX_ABS_VERTEX_M, 0.0],
+                                                      [b.MAX_ABS_VERTEX_M, 0.0],
+                                                      [0.0, b.MAX_ABS_VERTEX_M]]})
+    validator.validate(obj)
+    (d,) = decode(json.dumps(obj).encode(), NOW)
+    assert d.accepted, d.reason
+
+
+def test_a_non_finite_receive_time_is_a_reason_not_a_raise():
+    (d,) = decode(json.dumps(good()).encode(), float("nan"))
+    assert d.reason == "receive time nan is not finite"
+
+
+def test_nesting_depth_counts_brackets_outside_strings_only():
+    from apf_mav.io.strictjson import nesting_depth
+
+    assert nesting_depth(b"") == 0
+    assert nesting_depth(b'{"a": [[1], [2, [3]]]}') == 4
+    assert nesting_depth(b'{"id": "[[[[{{{{"}') == 1
+    assert nesting_depth(b'{"id": "\\\\", "p": [[1]]}') == 3   # an escaped backslash
+    assert nesting_depth(b'{"id": "\\\\\\"[[[["}') == 1        # an escaped quote
+    # a polygon batch, the deepest valid message, passes the default limit
+    objs = [track_object("p", "obstacle", [0, 0, 0], shape={"type": "polygon",
+                                                             "vertices": SQUARE})]
+    assert nesting_depth(encode_batch(objs)) == 6
+    assert decode(encode_batch(objs), NOW)[0].accepted

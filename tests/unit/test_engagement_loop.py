@@ -15,7 +15,6 @@ from apf_mav.companion.status import (
     StatusInputs,
     VehicleGeometry,
     hold_altitude_vz,
-    parse_command,
     setpoint_vectors,
     status_message,
 )
@@ -132,13 +131,6 @@ def test_setpoint_vectors() -> None:
     with pytest.raises(ValueError, match="non-finite"):
         setpoint_vectors(Setpoint.FIELD, plan([float("nan"), 0.0], [0.0, 0.0]), pos,
                          COPTER_2D)
-
-
-def test_commands_parse() -> None:
-    assert parse_command(b'{"command": "engage"}') == "engage"
-    assert parse_command(b"land") == "land"
-    for bad in (b'{"command": "fly"}', b"{broken", b'["engage"]', b"", b'{"cmd": "hold"}'):
-        assert parse_command(bad) is None
 
 
 def test_status_message_is_json_without_nan() -> None:

@@ -48,48 +48,116 @@ def test_process_noise_equals_filterpy_block_diagonal(ndim, dt):
                                rtol=1e-12, atol=1e-15)
 
 
-@pytest.mark.parametrize(("ndim", "derivatives"), [(2, (0,)), (3, (0,)), (3, (0, 1)),
-                                                   (2, (0, 1, 2))])
-def test_update_equals_filterpy_update(ndim, derivatives):
-    rng = np.random.default_rng(7)
-    d = 3 * ndim
-    x = rng.normal(size=d)
-    a = rng.normal(size=(d, d))
-    p = a @ a.T + np.eye(d)
-    h = kalman.measurement_matrix(ndim, derivatives)
-    r = np.diag(rng.uniform(0.01, 1.0, h.shape[0]))
-    z = rng.normal(size=h.shape[0])
-    x_new, p_new = kalman.update_one(x, p, z, r, h)
-    x_ref, p_ref = kf_update(x, p, z, r, h)
-    np.testing.assert_allclose(x_new, x_ref, rtol=1e-10, atol=1e-12)
-    np.testing.assert_allclose(p_new, p_ref, rtol=1e-10, atol=1e-12)
+def _random_axes(rng, m, ndim):
+    """m random per-axis states (m, ndim, 3) with SPD shared blocks (m, 3, 3)."""
+    x = rng.normal(size=(m, ndim, 3))
+    a = rng.normal(size=(m, 3, 3))
+    return x, a @ np.swapaxes(a, 1, 2) + np.eye(3)
 
 
 @pytest.mark.parametrize("ndim", [2, 3])
-def test_predict_batch_equals_filterpy_predict(ndim):
+def test_predict_equals_filterpy_predict(ndim):
     rng = np.random.default_rng(1)
-    d = 3 * ndim
-    m = 7
-    x = rng.normal(size=(m, d))
-    a = rng.normal(size=(m, d, d))
-    p = a @ np.swapaxes(a, 1, 2) + np.eye(d)
-    dts = rng.uniform(0.0, 2.0, m)
-    xs, ps = kalman.predict_batch(x, p, dts, ndim, 0.3)
+    x, p = _random_axes(rng, 7, ndim)
+    dts = rng.uniform(0.0, 2.0, 7)
+    xs, ps = kalman.predict(x, p, dts, 0.3)
+    xm = kalman.predict_mean(x, dts)
+    var = kalman.predict_position_variance(p, dts, 0.3)
+    for i in range(7):
+        x_full, p_full = kalman.to_full(x[i], p[i])
+        x_ref, p_ref = kf_predict(x_full, p_full, kalman.transition(dts[i], ndim),
+                                  Q_continuous_white_noise(3, dts[i], 0.3, block_size=ndim))
+        got_x, got_p = kalman.to_full(xs[i], ps[i])
+        np.testing.assert_allclose(got_x, x_ref, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(got_p, p_ref, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(kalman.to_full(xm[i], ps[i])[0], x_ref, rtol=1e-12,
+                                   atol=1e-12)
+        np.testing.assert_allclose(var[i], p_ref[0, 0], rtol=1e-12)
+
+
+@pytest.mark.parametrize(("ndim", "derivatives"), [(2, (0,)), (3, (0,)), (3, (0, 1)),
+                                                   (2, (0, 2)), (2, (0, 1, 2)),
+                                                   (3, (0, 1, 2))])
+def test_update_equals_filterpy_update_and_gate_distance(ndim, derivatives):
+    """The per-axis batched update equals filterpy's update on the full matrices, and its
+    d^2 equals the full-state Mahalanobis distance y' S^-1 y."""
+    rng = np.random.default_rng(7)
+    m, k = 5, len(derivatives)
+    x, p = _random_axes(rng, m, ndim)
+    z = rng.normal(size=(m, ndim, k))
+    r_var = rng.uniform(0.01, 1.0, (m, k))
+    x_new, p_new, d2 = kalman.update(x, p, z, r_var, derivatives)
+    h = kalman.measurement_matrix(ndim, derivatives)
     for i in range(m):
-        f = kalman.transition(dts[i], ndim)
-        q = Q_continuous_white_noise(3, dts[i], 0.3, block_size=ndim)
-        x_ref, p_ref = kf_predict(x[i], p[i], f, q)
-        np.testing.assert_allclose(xs[i], x_ref, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(ps[i], p_ref, rtol=1e-12, atol=1e-12)
+        x_full, p_full = kalman.to_full(x[i], p[i])
+        z_full = z[i].T.reshape(-1)                      # rows by derivative, then axis
+        r_full = np.diag(np.repeat(r_var[i], ndim))
+        x_ref, p_ref = kf_update(x_full, p_full, z_full, r_full, h)
+        got_x, got_p = kalman.to_full(x_new[i], p_new[i])
+        np.testing.assert_allclose(got_x, x_ref, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(got_p, p_ref, rtol=1e-10, atol=1e-12)
+        y = z_full - h @ x_full
+        d2_ref = y @ np.linalg.solve(h @ p_full @ h.T + r_full, y)
+        assert d2[i] == pytest.approx(d2_ref, rel=1e-10)
+
+
+@pytest.mark.parametrize("ndim", [2, 3])
+def test_table_follows_filterpy_kalmanfilter_step_for_step(ndim):
+    """A track fed position (+ sometimes velocity) measurements at irregular intervals
+    holds exactly the state of filterpy's KalmanFilter given the same F, Q, H, R."""
+    from filterpy.kalman import KalmanFilter
+
+    rng = np.random.default_rng(5)
+    cfg = EstimationConfig(ndim=ndim, gate_probability=0.999999)
+    table = TrackTable(cfg)
+    t, n = T0, ndim
+    z0 = rng.normal(size=3)
+    table.ingest(Measurement("a", "goal", t, z0, pos_std_m=0.2), t)
+    kf = KalmanFilter(dim_x=3 * n, dim_z=n)
+    kf.x, kf.P = kalman.to_full(np.c_[z0[:n], np.zeros(n), np.zeros(n)],
+                                np.diag([0.04, cfg.init_vel_std_m_s**2,
+                                         cfg.init_acc_std_m_s2**2]))
+    for k in range(40):
+        dt = float(rng.uniform(0.01, 0.2))
+        t += dt
+        pos = z0 + 0.5 * k * np.array([1.0, -0.5, 0.2]) * 0.1 + rng.normal(0, 0.2, 3)
+        vel = np.array([0.5, -0.25, 0.1]) if k % 3 == 0 else None
+        ok, reason = table.ingest(Measurement("a", "goal", t, pos, vel, pos_std_m=0.2,
+                                              vel_std_m_s=0.3), t)
+        assert ok, reason
+        kf.F = kalman.transition(dt, n)
+        kf.Q = Q_continuous_white_noise(3, dt, cfg.jerk_psd_m2_s5, block_size=n)
+        kf.predict()
+        derivs = (0,) if vel is None else (0, 1)
+        h = kalman.measurement_matrix(n, derivs)
+        z = pos[:n] if vel is None else np.r_[pos[:n], vel[:n]]
+        r = np.diag(np.repeat([0.04, 0.09][:len(derivs)], n))
+        kf.update(z, R=r, H=h)
+        x_full, p_full = table.track_state((None, "goal", "a"))
+        np.testing.assert_allclose(x_full, kf.x.reshape(-1), rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(p_full, kf.P, rtol=1e-7, atol=1e-10)  # round-off only
+
+
+def test_gate_quantiles_equal_scipy():
+    """The gate's chi-square quantiles (no scipy at run time) equal scipy's."""
+    from apf_mav.estimation.chi2 import quantile, survival
+
+    for dof in range(1, 13):
+        for p in (0.6, 0.9, 0.95, 0.99, 0.9999, 0.999999):
+            assert quantile(p, dof) == pytest.approx(chi2.ppf(p, dof), rel=1e-10)
+        for x in (0.05, 1.0, 7.5, 30.0):
+            assert survival(x, dof) == pytest.approx(chi2.sf(x, dof), rel=1e-10, abs=1e-300)
+    with pytest.raises(ValueError, match="probability"):
+        quantile(1.0, 2)
 
 
 def test_prediction_composes_over_split_intervals():
     """Exact discretisation: predicting 0.3 s then 0.9 s equals predicting 1.2 s."""
-    x = np.array([1.0, 2.0, 0.5, -1.0, 0.3, -0.2])
-    p = np.diag([0.1, 0.2, 0.3, 0.1, 0.2, 0.3])
-    x1, p1 = kalman.predict_one(x, p, 0.3, 2, 0.8)
-    x2, p2 = kalman.predict_one(x1, p1, 0.9, 2, 0.8)
-    x3, p3 = kalman.predict_one(x, p, 1.2, 2, 0.8)
+    x = np.array([[[1.0, 2.0, 0.5], [-1.0, 0.3, -0.2]]])
+    p = np.diag([0.1, 0.2, 0.3])[None]
+    x1, p1 = kalman.predict(x, p, np.array([0.3]), 0.8)
+    x2, p2 = kalman.predict(x1, p1, np.array([0.9]), 0.8)
+    x3, p3 = kalman.predict(x, p, np.array([1.2]), 0.8)
     np.testing.assert_allclose(x2, x3, rtol=1e-12)
     np.testing.assert_allclose(p2, p3, rtol=1e-10)
 
@@ -219,9 +287,9 @@ def test_monte_carlo_nees_is_consistent():
                 x = f @ x + lq @ rng.normal(size=3 * ndim)
             z = np.r_[x[0::3] + rng.normal(0.0, std, ndim), 0.0]
             table.ingest(Measurement("a", "goal", T0 + k * dt, z, pos_std_m=std), T0 + k * dt)
-            tr = next(iter(table._tracks.values()))
-            err = tr.x - x
-            nees[r, k] = err @ np.linalg.solve(tr.p, err)
+            x_est, p_est = table.track_state((None, "goal", "a"))
+            err = x_est - x
+            nees[r, k] = err @ np.linalg.solve(p_est, err)
     d = 3 * ndim
     lo, hi = chi2.ppf([0.025, 0.975], runs * d) / runs
     anees = nees.mean(axis=0)

@@ -9,6 +9,7 @@ from pydantic import ValidationError
 from apf_mav.core.planner import Obstacles, TargetState
 from apf_mav.estimation import (
     COUNTER_NAMES,
+    OUTCOME_COUNTERS,
     EstimationConfig,
     Measurement,
     TrackTable,
@@ -73,12 +74,15 @@ def test_coasting_then_deleted_and_covariance_grows():
 
 
 def test_stamps_outside_the_skew_budget_are_rejected():
-    cfg = EstimationConfig(skew_budget_s=0.5, max_age_s=5.0)
+    cfg = EstimationConfig(skew_budget_s=0.5, max_age_s=5.0, delete_after_s=8.0)
     table = TrackTable(cfg)
     ok, reason = table.ingest(meas(3600.0), T0)
     assert not ok and reason == "stamp 3600.000 s in the future (skew budget 0.5 s)"
     ok, reason = table.ingest(meas(-6.0), T0)
     assert not ok and reason == "stamp 6.000 s old (max age 5.0 s)"
+    # a stamp older than delete_after_s would be deleted by the next prune: refused
+    short = TrackTable(EstimationConfig(max_age_s=5.0, delete_after_s=3.0))
+    assert short.ingest(meas(-4.0), T0) == (False, "stamp 4.000 s old (max age 3.0 s)")
     assert table.ingest(meas(0.4), T0)[0]  # inside the budget
     assert table.counters["rejected_skew"] == 2 and table.counters["accepted"] == 1
 
@@ -204,13 +208,17 @@ def test_to_target_and_to_obstacles():
 
 
 @pytest.mark.parametrize(("changes", "reason"), [
-    ({"stamp_s": float("nan")}, "stamp is not finite"),
-    ({"pos_ned_m": np.array([0.0, np.inf, 0.0])}, "position must be 3 finite numbers"),
-    ({"pos_ned_m": np.zeros(2)}, "position must be 3 finite numbers"),
+    ({"stamp_s": float("nan")}, "stamp is not finite or out of range"),
+    ({"pos_ned_m": np.array([0.0, np.inf, 0.0])},
+     "position must be 3 finite numbers within the bounds"),
+    ({"pos_ned_m": np.zeros(2)}, "position must be 3 finite numbers within the bounds"),
+    ({"pos_ned_m": np.array([1e308, 0.0, 0.0])},
+     "position must be 3 finite numbers within the bounds"),
     ({"vel_ned_m_s": np.array([np.nan, 0.0, 0.0])},
-     "velocity and acceleration must be 3 finite numbers when given"),
-    ({"pos_std_m": 0.0}, "position_std must be finite and > 0"),
-    ({"vel_std_m_s": float("inf")}, "velocity_std must be finite and > 0"),
+     "velocity and acceleration must be 3 finite numbers within the bounds"),
+    ({"pos_std_m": 0.0}, "position_std must be in [0.001, 10000]"),
+    ({"pos_std_m": 1e-200}, "position_std must be in [0.001, 10000]"),
+    ({"vel_std_m_s": float("inf")}, "velocity_std must be in [0.001, 1000]"),
 ])
 def test_invalid_measurements_never_reach_a_filter(changes, reason):
     """The codec never builds these; the table still refuses them from any other caller."""
@@ -231,8 +239,7 @@ def test_random_stream_keeps_every_estimate_finite_and_the_counters_balanced():
     covariances, and each ingest lands in exactly one outcome counter."""
     rng = np.random.default_rng(11)
     table = TrackTable(EstimationConfig(ndim=3, max_consecutive_gated=4))
-    outcomes = ("accepted", "rejected_gate", "dropped_old", "dropped_duplicate",
-                "rejected_skew", "rejected_full", "rejected_invalid")
+    outcomes = OUTCOME_COUNTERS
     t, last = 0.0, {}
     for k in range(2000):
         t += rng.exponential(0.01)
