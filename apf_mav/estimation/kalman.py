@@ -35,7 +35,9 @@ Q_COEF = np.array([[1.0 / 20.0, 1.0 / 8.0, 1.0 / 6.0],
                    [1.0 / 8.0, 1.0 / 3.0, 1.0 / 2.0],
                    [1.0 / 6.0, 1.0 / 2.0, 1.0]])
 Q_POW = 5 - np.add.outer(np.arange(ORDER), np.arange(ORDER))
-_EYE3 = np.eye(ORDER)
+# the same as plain Python numbers, for the float path (numpy scalars are slow)
+_Q_COEF_LISTS: list[list[float]] = Q_COEF.tolist()
+_Q_POW_LISTS: list[list[int]] = Q_POW.tolist()
 
 
 def transition_batch(dt_s: FloatArray) -> FloatArray:
@@ -91,11 +93,19 @@ def predict(x: FloatArray, p: FloatArray, dt_s: FloatArray,
     ``x (m, ndim, 3)``, ``p (m, 3, 3)``, ``dt_s (m,)``. A negative interval (a tick just
     before the last measurement, within the skew budget) moves the mean backwards and,
     to stay conservative, still adds Q(|dt|). New arrays; the inputs are not modified.
+    F P F' is formed by row then column operations (F is unit upper triangular), which
+    costs a handful of vector operations instead of batched 3x3 matrix products.
     """
-    f = transition_batch(dt_s)
-    x_new = np.einsum("mij,maj->mai", f, x)
-    p_new = f @ p @ np.swapaxes(f, 1, 2) + process_noise_batch(np.abs(dt_s), jerk_psd)
-    return x_new, p_new
+    t = dt_s[:, None]
+    h = 0.5 * t * t
+    a = p.copy()                       # F P: rows
+    a[:, 0, :] += t * p[:, 1, :] + h * p[:, 2, :]
+    a[:, 1, :] += t * p[:, 2, :]
+    p_new = a.copy()                   # (F P) F': columns
+    p_new[:, :, 0] += t * a[:, :, 1] + h * a[:, :, 2]
+    p_new[:, :, 1] += t * a[:, :, 2]
+    p_new += process_noise_batch(np.abs(dt_s), jerk_psd)
+    return predict_mean(x, dt_s), p_new
 
 
 def predict_mean(x: FloatArray, dt_s: FloatArray) -> FloatArray:
@@ -135,16 +145,70 @@ def update(x: FloatArray, p: FloatArray, z: FloatArray, r_var: FloatArray,
         Updated states and each track's squared Mahalanobis distance of the innovation,
         ``d2 = sum over axes of y' S^-1 y`` (the full-state d^2 with ndim * k degrees of
         freedom). As filterpy: K = P H' S^-1, x += K y, P = (I-KH) P (I-KH)' + K R K'.
+        H selects rows, so every product is a sum of k outer products (broadcasts, no
+        batched matrix products); S^-1 is 1/S for k = 1.
     """
     d = list(derivatives)
-    hp = p[:, d, :]                                     # H1 P    (m, k, 3)
-    s = hp[:, :, d] + r_var[:, :, None] * np.eye(len(d))  # H1 P H1' + R1
-    s_inv = 1.0 / s if len(d) == 1 else np.linalg.inv(s)
-    y = z - x[:, :, d]                                  # (m, ndim, k)
-    d2 = np.einsum("mak,mkl,mal->m", y, s_inv, y)
-    k = np.swapaxes(hp, 1, 2) @ s_inv                   # P H1' S^-1   (m, 3, k)
-    x_new = x + np.einsum("mik,mak->mai", k, y)
-    i_kh = np.broadcast_to(_EYE3, p.shape).copy()
-    i_kh[:, :, d] -= k
-    p_new = i_kh @ p @ np.swapaxes(i_kh, 1, 2) + (k * r_var[:, None, :]) @ np.swapaxes(k, 1, 2)
+    y = z - x[:, :, d]                                    # (m, ndim, k)
+    s_inv: FloatArray
+    if len(d) == 1:
+        s_inv = (1.0 / (p[:, d[0], d[0]] + r_var[:, 0]))[:, None, None]
+    else:
+        s_inv = np.asarray(np.linalg.inv(p[:, d][:, :, d] + r_var[:, :, None] * np.eye(len(d))),
+                           dtype=np.float64)
+    gram = np.einsum("mak,mal->mkl", y, y) if len(d) > 1 else \
+        np.sum(y * y, axis=1)[:, :, None]
+    d2 = np.sum(s_inv * gram, axis=(1, 2))
+    ph = p[:, :, d]                                       # P H'    (m, 3, k)
+    k = ph[:, :, 0, None] * s_inv[:, None, 0, :]
+    for j in range(1, len(d)):
+        k = k + ph[:, :, j, None] * s_inv[:, None, j, :]  # K = P H' S^-1 (m, 3, k)
+    x_new = x.copy()
+    for j in range(len(d)):
+        x_new += y[:, :, j, None] * k[:, None, :, j]
+    hp = p[:, d, :]                                       # H P     (m, k, 3)
+    m_ = p.copy()                                         # (I - K H) P
+    for j in range(len(d)):
+        m_ -= k[:, :, j, None] * hp[:, None, j, :]
+    mh = m_[:, :, d]                                      # ((I-KH) P) H'
+    p_new = m_.copy()                                     # ((I-KH) P) (I-KH)'
+    for j in range(len(d)):
+        p_new -= mh[:, :, j, None] * k[:, None, :, j]
+        p_new += (r_var[:, j, None, None] * k[:, :, j, None]) * k[:, None, :, j]  # K R K'
     return x_new, 0.5 * (p_new + np.swapaxes(p_new, 1, 2)), d2
+
+
+def predict_update_position(x: list[list[float]], p: list[list[float]], dt: float,
+                            z: list[float], r: float, jerk_psd: float
+                            ) -> tuple[list[list[float]], list[list[float]], float]:
+    """One track, position measured only: :func:`predict` then :func:`update` in plain
+    floats (the single-measurement path; numpy's per-call overhead dominates at m = 1).
+
+    ``x`` is ``ndim`` lists ``[p, v, a]``, ``p`` the 3x3 block as nested lists, ``z`` the
+    measured position per axis, ``r`` its variance. Every operation is in the order of the
+    vectorised functions, so both give the same floats (tests check bit equality).
+    Returns the updated ``(x, p, d2)``.
+    """
+    t, h, ad = dt, 0.5 * dt * dt, abs(dt)
+    (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = p
+    a0 = [p00 + (t * p10 + h * p20), p01 + (t * p11 + h * p21), p02 + (t * p12 + h * p22)]
+    a1 = [p10 + t * p20, p11 + t * p21, p12 + t * p22]
+    a2 = [p20, p21, p22]
+    q = [[jerk_psd * c * ad ** e for c, e in zip(cs, es, strict=True)]
+         for cs, es in zip(_Q_COEF_LISTS, _Q_POW_LISTS, strict=True)]
+    pp = [[a[0] + (t * a[1] + h * a[2]) + q[i][0], a[1] + t * a[2] + q[i][1], a[2] + q[i][2]]
+          for i, a in enumerate((a0, a1, a2))]
+    xp = [[x0 + x1 * t + 0.5 * x2 * t * t, x1 + x2 * t, x2] for x0, x1, x2 in x]
+    s_inv = 1.0 / (pp[0][0] + r)
+    y = [za - xa[0] for za, xa in zip(z, xp, strict=True)]
+    gram = y[0] * y[0]
+    for ya in y[1:]:
+        gram += ya * ya
+    d2 = s_inv * gram
+    k = [pp[i][0] * s_inv for i in range(3)]
+    x_new = [[xa[i] + ya * k[i] for i in range(3)] for xa, ya in zip(xp, y, strict=True)]
+    m_ = [[pp[i][j] - k[i] * pp[0][j] for j in range(3)] for i in range(3)]
+    pn = [[(m_[i][j] - m_[i][0] * k[j]) + (r * k[i]) * k[j] for j in range(3)]
+          for i in range(3)]
+    p_new = [[0.5 * (pn[i][j] + pn[j][i]) for j in range(3)] for i in range(3)]
+    return x_new, p_new, d2

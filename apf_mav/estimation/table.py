@@ -53,6 +53,7 @@ OUTCOME_COUNTERS = ("accepted", "rejected_gate", "dropped_old", "dropped_duplica
                     "rejected_skew", "rejected_full", "rejected_invalid")
 
 Result = tuple[bool, str | None]
+_SCALAR_MAX = 4  # position-only groups up to this size take the plain-float path
 
 
 def _key(m: Measurement) -> TrackKey:
@@ -236,7 +237,11 @@ class TrackTable:
                 groups.setdefault(_pattern(m), []).append((i, row))
         doomed: list[int] = []
         for pattern, group in groups.items():
-            self._update_group(ms, pattern, group, results, doomed)
+            if pattern == (0,) and len(group) <= _SCALAR_MAX:
+                for i, row in group:
+                    results[i] = self._update_position(ms[i], row, doomed)
+            else:
+                self._update_group(ms, pattern, group, results, doomed)
         if doomed:
             st.remove_rows(np.array(doomed, dtype=np.intp))
             self.counters["deleted"] += len(doomed)
@@ -273,18 +278,8 @@ class TrackTable:
         st.trials[rows[tentative]] += 1
         for j in np.flatnonzero(~accept).tolist():
             i, row = group[j]
-            st.gated[row] += 1
-            if st.gated[row] >= cfg.max_consecutive_gated:
-                self._init_row(row, ms[i])  # the object jumped: start again from here
-                self.counters["reinitialised"] += 1
-                self.counters["accepted"] += 1
-                results[i] = (True, None)
-                continue
-            if tentative[j] and (st.hits[row] + cfg.confirm_n - st.trials[row]) < cfg.confirm_m:
-                doomed.append(row)  # can no longer reach M of N
-                log.debug("tentative track %s deleted (missed M of N)", st.keys[row])
-            results[i] = self._reject("rejected_gate", "outside the gate (Mahalanobis d^2 "
-                                      f"{d2[j]:.1f} > {threshold:.1f})")
+            results[i] = self._gated(ms[i], row, bool(tentative[j]), float(d2[j]), threshold,
+                                     doomed)
         ok = rows[accept]
         if ok.size == 0:
             return
@@ -300,6 +295,47 @@ class TrackTable:
             results[i] = (True, None)
         self.counters["accepted"] += int(ok.size)
         self._confirm(ok)
+
+    def _gated(self, m: Measurement, row: int, tentative: bool, d2: float, threshold: float,
+               doomed: list[int]) -> Result:
+        """A measurement outside the gate: count it, re-initialise or fail the track."""
+        cfg, st = self.config, self._store
+        st.gated[row] += 1
+        if st.gated[row] >= cfg.max_consecutive_gated:
+            self._init_row(row, m)  # the object jumped: start again from here
+            self.counters["reinitialised"] += 1
+            self.counters["accepted"] += 1
+            return True, None
+        if tentative and (st.hits[row] + cfg.confirm_n - st.trials[row]) < cfg.confirm_m:
+            doomed.append(row)  # can no longer reach M of N
+            log.debug("tentative track %s deleted (missed M of N)", st.keys[row])
+        return self._reject("rejected_gate", "outside the gate (Mahalanobis d^2 "
+                            f"{d2:.1f} > {threshold:.1f})")
+
+    def _update_position(self, m: Measurement, row: int, doomed: list[int]) -> Result:
+        """One position-only measurement in plain floats (bit-equal to the batch path)."""
+        cfg, st, n = self.config, self._store, self.config.ndim
+        tentative = not st.confirmed[row]
+        if tentative:
+            st.trials[row] += 1
+        pos_var = (m.pos_std_m or cfg.default_pos_std_m) ** 2
+        x, p, d2 = kalman.predict_update_position(
+            st.x[row].tolist(), st.p[row].tolist(), m.stamp_s - float(st.stamp[row]),
+            m.pos_ned_m[:n].tolist(), pos_var, cfg.jerk_psd_m2_s5)
+        threshold = quantile(cfg.gate_probability, n)
+        if d2 > threshold:
+            return self._gated(m, row, tentative, d2, threshold, doomed)
+        st.x[row], st.p[row], st.stamp[row] = x, p, m.stamp_s
+        st.gated[row] = 0
+        st.down[row], st.down_var[row] = m.pos_ned_m[2], pos_var
+        self._set_shape(row, m.shape)
+        self.counters["accepted"] += 1
+        if tentative:
+            st.hits[row] += 1
+            if st.hits[row] >= cfg.confirm_m:
+                st.confirmed[row] = True
+                self.counters["confirmed"] += 1
+        return True, None
 
     def _confirm(self, rows: np.ndarray) -> None:
         st = self._store

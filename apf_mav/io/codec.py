@@ -126,6 +126,8 @@ def _json_type(value: Any) -> str:
 
 def _number(value: Any, where: str, lo: float, hi: float, unit: str) -> float:
     """A JSON number in [lo, hi] as a float, else a reason naming ``where`` and the range."""
+    if type(value) is float and lo <= value <= hi:  # the usual case (inf fails the range)
+        return value
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise _Reject(f"{where}: expected a number, got {_json_type(value)}")
     try:
@@ -183,13 +185,18 @@ def _choice(value: Any, where: str, noun: str, choices: Sequence[str]) -> str:
     return value
 
 
+_FIELD_SET = frozenset(TRACK_FIELDS)
+_REQUIRED = ("schema", "id", "role", "position")
+_REQUIRED_SET = frozenset(_REQUIRED)
+
+
 def _check_header(obj: dict[str, Any]) -> tuple[str, Role]:
-    unknown = [k for k in obj if k not in TRACK_FIELDS]
-    if unknown:
-        raise _Reject(f"unknown field {unknown[0][:40]!r} (allowed: {', '.join(TRACK_FIELDS)})")
-    for name in ("schema", "id", "role", "position"):
-        if name not in obj:
-            raise _Reject(f"missing required field {name!r}")
+    if not _FIELD_SET.issuperset(obj):
+        unknown = next(k for k in obj if k not in _FIELD_SET)
+        raise _Reject(f"unknown field {unknown[:40]!r} (allowed: {', '.join(TRACK_FIELDS)})")
+    if not _REQUIRED_SET.issubset(obj):
+        missing = next(k for k in _REQUIRED if k not in obj)
+        raise _Reject(f"missing required field {missing!r}")
     schema = obj["schema"]
     if not isinstance(schema, str):
         raise _Reject(f"schema: expected a string, got {_json_type(schema)}")

@@ -21,6 +21,8 @@ VALIDATOR = jsonschema.Draft202012Validator(
 
 finite = st.floats(min_value=-1e6, max_value=1e6, allow_nan=False, allow_infinity=False)
 vec3 = st.lists(finite, min_size=3, max_size=3)
+# velocity and acceleration have their own physical range (apf_mav/estimation/bounds.py)
+rate3 = st.lists(st.floats(min_value=-1e3, max_value=1e3), min_size=3, max_size=3)
 std = st.floats(min_value=1e-3, max_value=100.0)
 ids = st.text(min_size=1, max_size=64)
 
@@ -36,8 +38,8 @@ def tracks(draw):
     ))
     return {
         "id": draw(ids), "role": draw(st.sampled_from(["goal", "obstacle"])),
-        "position": draw(vec3), "velocity": draw(st.none() | vec3),
-        "acceleration": draw(st.none() | vec3),
+        "position": draw(vec3), "velocity": draw(st.none() | rate3),
+        "acceleration": draw(st.none() | rate3),
         "stamp": NOW + draw(st.floats(-4.9, 0.49)),
         "position_std": draw(st.none() | std), "velocity_std": draw(st.none() | std),
         "shape": shape,
