@@ -11,8 +11,9 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from apf_mav.estimation.config import EstimationConfig
 from apf_mav.estimation.kalman import ORDER
-from apf_mav.estimation.types import FloatArray, ObjectArray
+from apf_mav.estimation.types import FloatArray, Measurement, ObjectArray, Shape
 
 TrackKey = tuple[str | None, str, str]  # (source key, role, id)
 GOAL, OBSTACLE = 0, 1
@@ -104,3 +105,41 @@ class TrackStore:
         """Delete several rows (any order): highest first, so no pending index moves."""
         for i in sorted(rows.tolist(), reverse=True):
             self.swap_remove(int(i))
+
+    def set_shape(self, row: int, shape: Shape) -> None:
+        """The row's shape columns from a measurement's shape (the latest shape wins)."""
+        st = self
+        if shape is not None and shape[0] == "polygon" and isinstance(shape[1], np.ndarray):
+            st.polygons[row], st.is_polygon[row] = shape[1], True
+            st.base_radius[row] = 0.0
+            st.reach[row] = float(np.sqrt(np.max(np.sum(shape[1] ** 2, axis=1))))
+        else:
+            radius = float(shape[1]) if shape is not None and shape[0] == "sphere" else 0.0
+            st.polygons[row], st.is_polygon[row] = None, False
+            st.base_radius[row] = st.reach[row] = radius
+
+    def init_row(self, row: int, m: Measurement, cfg: EstimationConfig) -> None:
+        """A row's filter state and counts from its first measurement (confirmation, which
+        counts, is the table's)."""
+        st, n = self, cfg.ndim
+        pos_var = (m.pos_std_m or cfg.default_pos_std_m) ** 2
+        x = st.x[row]
+        x[:] = 0.0
+        x[:, 0] = m.pos_ned_m[:n]
+        if m.vel_ned_m_s is not None:
+            x[:, 1] = m.vel_ned_m_s[:n]
+            vel_var = (m.vel_std_m_s or cfg.default_vel_std_m_s) ** 2
+        else:
+            vel_var = cfg.init_vel_std_m_s ** 2
+        if m.acc_ned_m_s2 is not None:
+            x[:, 2] = m.acc_ned_m_s2[:n]
+            acc_var = cfg.default_acc_std_m_s2 ** 2
+        else:
+            acc_var = cfg.init_acc_std_m_s2 ** 2
+        st.p[row] = np.diag([pos_var, vel_var, acc_var])
+        st.stamp[row] = m.stamp_s
+        st.down[row], st.down_var[row] = m.pos_ned_m[2], pos_var
+        st.confirmed[row] = False
+        st.hits[row] = st.trials[row] = 1
+        st.gated[row] = 0
+        self.set_shape(row, m.shape)

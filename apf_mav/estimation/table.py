@@ -34,14 +34,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from apf_mav.estimation import bounds as B
 from apf_mav.estimation import kalman
 from apf_mav.estimation.chi2 import quantile
 from apf_mav.estimation.config import EstimationConfig
 from apf_mav.estimation.evict import choose_victim
 from apf_mav.estimation.snapshots import build_estimates, build_snapshot
 from apf_mav.estimation.store import GOAL, TrackKey, TrackStore
-from apf_mav.estimation.types import FloatArray, Measurement, Shape, TrackEstimate, TrackSnapshot
+from apf_mav.estimation.types import FloatArray, Measurement, TrackEstimate, TrackSnapshot
+from apf_mav.estimation.validate import invalid_reason
 
 log = logging.getLogger(__name__)
 
@@ -194,7 +194,7 @@ class TrackTable:
         return False, reason
 
     def _precheck(self, m: Measurement, now_s: float) -> Result | None:
-        invalid = _invalid(m)
+        invalid = invalid_reason(m)
         if invalid is not None:
             return self._reject("rejected_invalid", invalid)
         cfg = self.config
@@ -291,7 +291,7 @@ class TrackTable:
             m = ms[i]
             st.down[row] = m.pos_ned_m[2]
             st.down_var[row] = (m.pos_std_m or cfg.default_pos_std_m) ** 2
-            self._set_shape(row, m.shape)  # the latest shape wins
+            self._store.set_shape(row, m.shape)  # the latest shape wins
             results[i] = (True, None)
         self.counters["accepted"] += int(ok.size)
         self._confirm(ok)
@@ -328,7 +328,7 @@ class TrackTable:
         st.x[row], st.p[row], st.stamp[row] = x, p, m.stamp_s
         st.gated[row] = 0
         st.down[row], st.down_var[row] = m.pos_ned_m[2], pos_var
-        self._set_shape(row, m.shape)
+        self._store.set_shape(row, m.shape)
         self.counters["accepted"] += 1
         if tentative:
             st.hits[row] += 1
@@ -344,41 +344,9 @@ class TrackTable:
             st.confirmed[new] = True
             self.counters["confirmed"] += int(new.size)
 
-    def _set_shape(self, row: int, shape: Shape) -> None:
-        st = self._store
-        if shape is not None and shape[0] == "polygon" and isinstance(shape[1], np.ndarray):
-            st.polygons[row], st.is_polygon[row] = shape[1], True
-            st.base_radius[row] = 0.0
-            st.reach[row] = float(np.sqrt(np.max(np.sum(shape[1] ** 2, axis=1))))
-        else:
-            radius = float(shape[1]) if shape is not None and shape[0] == "sphere" else 0.0
-            st.polygons[row], st.is_polygon[row] = None, False
-            st.base_radius[row] = st.reach[row] = radius
-
     def _init_row(self, row: int, m: Measurement) -> None:
         """A track's state from its first measurement (new, or re-initialised)."""
-        cfg, st, n = self.config, self._store, self.config.ndim
-        pos_var = (m.pos_std_m or cfg.default_pos_std_m) ** 2
-        x = st.x[row]
-        x[:] = 0.0
-        x[:, 0] = m.pos_ned_m[:n]
-        if m.vel_ned_m_s is not None:
-            x[:, 1] = m.vel_ned_m_s[:n]
-            vel_var = (m.vel_std_m_s or cfg.default_vel_std_m_s) ** 2
-        else:
-            vel_var = cfg.init_vel_std_m_s ** 2
-        if m.acc_ned_m_s2 is not None:
-            x[:, 2] = m.acc_ned_m_s2[:n]
-            acc_var = cfg.default_acc_std_m_s2 ** 2
-        else:
-            acc_var = cfg.init_acc_std_m_s2 ** 2
-        st.p[row] = np.diag([pos_var, vel_var, acc_var])
-        st.stamp[row] = m.stamp_s
-        st.down[row], st.down_var[row] = m.pos_ned_m[2], pos_var
-        st.confirmed[row] = False
-        st.hits[row] = st.trials[row] = 1
-        st.gated[row] = 0
-        self._set_shape(row, m.shape)
+        self._store.init_row(row, m, self.config)
         self._confirm(np.array([row], dtype=np.intp))
 
     def _create(self, key: TrackKey, m: Measurement) -> Result:
@@ -449,26 +417,3 @@ class TrackTable:
         if row is None:
             return None
         return kalman.to_full(self._store.x[row], self._store.p[row])
-
-
-def _in_bounds(v: object, bound: float) -> bool:
-    """A (3,) float array with every |component| <= bound (False for NaN)."""
-    return (isinstance(v, np.ndarray) and v.shape == (3,)
-            and bool(np.all(np.abs(v) <= bound)))
-
-
-def _invalid(m: Measurement) -> str | None:
-    """Why a measurement cannot enter a filter (non-finite, out of bounds), or None."""
-    if not (isinstance(m.stamp_s, int | float) and B.MIN_STAMP_S <= m.stamp_s <= B.MAX_STAMP_S):
-        return "stamp is not finite or out of range"
-    if not _in_bounds(m.pos_ned_m, B.MAX_ABS_POSITION_M):
-        return "position must be 3 finite numbers within the bounds"
-    if not ((m.vel_ned_m_s is None or _in_bounds(m.vel_ned_m_s, B.MAX_ABS_VELOCITY_M_S))
-            and (m.acc_ned_m_s2 is None
-                 or _in_bounds(m.acc_ned_m_s2, B.MAX_ABS_ACCELERATION_M_S2))):
-        return "velocity and acceleration must be 3 finite numbers within the bounds"
-    for name, std, hi in (("position_std", m.pos_std_m, B.MAX_POSITION_STD_M),
-                          ("velocity_std", m.vel_std_m_s, B.MAX_VELOCITY_STD_M_S)):
-        if std is not None and not B.MIN_STD <= std <= hi:
-            return f"{name} must be in [{B.MIN_STD:g}, {hi:g}]"
-    return None

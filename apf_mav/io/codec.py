@@ -32,6 +32,16 @@ import numpy as np
 from apf_mav.estimation import bounds as B
 from apf_mav.estimation.config import EstimationConfig
 from apf_mav.estimation.types import FloatArray, Measurement, Role, Shape
+from apf_mav.io.fields import (
+    VECTOR_BOUNDS,
+    Reject,
+    choice,
+    json_type,
+    number,
+    optional_std,
+    optional_vector,
+    vector,
+)
 from apf_mav.io.shapes import is_convex, polygon_problem
 from apf_mav.io.strictjson import StrictJsonError, loads_strict
 
@@ -105,86 +115,6 @@ class Decoded:
         return self.measurement is not None
 
 
-class _Reject(ValueError):
-    """Internal: the reason a payload or track is rejected."""
-
-
-# ------------------------------------------------------------ field checking
-def _json_type(value: Any) -> str:
-    if value is None:
-        return "null"
-    if isinstance(value, bool):
-        return "boolean"
-    if isinstance(value, int | float):
-        return "number"
-    if isinstance(value, str):
-        return "string"
-    if isinstance(value, list):
-        return "array"
-    return "object" if isinstance(value, dict) else type(value).__name__
-
-
-def _number(value: Any, where: str, lo: float, hi: float, unit: str) -> float:
-    """A JSON number in [lo, hi] as a float, else a reason naming ``where`` and the range."""
-    if type(value) is float and lo <= value <= hi:  # the usual case (inf fails the range)
-        return value
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise _Reject(f"{where}: expected a number, got {_json_type(value)}")
-    try:
-        number = float(value)
-    except OverflowError:
-        raise _Reject(f"{where}: number too large") from None
-    if not math.isfinite(number):
-        raise _Reject(f"{where}: number {number} is not finite")
-    if not lo <= number <= hi:
-        raise _Reject(f"{where}: {number:g} {unit} is outside [{lo:g}, {hi:g}] {unit}")
-    return number
-
-
-def _vector(value: Any, where: str, length: int, bound: float, unit: str) -> FloatArray:
-    # fast path: the usual list of floats in range (inf fails the range test, and a JSON
-    # parser never produces NaN); anything else takes the element-wise path for a reason
-    if (type(value) is list and len(value) == length
-            and all(type(v) is float for v in value)
-            and -bound <= min(value) and max(value) <= bound):
-        return np.array(value)
-    if not isinstance(value, list):
-        raise _Reject(f"{where}: expected a list of {length} numbers, got {_json_type(value)}")
-    if len(value) != length:
-        raise _Reject(f"{where}: expected {length} numbers, got {len(value)}")
-    return np.array([_number(v, f"{where}[{i}]", -bound, bound, unit)
-                     for i, v in enumerate(value)])
-
-
-_VECTOR_BOUNDS = {"position": (B.MAX_ABS_POSITION_M, "m"),
-                  "velocity": (B.MAX_ABS_VELOCITY_M_S, "m/s"),
-                  "acceleration": (B.MAX_ABS_ACCELERATION_M_S2, "m/s^2")}
-_STD_BOUNDS = {"position_std": (B.MAX_POSITION_STD_M, "m"),
-               "velocity_std": (B.MAX_VELOCITY_STD_M_S, "m/s")}
-
-
-def _optional_vector(obj: dict[str, Any], name: str) -> FloatArray | None:
-    value = obj.get(name)
-    return None if value is None else _vector(value, name, 3, *_VECTOR_BOUNDS[name])
-
-
-def _optional_std(obj: dict[str, Any], name: str) -> float | None:
-    value = obj.get(name)
-    if value is None:
-        return None
-    hi, unit = _STD_BOUNDS[name]
-    return _number(value, name, B.MIN_STD, hi, unit)
-
-
-def _choice(value: Any, where: str, noun: str, choices: Sequence[str]) -> str:
-    if not isinstance(value, str):
-        raise _Reject(f"{where}: expected a string, got {_json_type(value)}")
-    if value not in choices:
-        allowed = " or ".join(repr(c) for c in choices)
-        raise _Reject(f"{where}: unknown {noun} {value[:40]!r} (expected {allowed})")
-    return value
-
-
 _FIELD_SET = frozenset(TRACK_FIELDS)
 _REQUIRED = ("schema", "id", "role", "position")
 _REQUIRED_SET = frozenset(_REQUIRED)
@@ -193,41 +123,41 @@ _REQUIRED_SET = frozenset(_REQUIRED)
 def _check_header(obj: dict[str, Any]) -> tuple[str, Role]:
     if not _FIELD_SET.issuperset(obj):
         unknown = next(k for k in obj if k not in _FIELD_SET)
-        raise _Reject(f"unknown field {unknown[:40]!r} (allowed: {', '.join(TRACK_FIELDS)})")
+        raise Reject(f"unknown field {unknown[:40]!r} (allowed: {', '.join(TRACK_FIELDS)})")
     if not _REQUIRED_SET.issubset(obj):
         missing = next(k for k in _REQUIRED if k not in obj)
-        raise _Reject(f"missing required field {missing!r}")
+        raise Reject(f"missing required field {missing!r}")
     schema = obj["schema"]
     if not isinstance(schema, str):
-        raise _Reject(f"schema: expected a string, got {_json_type(schema)}")
+        raise Reject(f"schema: expected a string, got {json_type(schema)}")
     if schema != SCHEMA_V1:
-        raise _Reject(f"schema: unknown schema {schema[:40]!r} (this decoder reads "
+        raise Reject(f"schema: unknown schema {schema[:40]!r} (this decoder reads "
                       f"{SCHEMA_V1!r})")
     track_id = obj["id"]
     if not isinstance(track_id, str):
-        raise _Reject(f"id: expected a string, got {_json_type(track_id)}")
+        raise Reject(f"id: expected a string, got {json_type(track_id)}")
     if not 1 <= len(track_id) <= ID_MAX_CHARS:
-        raise _Reject(f"id: expected 1-{ID_MAX_CHARS} characters, got {len(track_id)}")
-    role: Role = "goal" if _choice(obj["role"], "role", "role", ROLES) == "goal" else "obstacle"
+        raise Reject(f"id: expected 1-{ID_MAX_CHARS} characters, got {len(track_id)}")
+    role: Role = "goal" if choice(obj["role"], "role", "role", ROLES) == "goal" else "obstacle"
     if obj.get("frame") is not None:
         frame = obj["frame"]
         if not isinstance(frame, str):
-            raise _Reject(f"frame: expected a string, got {_json_type(frame)}")
+            raise Reject(f"frame: expected a string, got {json_type(frame)}")
         if frame not in FRAMES:
-            raise _Reject(f"frame: unsupported frame {frame[:40]!r} (only 'local_ned' for now)")
+            raise Reject(f"frame: unsupported frame {frame[:40]!r} (only 'local_ned' for now)")
     return track_id, role
 
 
 def _stamp(obj: dict[str, Any], now_s: float, limits: CodecLimits) -> float:
     if obj.get("stamp") is None:
         return now_s
-    stamp = _number(obj["stamp"], "stamp", B.MIN_STAMP_S, B.MAX_STAMP_S, "s")
+    stamp = number(obj["stamp"], "stamp", B.MIN_STAMP_S, B.MAX_STAMP_S, "s")
     ahead = stamp - now_s
     if ahead > limits.skew_budget_s:
-        raise _Reject(f"stamp {ahead:.1f} s in the future (skew budget "
+        raise Reject(f"stamp {ahead:.1f} s in the future (skew budget "
                       f"{limits.skew_budget_s} s)")
     if -ahead > limits.max_age_s:
-        raise _Reject(f"stamp {-ahead:.1f} s in the past (max age {limits.max_age_s} s)")
+        raise Reject(f"stamp {-ahead:.1f} s in the past (max age {limits.max_age_s} s)")
     return stamp
 
 
@@ -236,47 +166,47 @@ def _shape(obj: dict[str, Any], limits: CodecLimits) -> Shape:
     if shape is None:
         return None
     if not isinstance(shape, dict):
-        raise _Reject(f"shape: expected an object, got {_json_type(shape)}")
+        raise Reject(f"shape: expected an object, got {json_type(shape)}")
     if "type" not in shape:
-        raise _Reject("shape: missing required field 'type'")
-    kind = _choice(shape["type"], "shape.type", "shape type", ("sphere", "polygon"))
+        raise Reject("shape: missing required field 'type'")
+    kind = choice(shape["type"], "shape.type", "shape type", ("sphere", "polygon"))
     allowed = ("type", "radius") if kind == "sphere" else ("type", "vertices")
     extra = [k for k in shape if k not in allowed]
     if extra:
-        raise _Reject(f"shape: unknown field {extra[0][:40]!r} for a {kind} "
+        raise Reject(f"shape: unknown field {extra[0][:40]!r} for a {kind} "
                       f"(allowed: {', '.join(allowed)})")
     if kind == "sphere":
         if "radius" not in shape:
-            raise _Reject("shape: missing required field 'radius'")
-        return ("sphere", _number(shape["radius"], "shape.radius", 0.0, B.MAX_RADIUS_M, "m"))
+            raise Reject("shape: missing required field 'radius'")
+        return ("sphere", number(shape["radius"], "shape.radius", 0.0, B.MAX_RADIUS_M, "m"))
     return ("polygon", _polygon(shape.get("vertices"), limits))
 
 
 def _polygon(value: Any, limits: CodecLimits) -> FloatArray:
     where = "shape.vertices"
     if value is None:
-        raise _Reject("shape: missing required field 'vertices'")
+        raise Reject("shape: missing required field 'vertices'")
     if not isinstance(value, list):
-        raise _Reject(f"{where}: expected a list of [x, y] pairs, got {_json_type(value)}")
+        raise Reject(f"{where}: expected a list of [x, y] pairs, got {json_type(value)}")
     if not 3 <= len(value) <= limits.max_vertices:
-        raise _Reject(f"{where}: expected 3-{limits.max_vertices} vertices, got {len(value)}")
-    vertices = np.stack([_vector(v, f"{where}[{i}]", 2, B.MAX_ABS_VERTEX_M, "m")
+        raise Reject(f"{where}: expected 3-{limits.max_vertices} vertices, got {len(value)}")
+    vertices = np.stack([vector(v, f"{where}[{i}]", 2, B.MAX_ABS_VERTEX_M, "m")
                          for i, v in enumerate(value)])
     problem = polygon_problem(vertices)
     if problem is not None:
-        raise _Reject(f"{where}: {problem}")
+        raise Reject(f"{where}: {problem}")
     return vertices
 
 
 def _track(obj: Any, now_s: float, limits: CodecLimits, source_key: str | None) -> Measurement:
     if not isinstance(obj, dict):
-        raise _Reject(f"expected a JSON object, got {_json_type(obj)}")
+        raise Reject(f"expected a JSON object, got {json_type(obj)}")
     track_id, role = _check_header(obj)
-    pos = _vector(obj["position"], "position", 3, *_VECTOR_BOUNDS["position"])
-    vel = _optional_vector(obj, "velocity")
-    acc = _optional_vector(obj, "acceleration")
-    pos_std = _optional_std(obj, "position_std")
-    vel_std = _optional_std(obj, "velocity_std")
+    pos = vector(obj["position"], "position", 3, *VECTOR_BOUNDS["position"])
+    vel = optional_vector(obj, "velocity")
+    acc = optional_vector(obj, "acceleration")
+    pos_std = optional_std(obj, "position_std")
+    vel_std = optional_std(obj, "velocity_std")
     shape = _shape(obj, limits)
     stamp = _stamp(obj, now_s, limits)
     return Measurement(track_id=track_id, role=role, stamp_s=stamp, pos_ned_m=pos,
@@ -289,7 +219,7 @@ def _one(obj: Any, now_s: float, limits: CodecLimits, source_key: str | None,
     raw = obj if isinstance(obj, dict) else None
     try:
         return Decoded(_track(obj, now_s, limits, source_key), None, raw)
-    except _Reject as exc:
+    except Reject as exc:
         return Decoded(None, f"{prefix}{exc}", raw)
 
 
@@ -338,7 +268,7 @@ def _decode(payload: bytes, now_s: float, limits: CodecLimits,
                         "only 'tracks')", None)]
     tracks = obj["tracks"]
     if not isinstance(tracks, list) or not tracks:
-        got = "an empty list" if tracks == [] else _json_type(tracks)
+        got = "an empty list" if tracks == [] else json_type(tracks)
         return [Decoded(None, f"tracks: expected a non-empty list of track objects, got {got}",
                         None)]
     if len(tracks) > limits.max_batch:
@@ -412,7 +342,7 @@ def encode_track(id: str, role: str, position: Sequence[float] | FloatArray,
                        velocity_std, shape)
     try:
         _track(obj, obj.get("stamp", 0.0), CodecLimits(), None)
-    except _Reject as exc:
+    except Reject as exc:
         raise ValueError(str(exc)) from None
     return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
 
