@@ -124,6 +124,47 @@ def predict_position_variance(p: FloatArray, dt_s: FloatArray, jerk_psd: float) 
     return np.einsum("mi,mij,mj->m", f0, p, f0) + jerk_psd * np.abs(dt_s) ** 5 / 20.0
 
 
+def _inverse(s: FloatArray) -> FloatArray:
+    """Inverse of each (k, k) matrix of ``s (m, k, k)``, k <= 3, by the adjugate (closed
+    form, the same operations as :func:`_inverse_floats`)."""
+    k = s.shape[1]
+    out = np.empty_like(s)
+    if k == 1:
+        out[:, 0, 0] = 1.0 / s[:, 0, 0]
+        return out
+    if k == 2:
+        det = s[:, 0, 0] * s[:, 1, 1] - s[:, 0, 1] * s[:, 1, 0]
+        out[:, 0, 0], out[:, 0, 1] = s[:, 1, 1] / det, -s[:, 0, 1] / det
+        out[:, 1, 0], out[:, 1, 1] = -s[:, 1, 0] / det, s[:, 0, 0] / det
+        return out
+    c = np.empty_like(s)  # cofactors
+    for i in range(3):
+        i1, i2 = (i + 1) % 3, (i + 2) % 3
+        for j in range(3):
+            j1, j2 = (j + 1) % 3, (j + 2) % 3
+            c[:, i, j] = s[:, i1, j1] * s[:, i2, j2] - s[:, i1, j2] * s[:, i2, j1]
+    det = s[:, 0, 0] * c[:, 0, 0] + s[:, 0, 1] * c[:, 0, 1] + s[:, 0, 2] * c[:, 0, 2]
+    for i in range(3):
+        for j in range(3):
+            out[:, i, j] = c[:, j, i] / det
+    return out
+
+
+def _inverse_floats(s: list[list[float]]) -> list[list[float]]:
+    """:func:`_inverse` of one matrix in plain floats (same operations, same bits)."""
+    k = len(s)
+    if k == 1:
+        return [[1.0 / s[0][0]]]
+    if k == 2:
+        det = s[0][0] * s[1][1] - s[0][1] * s[1][0]
+        return [[s[1][1] / det, -s[0][1] / det], [-s[1][0] / det, s[0][0] / det]]
+    c = [[s[(i + 1) % 3][(j + 1) % 3] * s[(i + 2) % 3][(j + 2) % 3]
+          - s[(i + 1) % 3][(j + 2) % 3] * s[(i + 2) % 3][(j + 1) % 3] for j in range(3)]
+         for i in range(3)]
+    det = s[0][0] * c[0][0] + s[0][1] * c[0][1] + s[0][2] * c[0][2]
+    return [[c[j][i] / det for j in range(3)] for i in range(3)]
+
+
 def update(x: FloatArray, p: FloatArray, z: FloatArray, r_var: FloatArray,
            derivatives: tuple[int, ...]) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Kalman update of m tracks that measured the same derivatives, in Joseph form.
@@ -146,48 +187,52 @@ def update(x: FloatArray, p: FloatArray, z: FloatArray, r_var: FloatArray,
         ``d2 = sum over axes of y' S^-1 y`` (the full-state d^2 with ndim * k degrees of
         freedom). As filterpy: K = P H' S^-1, x += K y, P = (I-KH) P (I-KH)' + K R K'.
         H selects rows, so every product is a sum of k outer products (broadcasts, no
-        batched matrix products); S^-1 is 1/S for k = 1.
+        batched matrix products), S^-1 is the closed-form inverse, and every sum runs in
+        a fixed order: :func:`predict_update` gives the same bits for one track.
     """
     d = list(derivatives)
+    nk, n = len(d), x.shape[1]
     y = z - x[:, :, d]                                    # (m, ndim, k)
-    s_inv: FloatArray
-    if len(d) == 1:
-        s_inv = (1.0 / (p[:, d[0], d[0]] + r_var[:, 0]))[:, None, None]
-    else:
-        s_inv = np.asarray(np.linalg.inv(p[:, d][:, :, d] + r_var[:, :, None] * np.eye(len(d))),
-                           dtype=np.float64)
-    gram = np.einsum("mak,mal->mkl", y, y) if len(d) > 1 else \
-        np.sum(y * y, axis=1)[:, :, None]
-    d2 = np.sum(s_inv * gram, axis=(1, 2))
+    s = p[:, d][:, :, d].copy()
+    for j in range(nk):
+        s[:, j, j] += r_var[:, j]
+    s_inv = _inverse(s)
+    gram = y[:, 0, :, None] * y[:, 0, None, :]
+    for a in range(1, n):
+        gram = gram + y[:, a, :, None] * y[:, a, None, :]
+    d2 = np.zeros(x.shape[0])
+    for j in range(nk):
+        for i in range(nk):
+            d2 = d2 + s_inv[:, j, i] * gram[:, j, i]
     ph = p[:, :, d]                                       # P H'    (m, 3, k)
     k = ph[:, :, 0, None] * s_inv[:, None, 0, :]
-    for j in range(1, len(d)):
+    for j in range(1, nk):
         k = k + ph[:, :, j, None] * s_inv[:, None, j, :]  # K = P H' S^-1 (m, 3, k)
     x_new = x.copy()
-    for j in range(len(d)):
+    for j in range(nk):
         x_new += y[:, :, j, None] * k[:, None, :, j]
     hp = p[:, d, :]                                       # H P     (m, k, 3)
     m_ = p.copy()                                         # (I - K H) P
-    for j in range(len(d)):
+    for j in range(nk):
         m_ -= k[:, :, j, None] * hp[:, None, j, :]
     mh = m_[:, :, d]                                      # ((I-KH) P) H'
-    p_new = m_.copy()                                     # ((I-KH) P) (I-KH)'
-    for j in range(len(d)):
+    p_new = m_.copy()                                     # ((I-KH) P) (I-KH)' + K R K'
+    for j in range(nk):
         p_new -= mh[:, :, j, None] * k[:, None, :, j]
-        p_new += (r_var[:, j, None, None] * k[:, :, j, None]) * k[:, None, :, j]  # K R K'
+        p_new += (r_var[:, j, None, None] * k[:, :, j, None]) * k[:, None, :, j]
     return x_new, 0.5 * (p_new + np.swapaxes(p_new, 1, 2)), d2
 
 
-def predict_update_position(x: list[list[float]], p: list[list[float]], dt: float,
-                            z: list[float], r: float, jerk_psd: float
-                            ) -> tuple[list[list[float]], list[list[float]], float]:
-    """One track, position measured only: :func:`predict` then :func:`update` in plain
-    floats (the single-measurement path; numpy's per-call overhead dominates at m = 1).
+def predict_update(x: list[list[float]], p: list[list[float]], dt: float,
+                   z: list[list[float]], r: list[float], derivatives: tuple[int, ...],
+                   jerk_psd: float) -> tuple[list[list[float]], list[list[float]], float]:
+    """One track: :func:`predict` then :func:`update` in plain floats (the single-
+    measurement path: numpy's per-call overhead dominates at m = 1).
 
-    ``x`` is ``ndim`` lists ``[p, v, a]``, ``p`` the 3x3 block as nested lists, ``z`` the
-    measured position per axis, ``r`` its variance. Every operation is in the order of the
-    vectorised functions, so both give the same floats (tests check bit equality).
-    Returns the updated ``(x, p, d2)``.
+    ``x`` is ``ndim`` lists ``[p, v, a]``, ``p`` the 3x3 block as nested lists, ``z`` per
+    axis the measured values (one per derivative), ``r`` their variances. Every operation
+    runs in the order of the vectorised functions, so both give the same floats (tests
+    check bit equality). Returns the updated ``(x, p, d2)``.
     """
     t, h, ad = dt, 0.5 * dt * dt, abs(dt)
     (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = p
@@ -199,16 +244,31 @@ def predict_update_position(x: list[list[float]], p: list[list[float]], dt: floa
     pp = [[a[0] + (t * a[1] + h * a[2]) + q[i][0], a[1] + t * a[2] + q[i][1], a[2] + q[i][2]]
           for i, a in enumerate((a0, a1, a2))]
     xp = [[x0 + x1 * t + 0.5 * x2 * t * t, x1 + x2 * t, x2] for x0, x1, x2 in x]
-    s_inv = 1.0 / (pp[0][0] + r)
-    y = [za - xa[0] for za, xa in zip(z, xp, strict=True)]
-    gram = y[0] * y[0]
+    d, nk = derivatives, len(derivatives)
+    y = [[za[j] - xa[d[j]] for j in range(nk)] for za, xa in zip(z, xp, strict=True)]
+    s = [[pp[d[i]][d[j]] + (r[i] if i == j else 0.0) for j in range(nk)] for i in range(nk)]
+    s_inv = _inverse_floats(s)
+    gram = [[y[0][i] * y[0][j] for j in range(nk)] for i in range(nk)]
     for ya in y[1:]:
-        gram += ya * ya
-    d2 = s_inv * gram
-    k = [pp[i][0] * s_inv for i in range(3)]
-    x_new = [[xa[i] + ya * k[i] for i in range(3)] for xa, ya in zip(xp, y, strict=True)]
-    m_ = [[pp[i][j] - k[i] * pp[0][j] for j in range(3)] for i in range(3)]
-    pn = [[(m_[i][j] - m_[i][0] * k[j]) + (r * k[i]) * k[j] for j in range(3)]
-          for i in range(3)]
-    p_new = [[0.5 * (pn[i][j] + pn[j][i]) for j in range(3)] for i in range(3)]
+        gram = [[gram[i][j] + ya[i] * ya[j] for j in range(nk)] for i in range(nk)]
+    d2 = 0.0
+    for j in range(nk):
+        for i in range(nk):
+            d2 = d2 + s_inv[j][i] * gram[j][i]
+    k = [[pp[i][d[0]] * s_inv[0][c] for c in range(nk)] for i in range(3)]
+    for j in range(1, nk):
+        k = [[k[i][c] + pp[i][d[j]] * s_inv[j][c] for c in range(nk)] for i in range(3)]
+    x_new = [list(xa) for xa in xp]
+    for j in range(nk):
+        x_new = [[xa[i] + ya[j] * k[i][j] for i in range(3)]
+                 for xa, ya in zip(x_new, y, strict=True)]
+    m_ = [list(row) for row in pp]
+    for j in range(nk):
+        m_ = [[m_[i][c] - k[i][j] * pp[d[j]][c] for c in range(3)] for i in range(3)]
+    mh = [[m_[i][d[j]] for j in range(nk)] for i in range(3)]
+    pn = m_
+    for j in range(nk):
+        pn = [[(pn[i][c] - mh[i][j] * k[c][j]) + (r[j] * k[i][j]) * k[c][j] for c in range(3)]
+              for i in range(3)]
+    p_new = [[0.5 * (pn[i][c] + pn[c][i]) for c in range(3)] for i in range(3)]
     return x_new, p_new, d2

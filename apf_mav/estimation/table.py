@@ -53,7 +53,7 @@ OUTCOME_COUNTERS = ("accepted", "rejected_gate", "dropped_old", "dropped_duplica
                     "rejected_skew", "rejected_full", "rejected_invalid")
 
 Result = tuple[bool, str | None]
-_SCALAR_MAX = 4  # position-only groups up to this size take the plain-float path
+_SCALAR_MAX = 4  # groups up to this size take the plain-float path
 
 
 def _key(m: Measurement) -> TrackKey:
@@ -237,9 +237,9 @@ class TrackTable:
                 groups.setdefault(_pattern(m), []).append((i, row))
         doomed: list[int] = []
         for pattern, group in groups.items():
-            if pattern == (0,) and len(group) <= _SCALAR_MAX:
+            if len(group) <= _SCALAR_MAX:
                 for i, row in group:
-                    results[i] = self._update_position(ms[i], row, doomed)
+                    results[i] = self._update_single(ms[i], pattern, row, doomed)
             else:
                 self._update_group(ms, pattern, group, results, doomed)
         if doomed:
@@ -312,22 +312,23 @@ class TrackTable:
         return self._reject("rejected_gate", "outside the gate (Mahalanobis d^2 "
                             f"{d2:.1f} > {threshold:.1f})")
 
-    def _update_position(self, m: Measurement, row: int, doomed: list[int]) -> Result:
-        """One position-only measurement in plain floats (bit-equal to the batch path)."""
+    def _update_single(self, m: Measurement, pattern: tuple[int, ...], row: int,
+                       doomed: list[int]) -> Result:
+        """One measurement in plain floats (bit-equal to the batch path, much cheaper)."""
         cfg, st, n = self.config, self._store, self.config.ndim
         tentative = not st.confirmed[row]
         if tentative:
             st.trials[row] += 1
-        pos_var = (m.pos_std_m or cfg.default_pos_std_m) ** 2
-        x, p, d2 = kalman.predict_update_position(
-            st.x[row].tolist(), st.p[row].tolist(), m.stamp_s - float(st.stamp[row]),
-            m.pos_ned_m[:n].tolist(), pos_var, cfg.jerk_psd_m2_s5)
-        threshold = quantile(cfg.gate_probability, n)
+        z, r = _measured_floats(m, pattern, cfg)
+        x, p, d2 = kalman.predict_update(st.x[row].tolist(), st.p[row].tolist(),
+                                         m.stamp_s - float(st.stamp[row]), z, r, pattern,
+                                         cfg.jerk_psd_m2_s5)
+        threshold = quantile(cfg.gate_probability, n * len(pattern))
         if d2 > threshold:
             return self._gated(m, row, tentative, d2, threshold, doomed)
         st.x[row], st.p[row], st.stamp[row] = x, p, m.stamp_s
         st.gated[row] = 0
-        st.down[row], st.down_var[row] = m.pos_ned_m[2], pos_var
+        st.down[row], st.down_var[row] = m.pos_ned_m[2], r[0]
         self._store.set_shape(row, m.shape)
         self.counters["accepted"] += 1
         if tentative:
@@ -417,3 +418,18 @@ class TrackTable:
         if row is None:
             return None
         return kalman.to_full(self._store.x[row], self._store.p[row])
+
+
+def _measured_floats(m: Measurement, pattern: tuple[int, ...],
+                     cfg: EstimationConfig) -> tuple[list[list[float]], list[float]]:
+    """z per axis (one value per measured derivative) and the variances, as floats."""
+    n = cfg.ndim
+    cols = [m.pos_ned_m[:n].tolist()]
+    r = [(m.pos_std_m or cfg.default_pos_std_m) ** 2]
+    if 1 in pattern and m.vel_ned_m_s is not None:
+        cols.append(m.vel_ned_m_s[:n].tolist())
+        r.append((m.vel_std_m_s or cfg.default_vel_std_m_s) ** 2)
+    if 2 in pattern and m.acc_ned_m_s2 is not None:
+        cols.append(m.acc_ned_m_s2[:n].tolist())
+        r.append(cfg.default_acc_std_m_s2 ** 2)
+    return [list(axis) for axis in zip(*cols, strict=True)], r

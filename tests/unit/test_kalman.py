@@ -356,3 +356,24 @@ def test_out_of_order_and_duplicates_do_not_corrupt_the_estimate():
     np.testing.assert_array_equal(a.vel_ned_m_s, b.vel_ned_m_s)
     np.testing.assert_array_equal(a.acc_ned_m_s2, b.acc_ned_m_s2)
     np.testing.assert_array_equal(a.pos_cov, b.pos_cov)
+
+
+@pytest.mark.parametrize("derivatives", [(0,), (0, 1), (0, 2), (0, 1, 2)])
+def test_single_track_float_path_gives_the_batch_paths_bits(derivatives):
+    """The table's one-measurement path (plain floats) and its batch path (numpy) run the
+    same operations in the same order: identical bits, so results never depend on how
+    measurements were batched."""
+    rng = np.random.default_rng(9)
+    k = len(derivatives)
+    for trial in range(200):
+        n = 2 + trial % 2
+        x, p = _random_axes(rng, 1, n)
+        dt = float(rng.uniform(-0.1, 1.0))
+        z, r = rng.normal(size=(1, n, k)), rng.uniform(0.01, 1.0, (1, k))
+        xp, pp = kalman.predict(x, p, np.array([dt]), 0.7)
+        xb, pb, d2b = kalman.update(xp, pp, z, r, derivatives)
+        xs, ps, d2s = kalman.predict_update(x[0].tolist(), p[0].tolist(), dt, z[0].tolist(),
+                                            r[0].tolist(), derivatives, 0.7)
+        np.testing.assert_array_equal(xb[0], xs)
+        np.testing.assert_array_equal(pb[0], ps)
+        assert d2b[0] == d2s
