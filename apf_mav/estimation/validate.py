@@ -9,9 +9,14 @@ from apf_mav.estimation.types import Measurement
 
 
 def in_bounds(v: object, bound: float) -> bool:
-    """A (3,) float array with every |component| <= bound (False for NaN)."""
-    return (isinstance(v, np.ndarray) and v.shape == (3,)
-            and bool(np.all(np.abs(v) <= bound)))
+    """A (3,) numeric array with every |component| <= bound (False for NaN).
+
+    Plain-float comparisons: for three numbers they cost a fraction of a numpy reduction.
+    """
+    if not (isinstance(v, np.ndarray) and v.shape == (3,) and v.dtype.kind in "fiu"):
+        return False
+    a, b, c = v.tolist()
+    return abs(a) <= bound and abs(b) <= bound and abs(c) <= bound
 
 
 def invalid_reason(m: Measurement) -> str | None:
