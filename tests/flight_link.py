@@ -39,21 +39,22 @@ class FlightLink:
     """A simulated vehicle behind the link Protocol (see the module docstring).
 
     ``position_rate_hz``: how often a new LOCAL_POSITION_NED "arrives" (the telemetry's
-    ``time_s`` advances on that grid); ``physics_hz``: the dynamics step. Set
-    ``position_stream = False`` to stop the position stream (the telemetry ages), or
+    ``time_s`` advances on that grid); ``physics_hz``: the dynamics step (default the
+    autopilot config's ``rate_hz``, as the mock). Set ``position_stream = False`` to stop
+    the position stream (the telemetry ages), or
     ``heartbeat = False`` to stop the autopilot's heartbeat.
     """
 
     def __init__(self, clock: Callable[[], float], *, dialect: str = "px4",
                  vehicle: str = "multicopter", start_ned_m: object = (0.0, 0.0, 0.0),
-                 physics_hz: float = 100.0, position_rate_hz: float = 30.0,
+                 physics_hz: float | None = None, position_rate_hz: float = 30.0,
                  config: AutopilotConfig | None = None) -> None:
         self.config = config or AutopilotConfig(dialect=dialect, vehicle=vehicle)  # type: ignore[arg-type]
         self.settings = LinkSettings.model_validate({})
         self.params = ParamStore(self.config.dialect, self.config.vehicle, self.config.params)
         self.logic = FlightLogic(self.config, self.params, VehicleState.at_rest(start_ned_m))
         self._clock = clock
-        self._dt = 1.0 / physics_hz
+        self._dt = 1.0 / (physics_hz or self.config.rate_hz)
         self._pos_dt = 1.0 / position_rate_hz
         self._t0 = clock()
         self._steps = 0

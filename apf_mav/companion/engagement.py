@@ -1,9 +1,11 @@
 """The engagement state machine: when the companion may fly the vehicle, and how it lets go.
 
 Pure: :func:`transition` maps (state, observation) to (state, decision) and does no I/O.
-The loop (:mod:`apf_mav.companion.service`) builds one :class:`Observation` per tick from
-telemetry, the track table and the planner, calls :func:`transition`, then carries out the
-:class:`Decision`: the MAVLink commands to send (non-blocking) and which setpoint to stream.
+The tick (:mod:`apf_mav.companion.tick`) builds one :class:`Observation` per tick from
+telemetry, the track table and the planner (planned ahead when :func:`may_fly_field`),
+steps the machine exactly once, then carries out the :class:`Decision`: the MAVLink
+commands to send (non-blocking) and which setpoint to stream. :func:`owns_vehicle` says
+whether the companion is the one sending setpoints.
 
 States (the ``state`` field of the status message)::
 
@@ -45,176 +47,26 @@ tick it is observed; a shutdown brakes and hands over a hold mode within
 from __future__ import annotations
 
 import dataclasses
-import enum
 import math
-from dataclasses import dataclass
-from typing import Literal
 
-from apf_mav.io.mavlink.protocol import HOLD_MODE, LAND_MODE, OFFBOARD_MODE
+from apf_mav.companion.engagement_types import (
+    COMMANDS,
+    ENGAGE_STEPS,
+    Action,
+    Command,
+    Decision,
+    EngageParams,
+    MachineState,
+    Observation,
+    Setpoint,
+    State,
+    may_fly_field,
+    owns_vehicle,
+)
 
-
-class State(enum.StrEnum):
-    WAIT_AUTOPILOT = "WAIT_AUTOPILOT"
-    READY = "READY"
-    MODE_SWITCH = "MODE_SWITCH"
-    ARMING = "ARMING"
-    TAKEOFF = "TAKEOFF"
-    STREAMING = "STREAMING"
-    ENGAGED = "ENGAGED"
-    BRAKE = "BRAKE"
-    HANDOVER = "HANDOVER"
-    HOLD = "HOLD"
-    LANDING = "LANDING"
-    PREEMPTED = "PREEMPTED"
-    STOPPED = "STOPPED"
-
-
-class Setpoint(enum.StrEnum):
-    """What the loop streams this tick."""
-
-    NONE = "none"  # nothing: the companion does not own the vehicle
-    ZERO = "zero"  # zero velocity (brake)
-    CLIMB = "climb"  # zero horizontal velocity, a multicopter climbs to / holds the
-    #                  take-off altitude (the engage stream before and after the switch)
-    FIELD = "field"  # the planner's velocity (and acceleration feed-forward)
-
-
-ENGAGE_STEPS = (State.MODE_SWITCH, State.ARMING, State.TAKEOFF, State.STREAMING)
-_OWNING = (State.ENGAGED, State.BRAKE, State.HANDOVER)
-
-Command = Literal["engage", "disengage", "hold", "land"]
-COMMANDS: tuple[str, ...] = ("engage", "disengage", "hold", "land")
-
-
-@dataclass(frozen=True, slots=True)
-class Action:
-    """A MAVLink command for the link to send (non-blocking).
-
-    ``kind`` is ``arm``, ``set_mode`` (with ``mode``), ``takeoff`` (with ``altitude_m``,
-    metres above home) or ``land``.
-    """
-
-    kind: Literal["arm", "set_mode", "takeoff", "land"]
-    mode: str | None = None
-    altitude_m: float | None = None
-
-
-@dataclass(frozen=True, slots=True)
-class EngageParams:
-    """Everything the machine needs from the config (seconds and metres).
-
-    ``offboard_mode``, ``hold_mode`` and ``land_mode`` are mode names as
-    :mod:`apf_mav.io.mavlink.protocol` spells them; :meth:`for_vehicle` fills them in.
-    """
-
-    dialect: Literal["px4", "ardupilot"]
-    vehicle_type: Literal["multicopter", "rover"]
-    auto_engage: bool = True
-    takeoff_altitude_m: float = 5.0
-    takeoff_tolerance_m: float = 0.5
-    stream_before_mode_s: float = 1.0
-    step_timeout_s: float = 10.0
-    command_retry_s: float = 1.0
-    goal_stale_s: float = 1.0
-    telemetry_stale_s: float = 0.5
-    brake_s: float = 1.0
-    hold_confirm_timeout_s: float = 3.0
-    after_brake: Literal["hold", "land"] = "hold"
-    shutdown_brake_s: float = 0.3
-    shutdown_hold_timeout_s: float = 1.0
-    px4_offboard_takeoff: bool = True
-    offboard_mode: str = "OFFBOARD"
-    hold_mode: str = "LOITER"
-    land_mode: str = "LAND"
-
-    @classmethod
-    def for_vehicle(cls, dialect: Literal["px4", "ardupilot"],
-                    vehicle_type: Literal["multicopter", "rover"],
-                    auto_engage: bool = True) -> EngageParams:
-        """Default timings with the dialect's offboard, hold and land mode names filled in
-        (change timings with ``dataclasses.replace``)."""
-        return cls(dialect=dialect, vehicle_type=vehicle_type, auto_engage=auto_engage,
-                   offboard_mode=OFFBOARD_MODE[dialect],
-                   hold_mode=HOLD_MODE[(dialect, vehicle_type)],
-                   land_mode=LAND_MODE[dialect])
-
-    def engage_sequence(self) -> tuple[State, ...]:
-        if self.vehicle_type == "rover":
-            return (State.ARMING, State.STREAMING, State.MODE_SWITCH)
-        if self.dialect == "px4" and self.px4_offboard_takeoff:
-            return (State.STREAMING, State.MODE_SWITCH, State.ARMING, State.TAKEOFF)
-        if self.dialect == "px4":
-            return (State.ARMING, State.TAKEOFF, State.STREAMING, State.MODE_SWITCH)
-        return (State.MODE_SWITCH, State.ARMING, State.TAKEOFF)
-
-
-@dataclass(frozen=True, slots=True)
-class Observation:
-    """What the loop knows at one tick.
-
-    Attributes
-    ----------
-    now_s : float
-        Monotonic time of the tick, seconds.
-    telemetry_age_s : float or None
-        Age of the newest telemetry from the pinned autopilot; ``None`` if never seen.
-    dialect, vehicle_type : str or None
-        As the autopilot's HEARTBEAT says; must match the config to leave WAIT_AUTOPILOT.
-    armed : bool
-    mode : str or None
-        Current mode name (``apf_mav.io.mavlink.protocol`` spelling).
-    landed : bool or None
-    altitude_m : float or None
-        Height above home, metres (minus the NED down coordinate).
-    goal_age_s : float or None
-        Time since the last accepted goal measurement; ``None`` if there is none.
-    planner_error : str or None
-        Set when this tick's planner step raised or gave a non-finite value.
-    command : str or None
-        An operator command received this tick (``engage|disengage|hold|land``).
-    shutdown : bool
-        SIGTERM/SIGINT seen.
-    """
-
-    now_s: float
-    telemetry_age_s: float | None = None
-    dialect: str | None = None
-    vehicle_type: str | None = None
-    armed: bool = False
-    mode: str | None = None
-    landed: bool | None = None
-    altitude_m: float | None = None
-    goal_age_s: float | None = None
-    planner_error: str | None = None
-    command: str | None = None
-    shutdown: bool = False
-
-
-@dataclass(frozen=True, slots=True)
-class MachineState:
-    """The machine's memory between ticks (immutable; each tick returns a new one)."""
-
-    state: State = State.WAIT_AUTOPILOT
-    since_s: float = 0.0
-    steps: tuple[State, ...] = ()  # engage steps still to do after the current one
-    last_command_s: float | None = None
-    streaming: bool = False  # the pre-switch stream has started (engage sequence)
-    owned: bool = False  # the engage sequence has seen OFFBOARD/GUIDED
-    reason: str | None = None  # failsafe / refusal reason shown in the status
-    auto_pending: bool = True  # config ``auto``: engage once, at the first chance
-    shutting_down: bool = False
-    handover_mode: str | None = None
-
-
-@dataclass(frozen=True, slots=True)
-class Decision:
-    """What the loop does this tick."""
-
-    state: State
-    setpoint: Setpoint
-    actions: tuple[Action, ...] = ()
-    reason: str | None = None
-    done: bool = False
+__all__ = ["COMMANDS", "ENGAGE_STEPS", "Action", "Command", "Decision", "EngageParams",
+           "EngagementMachine", "MachineState", "Observation", "Setpoint", "State",
+           "may_fly_field", "owns_vehicle", "transition"]
 
 
 def _enter(ms: MachineState, state: State, now_s: float,
@@ -228,7 +80,7 @@ def _fresh(age_s: float | None, limit_s: float) -> bool:
 
 
 def _telemetry_ok(obs: Observation, p: EngageParams) -> bool:
-    return _fresh(obs.telemetry_age_s, p.telemetry_stale_s)
+    return _fresh(obs.telemetry_age_s, p.failsafe.telemetry_stale_s)
 
 
 def _airborne(obs: Observation, p: EngageParams) -> bool:
@@ -236,7 +88,7 @@ def _airborne(obs: Observation, p: EngageParams) -> bool:
         return obs.armed
     if obs.landed is not None:
         return obs.armed and not obs.landed
-    return obs.armed and (obs.altitude_m or 0.0) > p.takeoff_tolerance_m
+    return obs.armed and (obs.altitude_m or 0.0) > p.engage.takeoff_tolerance_m
 
 
 def _step_done(step: State, obs: Observation, p: EngageParams, ms: MachineState) -> bool:
@@ -246,8 +98,8 @@ def _step_done(step: State, obs: Observation, p: EngageParams, ms: MachineState)
         return obs.armed
     if step == State.TAKEOFF:
         return (obs.altitude_m is not None
-                and obs.altitude_m >= p.takeoff_altitude_m - p.takeoff_tolerance_m)
-    return obs.now_s - ms.since_s >= p.stream_before_mode_s  # STREAMING
+                and obs.altitude_m >= p.engage.takeoff_altitude_m - p.engage.takeoff_tolerance_m)
+    return obs.now_s - ms.since_s >= p.engage.stream_before_mode_s  # STREAMING
 
 
 def _step_action(step: State, p: EngageParams) -> Action | None:
@@ -256,7 +108,7 @@ def _step_action(step: State, p: EngageParams) -> Action | None:
     if step == State.ARMING:
         return Action("arm")
     if step == State.TAKEOFF and not (p.dialect == "px4" and p.px4_offboard_takeoff):
-        return Action("takeoff", altitude_m=p.takeoff_altitude_m)
+        return Action("takeoff", altitude_m=p.engage.takeoff_altitude_m)
     return None
 
 
@@ -274,7 +126,7 @@ def _can_engage(obs: Observation, p: EngageParams) -> str | None:
     """None when an engage may start, else the reason it may not."""
     if not _telemetry_ok(obs, p):
         return "telemetry_stale"
-    if not _fresh(obs.goal_age_s, p.goal_stale_s):
+    if not _fresh(obs.goal_age_s, p.failsafe.goal_stale_s):
         return "no_goal"
     return None
 
@@ -304,6 +156,8 @@ def _advance(ms: MachineState, obs: Observation,
             if action is None:
                 return ms, []
             return dataclasses.replace(ms, last_command_s=obs.now_s), [action]
+    if obs.planner_error is not None:  # the very first field setpoint is unusable
+        return _begin_brake(ms, obs, p, f"planner_error:{obs.planner_error}")
     return _enter(ms, State.ENGAGED, obs.now_s), []
 
 
@@ -316,7 +170,7 @@ def _begin_brake(ms: MachineState, obs: Observation, p: EngageParams,
 
 def _begin_handover(ms: MachineState, obs: Observation,
                     p: EngageParams) -> tuple[MachineState, list[Action]]:
-    mode = p.land_mode if p.after_brake == "land" and not ms.shutting_down else p.hold_mode
+    mode = p.land_mode if p.failsafe.after_brake == "land" and not ms.shutting_down else p.hold_mode
     ms = _enter(ms, State.HANDOVER, obs.now_s, handover_mode=mode)
     return dataclasses.replace(ms, last_command_s=obs.now_s), [Action("set_mode", mode=mode)]
 
@@ -324,8 +178,7 @@ def _begin_handover(ms: MachineState, obs: Observation,
 def _begin_shutdown(ms: MachineState, obs: Observation,
                     p: EngageParams) -> tuple[MachineState, list[Action]]:
     ms = dataclasses.replace(ms, shutting_down=True)
-    owning = ms.state in _OWNING or (ms.state in ENGAGE_STEPS and ms.streaming)
-    if owning and ms.state != State.HANDOVER:
+    if owns_vehicle(ms) and ms.state != State.HANDOVER:
         return _enter(ms, State.BRAKE, obs.now_s, steps=(), reason="shutdown"), []
     if ms.state == State.HANDOVER:
         return ms, []
@@ -391,16 +244,16 @@ def _on_engage_step(ms: MachineState, obs: Observation,
     if obs.command in ("disengage", "hold", "land"):
         return _begin_brake(ms, obs, p, "operator")
     for bad in (None if _telemetry_ok(obs, p) else "telemetry_stale",
-                None if _fresh(obs.goal_age_s, p.goal_stale_s) else "goal_stale"):
+                None if _fresh(obs.goal_age_s, p.failsafe.goal_stale_s) else "goal_stale"):
         if bad is not None:
             return _begin_brake(ms, obs, p, bad)
     if _step_done(ms.state, obs, p, ms):
         return _advance(ms, obs, p)
-    if obs.now_s - ms.since_s > p.step_timeout_s:
+    if obs.now_s - ms.since_s > p.engage.step_timeout_s:
         return _begin_brake(ms, obs, p, f"engage_failed:{ms.state.value.lower()}")
     action = _step_action(ms.state, p)
     if action is not None and (ms.last_command_s is None
-                               or obs.now_s - ms.last_command_s >= p.command_retry_s):
+                               or obs.now_s - ms.last_command_s >= p.engage.command_retry_s):
         return dataclasses.replace(ms, last_command_s=obs.now_s), [action]
     return ms, []
 
@@ -421,7 +274,7 @@ def _on_engaged(ms: MachineState, obs: Observation,
             Action("set_mode", mode=p.land_mode)]
     if obs.planner_error is not None:
         return _begin_brake(ms, obs, p, f"planner_error:{obs.planner_error}")
-    if not _fresh(obs.goal_age_s, p.goal_stale_s):
+    if not _fresh(obs.goal_age_s, p.failsafe.goal_stale_s):
         return _begin_brake(ms, obs, p, "goal_stale")
     return ms, []
 
@@ -432,7 +285,8 @@ def _on_brake(ms: MachineState, obs: Observation,
         external = _external_change(ms, obs, p)
         if external is not None:
             return _enter(ms, State.PREEMPTED, obs.now_s, reason=external), []
-    limit = min(p.brake_s, p.shutdown_brake_s) if ms.shutting_down else p.brake_s
+    f = p.failsafe
+    limit = min(f.brake_s, f.shutdown_brake_s) if ms.shutting_down else f.brake_s
     if obs.now_s - ms.since_s >= limit:
         return _begin_handover(ms, obs, p)
     return ms, []
@@ -451,12 +305,13 @@ def _on_handover(ms: MachineState, obs: Observation,
         if external is not None:
             return _enter(ms, State.PREEMPTED if not ms.shutting_down else State.STOPPED,
                           obs.now_s, reason=external), []
-    limit = p.shutdown_hold_timeout_s if ms.shutting_down else p.hold_confirm_timeout_s
+    f = p.failsafe
+    limit = f.shutdown_hold_timeout_s if ms.shutting_down else f.hold_confirm_timeout_s
     if obs.now_s - ms.since_s >= limit:
         reason = f"{ms.reason or 'handover'}; {target} not confirmed"
         return _enter(ms, done_state, obs.now_s, reason=reason), []
     if ms.last_command_s is None or obs.now_s - ms.last_command_s >= min(
-            p.command_retry_s, 0.5):
+            p.engage.command_retry_s, 0.5):
         return dataclasses.replace(ms, last_command_s=obs.now_s), [
             Action("set_mode", mode=target)]
     return ms, []
@@ -511,6 +366,14 @@ class EngagementMachine:
     def __init__(self, params: EngageParams, now_s: float = 0.0) -> None:
         self.params = params
         self.state = MachineState(since_s=now_s, auto_pending=params.auto_engage)
+
+    @property
+    def owns_vehicle(self) -> bool:
+        return owns_vehicle(self.state)
+
+    @property
+    def may_fly_field(self) -> bool:
+        return may_fly_field(self.state, self.params)
 
     def step(self, obs: Observation) -> Decision:
         self.state, decision = transition(self.state, obs, self.params)

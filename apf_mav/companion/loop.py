@@ -6,6 +6,12 @@ one period per tick: ``next_deadline += period``. A tick that ends past its dead
 *overrun*: it is counted, the next tick runs at once (late) and the deadlines missed
 before it are skipped (the loop never bursts to catch up, which would send several
 setpoints back to back); the tick after it is on the grid again.
+
+Two schedulers share the :class:`Scheduler` shape: :class:`DeadlineScheduler` waits on the
+real clock (online); :class:`SteppedScheduler` advances a
+:class:`~apf_mav.companion.clock.ManualClock` by exactly the time to the next deadline and
+never waits (offline, faster than real time). A scheduler that wakes early on a new sample
+(with a minimum spacing) fits the same shape.
 """
 
 from __future__ import annotations
@@ -16,17 +22,31 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
+
+from apf_mav.companion.clock import ManualClock
 
 
 @dataclass(frozen=True, slots=True)
 class TickInfo:
     """One tick: its index, its scheduled deadline and the time it actually started
-    (monotonic seconds), and how many deadlines were skipped before it."""
+    (monotonic seconds), how many deadlines were skipped just before it, and the
+    scheduler's totals so far (overruns, skipped deadlines)."""
 
     index: int
     deadline_s: float
     started_s: float
     skipped: int
+    overruns_total: int = 0
+    skipped_total: int = 0
+
+
+class Scheduler(Protocol):
+    """Hands out ticks: :meth:`wait` returns when the next one is due."""
+
+    period_s: float
+
+    def wait(self) -> TickInfo: ...
 
 
 class DeadlineScheduler:
@@ -70,9 +90,42 @@ class DeadlineScheduler:
         delay = self._next_s - now
         if delay > 0 and not self._wake.is_set():
             self._wake.wait(delay)
-        info = TickInfo(self.index, self._next_s, self._clock(), skipped)
+        info = TickInfo(self.index, self._next_s, self._clock(), skipped, self.overruns,
+                        self.skipped)
         self.index += 1
         self._next_s += self.period_s
+        return info
+
+
+class SteppedScheduler:
+    """Ticks at ``rate_hz`` on a :class:`ManualClock`: :meth:`wait` advances the clock to
+    the next deadline (the tick itself takes no simulated time) and calls
+    ``on_advance(dt_s)`` so the simulated world and vehicle move with it. Never blocks."""
+
+    def __init__(self, rate_hz: float, clock: ManualClock,
+                 on_advance: Callable[[float], None] | None = None) -> None:
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise ValueError(f"rate_hz must be a positive number, got {rate_hz!r}")
+        self.period_s = 1.0 / rate_hz
+        self._clock = clock
+        self._on_advance = on_advance
+        self._start = clock.monotonic()
+        self.index = 0
+        self.overruns = 0
+        self.skipped = 0
+
+    def wait(self) -> TickInfo:
+        if self.index > 0:
+            # the k-th deadline is computed from the start, never accumulated (no drift)
+            dt = self._start + self.index * self.period_s - self._clock.monotonic()
+            self._clock.advance(max(0.0, dt))
+            if self._on_advance is not None:
+                self._on_advance(max(0.0, dt))
+        else:
+            self._start = self._clock.monotonic()  # the first tick runs at once
+        now = self._clock.monotonic()
+        info = TickInfo(self.index, now, now, 0, 0, 0)
+        self.index += 1
         return info
 
 

@@ -14,16 +14,22 @@ from apf_mav.companion.engagement import (
     Observation,
     Setpoint,
     State,
+    may_fly_field,
+    owns_vehicle,
     transition,
 )
+from apf_mav.companion.engagement import _setpoint as stream_of
+from apf_mav.companion.sections import EngageSection, FailsafeSection
 
 pytestmark = pytest.mark.unit
 
-PX4_MC = EngageParams.for_vehicle("px4", "multicopter", auto_engage=True)
-ARDU_MC = EngageParams.for_vehicle("ardupilot", "multicopter", auto_engage=True)
-ARDU_ROVER = EngageParams.for_vehicle("ardupilot", "rover", auto_engage=True)
-OPERATOR = EngageParams.for_vehicle("px4", "multicopter", auto_engage=False)
-PX4_NAV = dataclasses.replace(PX4_MC, px4_offboard_takeoff=False)  # NAV_TAKEOFF first
+AUTO = EngageSection(mode="auto")
+PX4_MC = EngageParams("px4", "multicopter", AUTO)
+ARDU_MC = EngageParams("ardupilot", "multicopter", AUTO)
+ARDU_ROVER = EngageParams("ardupilot", "rover", AUTO)
+OPERATOR = EngageParams("px4", "multicopter")  # [engage] mode = "operator" (the default)
+PX4_NAV = EngageParams("px4", "multicopter",  # NAV_TAKEOFF first
+                       EngageSection(mode="auto", px4_takeoff="nav_takeoff"))
 
 # A healthy PX4 multicopter hovering in OFFBOARD at 5 m with a fresh goal.
 FLYING = Observation(now_s=100.0, telemetry_age_s=0.02, dialect="px4",
@@ -204,7 +210,7 @@ def test_failsafe_reasons_are_reported() -> None:
 
 
 def test_goal_stale_threshold_is_the_configured_timeout() -> None:
-    p = dataclasses.replace(PX4_MC, goal_stale_s=0.4)
+    p = dataclasses.replace(PX4_MC, failsafe=FailsafeSection(goal_stale_s=0.4))
     assert transition(at(State.ENGAGED), obs(goal_age_s=0.4), p)[0].state == State.ENGAGED
     assert transition(at(State.ENGAGED), obs(goal_age_s=0.41), p)[0].state == State.BRAKE
 
@@ -269,7 +275,8 @@ def test_shutdown_finishes_within_the_bound_even_if_hold_never_shows() -> None:
             break
         t += 0.05
     assert done_at is not None
-    assert done_at - 10.0 <= p.shutdown_brake_s + p.shutdown_hold_timeout_s + 0.05 + 1e-9
+    bound = p.failsafe.shutdown_brake_s + p.failsafe.shutdown_hold_timeout_s
+    assert done_at - 10.0 <= bound + 0.05 + 1e-9
 
 
 def test_mode_taken_back_only_after_operator_engage() -> None:
@@ -281,3 +288,58 @@ def test_mode_taken_back_only_after_operator_engage() -> None:
         assert d.state == State.PREEMPTED and d.actions == () and d.setpoint == Setpoint.NONE
     d = m.step(obs(now_s=60.0, mode="POSCTL", command="engage"))
     assert d.state == State.STREAMING  # armed and airborne: straight to the stream
+
+
+def test_owns_vehicle_is_the_machines_one_definition() -> None:
+    # the companion owns the vehicle exactly in the states where it streams setpoints
+    for state in State:
+        for streaming in (False, True):
+            ms = at(state, streaming=streaming)
+            assert owns_vehicle(ms) == (stream_of(ms) != Setpoint.NONE), (state, streaming)
+    assert owns_vehicle(at(State.TAKEOFF, streaming=True))
+    assert not owns_vehicle(at(State.ARMING, streaming=False))
+    # a shutdown in a streaming engage step brakes (it owned the vehicle), as the
+    # emergency release on an escaped failure does
+    new, d = transition(at(State.TAKEOFF, streaming=True, owned=True),
+                        obs(altitude_m=1.0, shutdown=True), PX4_MC)
+    assert new.state == State.BRAKE and d.setpoint == Setpoint.ZERO
+
+
+def _observations() -> list[Observation]:
+    out = []
+    for base in (FLYING, ON_GROUND, obs(mode="LOITER"), obs(mode="GUIDED", dialect="ardupilot"),
+                 obs(ON_GROUND, mode="GUIDED", dialect="ardupilot", armed=True),
+                 obs(ON_GROUND, vehicle_type="rover", mode="HOLD", dialect="ardupilot")):
+        for kw in ({}, {"command": "engage"}, {"planner_error": "planner"},
+                   {"goal_age_s": 5.0}, {"telemetry_age_s": 2.0}, {"shutdown": True},
+                   {"altitude_m": 0.0, "landed": True}):
+            out.append(obs(base, **kw))
+    return out
+
+
+@pytest.mark.parametrize("params", [PX4_MC, PX4_NAV, ARDU_MC, ARDU_ROVER, OPERATOR],
+                         ids=["px4", "px4_nav", "ardu_mc", "ardu_rover", "operator"])
+def test_the_field_comes_only_when_the_tick_planned_ahead(params: EngageParams) -> None:
+    """Whenever ``may_fly_field`` says no, no transition decides the field: the tick plans
+    before the machine exactly when the machine might need the plan."""
+    seqs = [(), (State.MODE_SWITCH,), (State.TAKEOFF,), (State.STREAMING, State.MODE_SWITCH),
+            (State.ARMING, State.TAKEOFF), params.engage_sequence()[1:]]
+    for state in State:
+        for steps in seqs:
+            for flags in ({}, {"streaming": True}, {"owned": True, "streaming": True},
+                          {"shutting_down": True}):
+                ms = at(state, since_s=90.0, steps=steps, **flags)
+                if may_fly_field(ms, params):
+                    continue
+                for o in _observations():
+                    _, d = transition(ms, o, params)
+                    assert d.setpoint != Setpoint.FIELD, (state, steps, flags, o)
+
+
+def test_planner_error_on_the_tick_that_would_engage_brakes_at_once() -> None:
+    ms = at(State.TAKEOFF, streaming=True, owned=True)
+    _, d = transition(ms, obs(altitude_m=4.6), PX4_MC)
+    assert d.state == State.ENGAGED and d.setpoint == Setpoint.FIELD
+    new, d = transition(ms, obs(altitude_m=4.6, planner_error="planner"), PX4_MC)
+    assert new.state == State.BRAKE and d.setpoint == Setpoint.ZERO
+    assert d.reason == "planner_error:planner"

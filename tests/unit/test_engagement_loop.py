@@ -11,13 +11,8 @@ import pytest
 
 from apf_mav.companion.engagement import Setpoint
 from apf_mav.companion.loop import DeadlineScheduler, Every, RateMeter
-from apf_mav.companion.status import (
-    StatusInputs,
-    VehicleGeometry,
-    hold_altitude_vz,
-    setpoint_vectors,
-    status_message,
-)
+from apf_mav.companion.setpoints import VehicleGeometry, hold_altitude_vz, setpoint_vectors
+from apf_mav.companion.status import StatusInputs, status_message
 from apf_mav.core.planner import PlanStep
 
 pytestmark = pytest.mark.unit

@@ -1,0 +1,141 @@
+"""The tick's intake: drained samples -> codec -> track table, and one estimate per tick.
+
+:class:`TrackIntake` applies the key/role policy (goal tracks only from this vehicle's
+goal key, fleet keys carry obstacles, our own fleet key is ignored), counts what it does
+not use, parses operator commands, and :meth:`TrackIntake.view` predicts the table to the
+tick time **once**, giving the planner's inputs (:class:`TrackView`).
+
+``view`` is the only reader of the table: one explicit ``prune`` and one ``snapshot`` per
+tick (stacked arrays, no object per track), turned into the planner's goal and obstacles
+by :mod:`apf_mav.estimation.convert`. ``ingest`` is where samples are coalesced by track
+id (only the newest of a track matters) once the drain is budgeted.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from apf_mav.companion.commands import decode_command
+from apf_mav.companion.sources import Received
+from apf_mav.core.planner import Obstacles, TargetState
+from apf_mav.estimation import TrackTable
+from apf_mav.estimation.convert import goal_target, newest_goal, snapshot_obstacles
+from apf_mav.io.codec import CodecLimits, decode
+
+log = logging.getLogger(__name__)
+
+REJECT_KINDS = ("codec", "role", "table", "command", "telemetry")
+
+
+@dataclass(frozen=True, slots=True)
+class TrackView:
+    """The tracks as the planner sees them at ``t_s`` (UNIX epoch s), built once a tick.
+
+    ``goal``: this vehicle's newest goal track as the planner's target (None if none);
+    ``goal_pos_ned_m``: its (3,) position; ``obstacles``: world obstacles and the other
+    vehicles' fleet states; the counts are what the status reports.
+    """
+
+    t_s: float
+    goal: TargetState | None
+    goal_pos_ned_m: np.ndarray | None
+    obstacles: Obstacles
+    goal_tracks: int
+    obstacle_tracks: int
+    fleet_tracks: int
+
+
+class TrackIntake:
+    """Samples -> track table with the key/role policy and counters.
+
+    ``rejected`` counts samples not used, by kind (``codec``, ``role``, ``table``,
+    ``command``; ``telemetry`` is counted by the tick); ``last_goal_s`` is the stamp (UNIX
+    s) of the newest goal measurement the table accepted.
+    """
+
+    def __init__(self, table: TrackTable, goal_key: str, own_fleet_key: str,
+                 fleet_prefix: str) -> None:
+        self.table = table
+        self.goal_key = goal_key
+        self.own_fleet_key = own_fleet_key
+        self.fleet_prefix = fleet_prefix
+        # the config's skew budget and max age reach the codec (issue 12 item 9)
+        self.limits = CodecLimits.for_estimation(table.config)
+        self.rejected: dict[str, int] = dict.fromkeys(REJECT_KINDS, 0)
+        self.last_goal_s: float | None = None
+        self._logged = 0
+
+    def is_fleet(self, key: str | None) -> bool:
+        return key is not None and key.startswith(self.fleet_prefix)
+
+    def ingest(self, received: Sequence[Received]) -> None:
+        """Decode and ingest every sample (receive time = its ``recv_wall_s``)."""
+        for key, payload, recv_s in received:
+            if key == self.own_fleet_key:
+                continue
+            for d in decode(payload, recv_s, self.limits, source_key=key):
+                m = d.measurement
+                if m is None:
+                    self.reject("codec", key, d.reason or "rejected")
+                    continue
+                if m.role == "goal" and key != self.goal_key:
+                    self.reject("role", key, f"goal tracks are taken only from {self.goal_key}")
+                    continue
+                accepted, reason = self.table.ingest(m, recv_s)
+                if not accepted:
+                    self.reject("table", key, reason or "not accepted")
+                elif m.role == "goal":
+                    # the goal's age is that of its newest measurement (its stamp), so a
+                    # stale goal brakes within goal_stale_s + one tick of its last sample
+                    self.last_goal_s = max(self.last_goal_s or -math.inf, m.stamp_s)
+
+    def command(self, received: Sequence[Received]) -> str | None:
+        """The newest valid operator command among ``received``; the others are counted."""
+        command = None
+        for key, payload, _ in received:
+            parsed = decode_command(payload)
+            if parsed.command is None:
+                self.reject("command", key, f"{parsed.reason}: {payload[:80]!r}")
+                continue
+            log.info("operator command: %s", parsed.command)
+            command = parsed.command
+        return command
+
+    def goal_age_s(self, now_wall_s: float) -> float | None:
+        last = self.last_goal_s
+        return None if last is None else max(0.0, now_wall_s - last)
+
+    def observe_clocks(self, wall_s: float, mono_s: float) -> None:
+        """A wall-clock step re-bases the table's stamps and the goal's age with them."""
+        step = self.table.observe_clocks(wall_s, mono_s)
+        if step and self.last_goal_s is not None:
+            self.last_goal_s += step
+
+    def view(self, t_s: float, ndim: int) -> TrackView:
+        """The tracks at ``t_s``: the expired ones pruned, then one snapshot."""
+        self.table.prune(t_s)
+        snap = self.table.snapshot(t_s)
+        row = newest_goal(snap, self.goal_key)
+        obstacle = snap.roles == "obstacle"
+        fleet = int(np.count_nonzero(obstacle & np.array(
+            [self.is_fleet(k) for k in snap.source_keys], dtype=bool)))
+        n_obstacles = int(np.count_nonzero(obstacle))
+        return TrackView(
+            t_s=t_s, goal=None if row is None else goal_target(snap, row, ndim),
+            goal_pos_ned_m=None if row is None else snap.pos_ned_m[row].copy(),
+            obstacles=snapshot_obstacles(snap, ndim),
+            goal_tracks=int(np.count_nonzero(snap.roles == "goal")),
+            obstacle_tracks=n_obstacles - fleet, fleet_tracks=fleet)
+
+    def reject(self, kind: str, key: str, reason: str) -> None:
+        self.rejected[kind] += 1
+        self._logged += 1
+        if self._logged <= 10 or self._logged % 100 == 0:
+            log.warning("%s on %s not used (%s, %d so far): %s",
+                        "command" if kind == "command" else "track", key, kind,
+                        sum(self.rejected.values()), reason)

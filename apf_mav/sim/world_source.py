@@ -1,0 +1,158 @@
+"""A simulated world behind the companion's track-source seam (offline, no Zenoh).
+
+:class:`SimulatedWorldSource` implements :class:`apf_mav.companion.sources.TrackSource`
+from a scenario the way the SITL world (:mod:`sitl.world`) publishes it: every track (each
+vehicle's goal, every obstacle) is sampled on a fixed grid at the sensor rate with the
+world's sensor model (:class:`sitl.sensor.TrackSensor`: Gaussian noise, dropout,
+latency), encoded as track message v1 on the same keys, stamped with its true measurement
+time, and handed over once its latency has passed. Time is the injected clock's, so on a
+:class:`~apf_mav.companion.clock.ManualClock` the run is deterministic for a seed.
+
+Before :meth:`start` the tracks are held at their t = 0 state with zero velocity (the
+world's ``publish_before_start``); :meth:`start` puts the scenario's t = 0 on the next
+grid sample. Operator commands are queued with :meth:`command`; :meth:`drop_track` stops a
+track (a perception source that died).
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from apf_mav.companion.clock import Clock
+from apf_mav.companion.sources import Drained, Received
+from apf_mav.io.codec import encode_track
+from apf_mav.io.zenoh_io import key_command, key_goal, key_obstacle
+from apf_mav.scenario import Kinematics, Motion, PolygonShape, Scenario
+from sitl.sensor import SensorSettings, TrackSample, TrackSensor
+from sitl.world import plan_vehicles
+
+
+def shape_field(shape: Any) -> dict[str, Any] | None:
+    """A scenario obstacle's shape as the track message's ``shape`` (None: a point)."""
+    if isinstance(shape, PolygonShape):
+        return {"type": "polygon", "vertices": [list(v) for v in shape.vertices]}
+    if shape.radius > 0.0:
+        return {"type": "sphere", "radius": float(shape.radius)}
+    return None
+
+
+class SimulatedWorldSource:
+    """Track samples of a scenario on an injected clock (see the module docstring).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    clock : Clock
+        Read at creation (the sensor grid's origin) and at every drain.
+    vehicles : names whose goals are published (``[[sitl.vehicles]]`` or one robot).
+    sensor : the sensor model (rate, noise, dropout, latency).
+    seed : sensor seed; the same seed gives the same messages.
+    prefix : the Zenoh key prefix the keys are built with.
+    plane_z_ned_m : z (down) of a 2-D scenario's plane.
+    command_vehicle : whose command key :meth:`command` samples arrive on.
+    """
+
+    def __init__(self, scenario: Scenario, clock: Clock, *, vehicles: Sequence[str] = ("uav1",),
+                 sensor: SensorSettings | None = None, seed: int = 0, prefix: str = "apf",
+                 plane_z_ned_m: float = 0.0, command_vehicle: str | None = None) -> None:
+        self.scenario = scenario
+        self.clock = clock
+        self.plans = plan_vehicles(scenario, list(vehicles))
+        self.sensor = TrackSensor(sensor or SensorSettings(), scenario.ndim, seed, plane_z_ned_m)
+        self._rate = self.sensor.settings.rate_hz
+        self.tracks: list[tuple[str, str, str, Motion, dict[str, Any] | None]] = [
+            (key_goal(prefix, p.name), "goal", "goal", p.goal, None) for p in self.plans]
+        self.tracks += [(key_obstacle(prefix, o.id), o.id, "obstacle", o.motion,
+                         shape_field(o.shape)) for o in scenario.obstacles]
+        self._shapes = {key: shape for key, _, _, _, shape in self.tracks}
+        self._command_key = key_command(prefix, command_vehicle or self.plans[0].name)
+        self._mono0, self._wall0 = clock.monotonic(), clock.wall()
+        self._k = 0
+        self._k0: int | None = None
+        self._pending: list[tuple[float, int, TrackSample]] = []
+        self._seq = 0
+        self._commands: list[Received] = []
+        self.published = 0
+
+    @property
+    def started(self) -> bool:
+        return self._k0 is not None
+
+    @property
+    def t0_mono_s(self) -> float | None:
+        """Monotonic time of the scenario's t = 0 (None before :meth:`start`)."""
+        return None if self._k0 is None else self._grid(self._k0)
+
+    def scenario_time_s(self) -> float | None:
+        t0 = self.t0_mono_s
+        return None if t0 is None else self.clock.monotonic() - t0
+
+    def start(self) -> None:
+        """Start the scenario clock at the next sensor sample (idempotent)."""
+        if self._k0 is None:
+            now = self.clock.monotonic()
+            self._k0 = max(self._k, math.ceil((now - self._mono0) * self._rate - 1e-9))
+            self.sensor.reset()  # the run's noise depends on the seed only
+
+    def drop_track(self, key: str) -> None:
+        """Stop sampling the track on ``key`` from now on (its publisher died); samples
+        already taken still arrive after their latency."""
+        self.tracks = [tr for tr in self.tracks if tr[0] != key]
+
+    def command(self, payload: bytes) -> None:
+        """An operator command arriving on the vehicle's command key now."""
+        self._commands.append((self._command_key, payload, self.clock.wall()))
+
+    def drain(self) -> Drained:
+        now = self.clock.monotonic()
+        self._sample_until(now)
+        out: list[Received] = []
+        wall = self.clock.wall()
+        while self._pending and self._pending[0][0] <= now + 1e-9:
+            _, _, ms = heapq.heappop(self._pending)
+            out.append((ms.key, self._encode(ms), wall))
+        self.published += len(out)
+        commands, self._commands = tuple(self._commands), []
+        return Drained(tuple(out), commands)
+
+    def close(self) -> None:
+        self._pending.clear()
+
+    def _grid(self, k: int) -> float:
+        return self._mono0 + k / self._rate
+
+    def _sample_until(self, now: float) -> None:
+        latency = self.sensor.settings.latency_s
+        while self._grid(self._k) <= now + 1e-9:
+            k = self._k
+            self._k += 1
+            if self._k0 is None:
+                kin = [_held(motion.at(0.0)) for _, _, _, motion, _ in self.tracks]
+            elif k >= self._k0:
+                t_s = (k - self._k0) / self._rate
+                kin = [motion.at(t_s) for _, _, _, motion, _ in self.tracks]
+            else:
+                continue
+            stamp = self._wall0 + k / self._rate
+            for (key, track_id, role, _, _), kn in zip(self.tracks, kin, strict=True):
+                ms = self.sensor.measure(key, track_id, role, kn, stamp)
+                if ms is not None:
+                    heapq.heappush(self._pending, (self._grid(k) + latency, self._seq, ms))
+                    self._seq += 1
+
+    def _encode(self, ms: TrackSample) -> bytes:
+        return encode_track(
+            ms.track_id, ms.role, [float(x) for x in ms.pos_ned_m],
+            velocity=None if ms.vel_ned_m_s is None else [float(x) for x in ms.vel_ned_m_s],
+            stamp=ms.stamp_s, position_std=ms.position_std_m,
+            velocity_std=ms.velocity_std_m_s, shape=self._shapes[ms.key])
+
+
+def _held(k: Kinematics) -> Kinematics:
+    z = np.zeros_like(k.pos)
+    return Kinematics(k.pos, z, z.copy())
