@@ -1,10 +1,20 @@
-"""Failsafes of the companion, each timed: a real ``apf-mav run`` process flying the mock
-PX4 multicopter over real MAVLink/UDP, its goal published over real Zenoh by the test.
+"""Failsafes of the companion that need real processes, each timed: a real ``apf-mav run``
+process flying the mock PX4 multicopter over real MAVLink/UDP, its goal published over
+real Zenoh by the test (or by a separate process the test kills).
+
+What the tick decides (the failsafe timings exact to the tick, the engage sequences, a
+mode change never taken back, telemetry loss) is checked offline through the daemon's own
+loop in ``tests/unit/test_failsafe_offline.py``; here stay the contracts of the process:
+signals (SIGTERM, a second SIGINT, SIGKILL and the autopilot's own offboard-loss
+failsafe), a goal publisher killed, and the MAVSDK backend (which re-sends setpoints by
+itself) letting go of a preempted vehicle.
 
 Between the companion and the autopilot sits :class:`MavlinkTap`, a small UDP relay that
 timestamps every MAVLink message in both directions, so the tests see exactly when the
 last setpoint left the companion and when the autopilot's heartbeat showed a new mode. A
-second ground-station client (pymavlink) talks to the autopilot's GCS link.
+second ground-station client (pymavlink) talks to the autopilot's GCS link. Every wait is
+on a condition (a status, a message through the tap, the companion's own tick count),
+never a fixed sleep, so a busy machine only makes the tests slower.
 """
 
 from __future__ import annotations
@@ -27,6 +37,7 @@ import pytest
 from conftest import free_port, free_udp_port
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
+from waiting import Feed
 
 from apf_mav.demo.configs import to_toml
 from apf_mav.io.codec import encode_track
@@ -66,12 +77,11 @@ class MavlinkTap:
         self.port = int(self.sock.getsockname()[1])
         self.companion = ("127.0.0.1", companion_port)
         self.autopilot: tuple[str, int] | None = None
-        self.from_companion: list[tuple[float, Any]] = []
-        self.from_autopilot: list[tuple[float, Any]] = []
+        self.from_companion: Feed[tuple[float, Any]] = Feed()
+        self.from_autopilot: Feed[tuple[float, Any]] = Feed()
         self._parsers = {True: mavlink.MAVLink(None), False: mavlink.MAVLink(None)}
         for p in self._parsers.values():
             p.robust_parsing = True
-        self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
@@ -90,19 +100,24 @@ class MavlinkTap:
                 self.autopilot = addr
                 self.sock.sendto(data, self.companion)
             msgs = self._parsers[upstream].parse_buffer(data) or []
-            with self._lock:
-                log = self.from_companion if upstream else self.from_autopilot
-                log.extend((now, m) for m in msgs if m.get_type() != "BAD_DATA")
+            log = self.from_companion if upstream else self.from_autopilot
+            log.extend([(now, m) for m in msgs if m.get_type() != "BAD_DATA"])
 
     def sent(self, kind: str, after: float = -math.inf) -> list[tuple[float, Any]]:
-        with self._lock:
-            return [(t, m) for t, m in self.from_companion
-                    if t > after and m.get_type() == kind]
+        return [(t, m) for t, m in self.from_companion.items()
+                if t > after and m.get_type() == kind]
 
     def received(self, kind: str, after: float = -math.inf) -> list[tuple[float, Any]]:
-        with self._lock:
-            return [(t, m) for t, m in self.from_autopilot
-                    if t > after and m.get_type() == kind]
+        return [(t, m) for t, m in self.from_autopilot.items()
+                if t > after and m.get_type() == kind]
+
+    def wait_mode(self, custom_mode: int, after: float, timeout_s: float) -> float:
+        """The tap's time of the first autopilot HEARTBEAT after ``after`` showing
+        ``custom_mode``."""
+        t, _ = self.from_autopilot.wait_for(
+            lambda tm: tm[0] > after and tm[1].get_type() == "HEARTBEAT"
+            and tm[1].custom_mode == custom_mode, timeout_s, f"heartbeat in mode {custom_mode}")
+        return float(t)
 
     def close(self) -> None:
         self._stop.set()
@@ -146,7 +161,7 @@ class GoalProcess:
     test kills with SIGKILL; the test's own subscriber records the newest stamp seen."""
 
     def __init__(self, session: Any, zenoh_port: int, companion_port: int) -> None:
-        self.sub = TrackSubscriber(session, [key_goal("apf", "uav1")], 256)
+        self.sub = TrackSubscriber(session, [key_goal("apf", "uav1")], 4096)
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "apf_mav", "tracks", "publish", "--role", "goal",
              "--id", "goal", "--vehicle", "uav1", "--position", "3", "0", "-2",
@@ -156,17 +171,17 @@ class GoalProcess:
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         self.last_stamp = 0.0
 
-    def _drain(self) -> None:
+    def newest_stamp(self) -> float:
+        """The stamp of the newest goal sample that reached the test so far."""
         for _, payload, _ in self.sub.drain():
             self.last_stamp = max(self.last_stamp, float(json.loads(payload)["stamp"]))
+        return self.last_stamp
 
-    def stop(self) -> float:
-        """SIGKILL the publisher; the stamp of the last goal sample that reached us."""
+    def stop(self) -> None:
+        """SIGKILL the publisher (ask :meth:`newest_stamp` once the companion braked: by
+        then every sample it sent has reached both subscribers)."""
         self.proc.kill()
         self.proc.wait(5.0)
-        time.sleep(0.3)  # let anything already in flight arrive
-        self._drain()
-        return self.last_stamp
 
     def close(self) -> None:
         if self.proc.poll() is None:
@@ -182,18 +197,17 @@ class Flight:
     goal: GoalPublisher | GoalProcess | None
     proc: subprocess.Popen[bytes]
     gcs: Any
-    statuses: list[dict[str, Any]] = field(default_factory=list)
+    statuses: Feed[dict[str, Any]] = field(default_factory=Feed)
 
     def wait_status(self, pred: Callable[[dict[str, Any]], bool],
-                    timeout_s: float) -> dict[str, Any]:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            for s in list(self.statuses):
-                if pred(s):
-                    return s
-            time.sleep(0.02)
-        last = self.statuses[-1] if self.statuses else None
-        raise AssertionError(f"status condition not met in {timeout_s} s; last: {last}")
+                    timeout_s: float, after: int = 0) -> dict[str, Any]:
+        return self.statuses.wait_for(pred, timeout_s, "companion status", after)
+
+    def wait_ticks(self, ticks: int, timeout_s: float) -> dict[str, Any]:
+        """A status from at least ``ticks`` loop ticks after the latest one seen."""
+        last = self.statuses.last()
+        base = last["loop"]["ticks"] if last else 0
+        return self.wait_status(lambda s: s["loop"]["ticks"] >= base + ticks, timeout_s)
 
     def gcs_command(self, command: int, *params: float) -> None:
         p = list(params) + [0.0] * (7 - len(params))
@@ -243,21 +257,15 @@ def flight(tmp_path: Path, backend: str, goal_source: str) -> Iterator[Flight]:
         goal: GoalPublisher | GoalProcess | None = None
         if goal_source == "thread":
             goal = GoalPublisher(session, key_goal("apf", "uav1"))
-        statuses: list[dict[str, Any]] = []
-        sub = TrackSubscriber(session, [key_status("apf", "uav1")], 256)
+        statuses: Feed[dict[str, Any]] = Feed()
+        sub = session.declare_subscriber(  # the callback only appends: never blocks Zenoh
+            key_status("apf", "uav1"), lambda sample: statuses.put(
+                json.loads(sample.payload.to_bytes())))
         log = open(tmp_path / "companion.log", "wb")
         proc = subprocess.Popen(
             [sys.executable, "-m", "apf_mav", "run", "--config",
              str(_companion_config(tmp_path, cport, zport, lport, backend))],
             stdout=log, stderr=subprocess.STDOUT)
-        stop = threading.Event()
-
-        def collect() -> None:
-            while not stop.wait(0.02):
-                statuses.extend(json.loads(p) for _, p, _ in sub.drain())
-
-        collector = threading.Thread(target=collect, daemon=True)
-        collector.start()
         f = Flight(ap, tap, goal, proc, gcs, statuses)
         try:
             if goal is None:  # the publisher process meets the companion's own endpoint
@@ -273,9 +281,7 @@ def flight(tmp_path: Path, backend: str, goal_source: str) -> Iterator[Flight]:
                 except subprocess.TimeoutExpired:
                     proc.kill()
                     proc.wait(5)
-            stop.set()
-            collector.join(2)
-            sub.close()
+            sub.undeclare()
             if f.goal is not None:
                 f.goal.close()
             gcs.close()
@@ -300,55 +306,36 @@ def _assert_braked(flight: Flight, brake_s: float, hold_s: float) -> None:
 
 
 @pytest.mark.parametrize("goal_source", ["process"])
-@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
 def test_goal_publisher_killed_brakes_within_timeout_plus_one_tick(flight: Flight) -> None:
     flight.wait_status(lambda s: s["state"] == "ENGAGED"
                        and (s["velocity_ned_m_s"] or [0])[0] > 0.5, 20.0)
-    assert flight.goal is not None
-    last_stamp = flight.goal.stop()
-    brake = flight.wait_status(lambda s: s["state"] == "BRAKE", 5.0)
+    goal = flight.goal
+    assert isinstance(goal, GoalProcess)
+    goal.stop()
+    brake = flight.wait_status(lambda s: s["state"] == "BRAKE", 10.0)
+    last_stamp = goal.newest_stamp()
     delay = brake["state_since"] - last_stamp
     assert brake["failsafe_reason"] == "goal_stale"
     print(f"goal stale: brake {delay:.3f} s after the last goal stamp (timeout {GOAL_STALE_S})")
     assert GOAL_STALE_S - CLOCK_S <= delay <= GOAL_STALE_S + PERIOD_S + SLACK_S, delay
-    hold = flight.wait_status(lambda s: s["state"] == "HOLD", BRAKE_S + 4.0)
+    hold = flight.wait_status(lambda s: s["state"] == "HOLD", BRAKE_S + 10.0)
     assert hold["mode"] == "LOITER" and flight.ap.truth().mode == "LOITER"
     assert hold["state_since"] - brake["state_since"] >= BRAKE_S - 0.01
     _assert_braked(flight, brake["state_since"], hold["state_since"])
 
 
-def test_telemetry_stopped_brakes(flight: Flight) -> None:
-    # the ground station switches LOCAL_POSITION_NED off (interval -1)
-    flight.gcs_command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
-                       mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, -1)
-    brake = flight.wait_status(lambda s: s["state"] == "BRAKE", 5.0)
-    assert brake["failsafe_reason"] == "telemetry_stale"
-    last_pos = max(t for t, _ in flight.tap.received("LOCAL_POSITION_NED"))
-    delay = brake["state_since"] - last_pos
-    print(f"telemetry stale: brake {delay:.3f} s after the last LOCAL_POSITION_NED "
-          f"(timeout {TELEMETRY_STALE_S})")
-    assert TELEMETRY_STALE_S - CLOCK_S <= delay <= TELEMETRY_STALE_S + PERIOD_S + SLACK_S, delay
-    hold = flight.wait_status(lambda s: s["state"] == "HOLD", BRAKE_S + 4.0)
-    assert flight.ap.truth().mode == "LOITER"
-    _assert_braked(flight, brake["state_since"], hold["state_since"])
-
-
-@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
+@pytest.mark.parametrize("backend", ["mavsdk"])
 def test_mode_changed_by_ground_station_is_never_taken_back(flight: Flight) -> None:
+    """With the MAVSDK backend, which re-sends the last setpoint by itself: the companion
+    must stop that too, without a mode change of its own."""
     t_cmd = time.time()
     flight.gcs_command(mavlink.MAV_CMD_DO_SET_MODE, 1, 3, 0)  # POSCTL
-    posctl = PX4_MODES["POSCTL"]
-    deadline = time.monotonic() + 5.0
-    seen: list[float] = []
-    while not seen and time.monotonic() < deadline:
-        seen = [t for t, m in flight.tap.received("HEARTBEAT", after=t_cmd)
-                if m.custom_mode == posctl]
-        time.sleep(0.01)
-    assert seen, "the autopilot never showed POSCTL"
-    t_seen = seen[0]
-    pre = flight.wait_status(lambda s: s["state"] == "PREEMPTED", 3.0)
+    t_seen = flight.tap.wait_mode(PX4_MODES["POSCTL"], after=t_cmd, timeout_s=10.0)
+    pre = flight.wait_status(lambda s: s["state"] == "PREEMPTED", 5.0)
     assert pre["failsafe_reason"] == "mode_changed:POSCTL"
-    time.sleep(3.0)  # ample time for a companion that would fight back
+    # 3 s of the companion's own ticks: ample for a companion that would fight back
+    later = flight.wait_ticks(int(3.0 * RATE_HZ), 30.0)
+    assert later["state"] == "PREEMPTED"
     last_sp = max(t for t, _ in flight.tap.sent("SET_POSITION_TARGET_LOCAL_NED"))
     print(f"mode change: last setpoint {last_sp - t_seen:+.3f} s after the POSCTL heartbeat")
     late = flight.tap.sent("SET_POSITION_TARGET_LOCAL_NED", after=t_seen + PERIOD_S + SLACK_S)
@@ -356,7 +343,6 @@ def test_mode_changed_by_ground_station_is_never_taken_back(flight: Flight) -> N
     commands = [m for _, m in flight.tap.sent("COMMAND_LONG", after=t_seen)]
     assert commands == [], [m.command for m in commands]
     assert flight.ap.truth().mode == "POSCTL"
-    assert flight.statuses[-1]["state"] == "PREEMPTED"
 
 
 @pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
@@ -374,13 +360,12 @@ def test_sigterm_holds_and_exits_within_two_seconds(flight: Flight) -> None:
 def test_sigkill_lets_the_autopilot_offboard_failsafe_fire(flight: Flight) -> None:
     loss_t = flight.ap.params.get("COM_OF_LOSS_T")
     t_kill = flight.ap.now_s()
+    t_wall = time.time()
     flight.proc.kill()
     flight.proc.wait(5.0)
-    deadline = time.monotonic() + loss_t + 5.0
-    events: list[tuple[float, str, str]] = []
-    while not events and time.monotonic() < deadline:
-        events = [e for e in flight.ap.failsafe_events() if e[1] == "offboard_loss"]
-        time.sleep(0.02)
+    # the failsafe leaves OFFBOARD (COM_OBL_RC_ACT 0: POSCTL); its heartbeat shows it
+    flight.tap.wait_mode(PX4_MODES["POSCTL"], after=t_wall, timeout_s=loss_t + 10.0)
+    events = [e for e in flight.ap.failsafe_events() if e[1] == "offboard_loss"]
     assert events, "the offboard-loss failsafe did not fire"
     t_event, _, mode_after = events[0]
     print(f"SIGKILL: offboard-loss failsafe {t_event - t_kill:.3f} s after the kill "
@@ -390,17 +375,19 @@ def test_sigkill_lets_the_autopilot_offboard_failsafe_fire(flight: Flight) -> No
 
 
 def test_second_sigint_forces_exit(flight: Flight) -> None:
-    t_sig = time.monotonic()
+    t_sig, t_wall = time.monotonic(), time.time()
+    seen = len(flight.statuses)
     flight.proc.send_signal(signal.SIGINT)
-    time.sleep(0.05)
+    # the first one is being handled: the companion brakes for the shutdown
+    flight.wait_status(lambda s: s["failsafe_reason"] == "shutdown", 5.0, after=seen)
+    t_second = time.monotonic()
     flight.proc.send_signal(signal.SIGINT)  # a second Ctrl-C: no waiting for the hold
     code = flight.proc.wait(5.0)
-    elapsed = time.monotonic() - t_sig
-    print(f"double SIGINT: exited {elapsed:.3f} s after the first signal, status {code}")
+    elapsed = time.monotonic() - t_second
+    print(f"double SIGINT: exited {elapsed:.3f} s after the second signal "
+          f"({t_second - t_sig:.3f} s after the first), status {code}")
+    assert code == 130  # the forced path (a clean stop exits 0)
     assert elapsed < 1.0, elapsed
-    assert code == 130
     # on the way out it still asked for the hold mode (it owned the vehicle)
-    deadline = time.monotonic() + 3.0
-    while flight.ap.truth().mode != "LOITER" and time.monotonic() < deadline:
-        time.sleep(0.02)
+    flight.tap.wait_mode(PX4_MODES["LOITER"], after=t_wall, timeout_s=5.0)
     assert flight.ap.truth().mode == "LOITER"
