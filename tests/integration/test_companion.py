@@ -15,13 +15,13 @@ from typing import Any
 import numpy as np
 import pytest
 from conftest import free_port, free_udp_port
+from waiting import Feed
 
 from apf_mav.companion.config import config_from_dict
 from apf_mav.companion.service import Companion
 from apf_mav.io.codec import decode, encode_track
 from apf_mav.io.zenoh_io import (
     TrackPublisher,
-    TrackSubscriber,
     key_command,
     key_fleet_state,
     key_goal,
@@ -41,17 +41,17 @@ class Rig:
     companion: Companion
     ap: MockAutopilot
     session: Any
-    statuses: list[dict[str, Any]] = field(default_factory=list)
-    fleet: list[bytes] = field(default_factory=list)
+    statuses: Feed[dict[str, Any]] = field(default_factory=Feed)
+    fleet: Feed[bytes] = field(default_factory=Feed)
 
     def wait(self, pred: Callable[[dict[str, Any]], bool], timeout_s: float) -> dict[str, Any]:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            for s in list(self.statuses):
-                if pred(s):
-                    return s
-            time.sleep(0.02)
-        raise AssertionError(f"not seen in {timeout_s} s; last {self.statuses[-1:]}")
+        return self.statuses.wait_for(pred, timeout_s, "companion status")
+
+    def wait_ticks(self, ticks: int, timeout_s: float) -> dict[str, Any]:
+        """A status from ``ticks`` loop ticks after the latest one seen."""
+        last = self.statuses.last()
+        base = last["loop"]["ticks"] if last else 0
+        return self.wait(lambda s: s["loop"]["ticks"] >= base + ticks, timeout_s)
 
     def command(self, payload: bytes) -> None:
         self.session.put(key_command("apf", "uav1"), payload)
@@ -72,18 +72,20 @@ def rig() -> Iterator[Rig]:
             MockAutopilot(AutopilotConfig(links=[f"udpout://127.0.0.1:{uport}"]),
                           initial_position_ned=(1.0, 2.0, 0.0)) as ap:
         goal = TrackPublisher(session, key_goal("apf", "uav1"))
-        status_sub = TrackSubscriber(session, [key_status("apf", "uav1")], 256)
-        fleet_sub = TrackSubscriber(session, [key_fleet_state("apf", "uav1")], 256)
         companion = Companion(cfg)
         r = Rig(companion, ap, session)
+        # the callbacks only append (never block Zenoh's thread)
+        status_sub = session.declare_subscriber(
+            key_status("apf", "uav1"), lambda smp: r.statuses.put(
+                json.loads(smp.payload.to_bytes())))
+        fleet_sub = session.declare_subscriber(
+            key_fleet_state("apf", "uav1"), lambda smp: r.fleet.put(smp.payload.to_bytes()))
         stop = threading.Event()
 
-        def feed() -> None:  # goal 2 m north of the start, status and fleet collected
+        def feed() -> None:  # the goal, 2 m north of the start, at 20 Hz
             while not stop.wait(0.05):
                 goal.put(encode_track(id="g", role="goal", position=[3.0, 2.0, 0.0],
                                       velocity=[0.0, 0.0, 0.0], stamp=time.time()))
-                r.statuses.extend(json.loads(p) for _, p, _ in status_sub.drain())
-                r.fleet.extend(p for _, p, _ in fleet_sub.drain())
 
         feeder = threading.Thread(target=feed, daemon=True)
         with companion:
@@ -98,15 +100,16 @@ def rig() -> Iterator[Rig]:
                 stop.set()
                 feeder.join(2.0)
         assert not runner.is_alive()
-        status_sub.close()
-        fleet_sub.close()
+        status_sub.undeclare()
+        fleet_sub.undeclare()
         goal.close()
 
 
 def test_operator_engage_and_disengage_over_zenoh(rig: Rig) -> None:
     ready = rig.wait(lambda s: s["state"] == "READY" and s["goal_age_s"] is not None, 20.0)
-    time.sleep(1.0)  # operator mode: no engagement without a command
-    assert rig.statuses[-1]["state"] == "READY" and not rig.ap.truth().armed
+    # operator mode: no engagement without a command, for a second of the loop's ticks
+    later = rig.wait_ticks(20, 20.0)
+    assert later["state"] == "READY" and not rig.ap.truth().armed
     assert ready["mode"] is not None
     rig.command(b'{"command": "engage"}')
     engaged = rig.wait(lambda s: s["state"] == "ENGAGED", 30.0)
@@ -147,11 +150,10 @@ def test_fleet_state_and_heartbeat(rig: Rig) -> None:
     s = rig.wait(lambda s: s["state"] == "READY" and (s["link"] or {}).get(
         "heartbeats_sent", 0) >= 2, 20.0)
     assert s["link"]["received"] > 0
-    deadline = time.monotonic() + 5.0
-    while not rig.fleet and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert rig.fleet, "no fleet state published"
-    (d,) = decode(rig.fleet[-1], time.time())
+    rig.fleet.wait_for(lambda p: True, 10.0, "fleet state")
+    payload = rig.fleet.last()
+    assert payload is not None
+    (d,) = decode(payload, time.time())
     m = d.measurement
     assert m is not None, d.reason
     assert m.track_id == "uav1" and m.role == "obstacle"
