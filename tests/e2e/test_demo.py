@@ -1,10 +1,10 @@
 """``apf-mav demo`` end to end: real processes (``apf-mav sitl`` and ``apf-mav run``), real
 Zenoh on loopback and real MAVLink over UDP. The paper's two moving obstacles (Fig. 12),
 shortened to 10 s of scenario time (11 s with faults): the goal is captured with zero
-collisions with both MAVLink backends, on a PX4 multicopter and on an ArduPilot rover,
-and again with 10 % loss and 50 ms delay injected on the MAVLink link (both directions).
-Three vehicles with their own companions cross without an inter-vehicle collision, as
-peers and as clients of one Zenoh router."""
+collisions with both MAVLink backends (pymavlink on a PX4 multicopter, MAVSDK on an
+ArduPilot rover), and again with 10 % loss and 50 ms delay injected on the MAVLink link
+(both directions). Three vehicles with their own companions cross without an
+inter-vehicle collision, as peers and as clients of one Zenoh router."""
 
 from __future__ import annotations
 
@@ -20,10 +20,12 @@ pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]
 
 DURATION_S = "10"
 
+# Each backend with each dialect once, clean and with faults on the link. Whether the
+# planner captures Fig. 12 on each vehicle (and with MAVSDK's config, no feed-forward) is
+# checked offline through the daemon's own tick (tests/unit/test_chain.py); MAVSDK flying
+# a PX4 multicopter also flies in tests/e2e/test_failsafe.py.
 MATRIX = [
     ("pymavlink", "px4", "multicopter", 0.0, 0.0),
-    ("mavsdk", "px4", "multicopter", 0.0, 0.0),
-    ("pymavlink", "ardupilot", "rover", 0.0, 0.0),
     ("mavsdk", "ardupilot", "rover", 0.0, 0.0),
     ("pymavlink", "px4", "multicopter", 0.1, 50.0),
     ("mavsdk", "ardupilot", "rover", 0.1, 50.0),
