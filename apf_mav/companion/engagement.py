@@ -52,6 +52,7 @@ import math
 from apf_mav.companion.engagement_types import (
     COMMANDS,
     ENGAGE_STEPS,
+    IDLE_STATES,
     Action,
     Command,
     Decision,
@@ -60,7 +61,6 @@ from apf_mav.companion.engagement_types import (
     Observation,
     Setpoint,
     State,
-    may_fly_field,
     owns_vehicle,
 )
 
@@ -120,6 +120,29 @@ def _setpoint(ms: MachineState) -> Setpoint:
     if ms.state in ENGAGE_STEPS and ms.streaming:
         return Setpoint.CLIMB
     return Setpoint.NONE
+
+
+def may_fly_field(ms: MachineState, obs: Observation, p: EngageParams) -> bool:
+    """False when the transition from ``ms`` on ``obs`` cannot decide
+    :attr:`Setpoint.FIELD`: the tick then need not plan before stepping the machine (when
+    True it plans and hands the planner's error, if any, to the machine).
+
+    ENGAGED always may; an engage step only once it is done and no STREAMING step lies
+    ahead (entering STREAMING ends a transition: the stream must run first); an idle state
+    only on an engage (operator or auto) with no STREAMING step in the sequence; nothing
+    while shutting down.
+    """
+    if ms.shutting_down or obs.shutdown:
+        return False
+    if ms.state == State.ENGAGED:
+        return True
+    if ms.state in ENGAGE_STEPS:
+        return State.STREAMING not in ms.steps and _step_done(ms.state, obs, p, ms)
+    if ms.state in IDLE_STATES:
+        wants = obs.command == "engage" or (
+            ms.state == State.READY and p.auto_engage and ms.auto_pending)
+        return wants and State.STREAMING not in p.engage_sequence()
+    return False
 
 
 def _can_engage(obs: Observation, p: EngageParams) -> str | None:
@@ -371,9 +394,8 @@ class EngagementMachine:
     def owns_vehicle(self) -> bool:
         return owns_vehicle(self.state)
 
-    @property
-    def may_fly_field(self) -> bool:
-        return may_fly_field(self.state, self.params)
+    def may_fly_field(self, obs: Observation) -> bool:
+        return may_fly_field(self.state, obs, self.params)
 
     def step(self, obs: Observation) -> Decision:
         self.state, decision = transition(self.state, obs, self.params)

@@ -43,7 +43,7 @@ class Setpoint(enum.StrEnum):
 
 
 ENGAGE_STEPS = (State.MODE_SWITCH, State.ARMING, State.TAKEOFF, State.STREAMING)
-_IDLE = (State.READY, State.HOLD, State.LANDING, State.PREEMPTED)
+IDLE_STATES = (State.READY, State.HOLD, State.LANDING, State.PREEMPTED)
 
 Command = Literal["engage", "disengage", "hold", "land"]
 COMMANDS: tuple[str, ...] = ("engage", "disengage", "hold", "land")
@@ -185,22 +185,3 @@ def owns_vehicle(ms: MachineState) -> bool:
     setpoints). The one definition: the shutdown and the emergency release use it."""
     return ms.state in (State.ENGAGED, State.BRAKE, State.HANDOVER) or (
         ms.state in ENGAGE_STEPS and ms.streaming)
-
-
-def may_fly_field(ms: MachineState, p: EngageParams) -> bool:
-    """True when one transition from ``ms`` may decide :attr:`Setpoint.FIELD`, so the tick
-    must have its plan (or the planner's error) ready before stepping the machine.
-
-    From ENGAGED, always; from an engage step or an idle state only if no STREAMING step
-    lies ahead (entering STREAMING always ends the transition: the stream must run for
-    ``stream_before_mode_s`` first); never while shutting down.
-    """
-    if ms.shutting_down:
-        return False
-    if ms.state == State.ENGAGED:
-        return True
-    if ms.state in ENGAGE_STEPS:
-        return State.STREAMING not in ms.steps
-    if ms.state in _IDLE:
-        return State.STREAMING not in p.engage_sequence()
-    return False

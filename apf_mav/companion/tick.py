@@ -16,7 +16,7 @@ and on recorded inputs (:func:`apf_mav.companion.record.replay`), bit for bit::
 2. **estimate once**: prune the expired tracks, then one snapshot of every track predicted
    to the tick's wall time, latency compensated (stamps are measurement times): the goal,
    the obstacles (:class:`TrackView`);
-3. **plan**, when the machine may fly the field this tick
+3. **plan**, when the machine may fly the field on this tick's observation
    (:func:`~apf_mav.companion.engagement.may_fly_field`): the robot from telemetry
    (position extrapolated over the telemetry's age), ``Planner.step`` with
    ``loop.planner_dt_s``, and its setpoint vectors, all checked finite; a failure is the
@@ -157,11 +157,12 @@ class Tick:
         self.intake.ingest(inp.drained.tracks)
         command = self.intake.command(inp.drained.commands)
         view = self.intake.view(now.wall_s, self.ndim)
-        tel, position_ok = inp.telemetry, self._position_ok(inp.telemetry)
-        plan, field, error = None, None, None
-        if self.machine.may_fly_field and tel is not None and position_ok:
+        obs = self._observation(inp, position_ok, command)
+        plan, field = None, None
+        if tel is not None and position_ok and self.machine.may_fly_field(obs):
             plan, field, error = self._plan(tel, view, now.mono_s)
-        decision = self.machine.step(self._observation(inp, position_ok, error, command))
+            obs = dataclasses.replace(obs, planner_error=error)
+        decision = self.machine.step(obs)
         setpoint, stop = self._setpoint(decision, field, tel if position_ok else None)
         flown = plan if decision.setpoint == Setpoint.FIELD else None
         if flown is not None:
@@ -210,20 +211,19 @@ class Tick:
             return None, None, "non_finite"
         return plan, SetpointOut(out[0], out[1]), None
 
-    def _observation(self, inp: TickInputs, position_ok: bool, error: str | None,
+    def _observation(self, inp: TickInputs, position_ok: bool,
                      command: str | None) -> Observation:
         goal_age = self.intake.goal_age_s(inp.clock.wall_s)
         tel = inp.telemetry
         if tel is None:
-            return Observation(now_s=inp.clock.mono_s, goal_age_s=goal_age,
-                               planner_error=error, command=command, shutdown=inp.shutdown)
+            return Observation(now_s=inp.clock.mono_s, goal_age_s=goal_age, command=command,
+                               shutdown=inp.shutdown)
         age = tel.position_age_s if (inp.autopilot_alive and position_ok) else math.inf
         return Observation(now_s=inp.clock.mono_s, telemetry_age_s=age, dialect=tel.dialect,
                            vehicle_type=tel.vehicle, armed=tel.armed, mode=tel.mode,
                            landed=tel.landed,
                            altitude_m=-float(tel.pos_ned_m[2]) if position_ok else None,
-                           goal_age_s=goal_age, planner_error=error, command=command,
-                           shutdown=inp.shutdown)
+                           goal_age_s=goal_age, command=command, shutdown=inp.shutdown)
 
     def _setpoint(self, decision: Decision, field: SetpointOut | None,
                   tel: Telemetry | None) -> tuple[SetpointOut | None, bool]:

@@ -41,19 +41,26 @@ from sitl.sensor import SensorSettings
 @dataclass
 class ChainResult:
     """One offline run: every tick's record, the status messages, the exit code, the
-    simulated and the wall-clock seconds it took (their ratio is the speed-up)."""
+    simulated seconds, and the wall-clock and CPU seconds the run took (``speedup``:
+    simulated over wall seconds; ``cpu_speedup``: over the process's CPU seconds, what the
+    run achieves on a core of its own)."""
 
     records: list[TickRecord]
     statuses: list[dict[str, Any]]
     exit_code: int
     sim_s: float
     wall_s: float
+    cpu_s: float = 0.0
     scenario_t0_s: float | None = None
     fleet: list[bytes] = field(default_factory=list)
 
     @property
     def speedup(self) -> float:
         return self.sim_s / self.wall_s if self.wall_s > 0 else float("inf")
+
+    @property
+    def cpu_speedup(self) -> float:
+        return self.sim_s / self.cpu_s if self.cpu_s > 0 else float("inf")
 
 
 class Chain:
@@ -117,7 +124,7 @@ class Chain:
 
     def run(self) -> ChainResult:
         """Run to the end (the companion's own ``run``); the records and statuses."""
-        wall0 = time.perf_counter()
+        wall0, cpu0 = time.perf_counter(), time.process_time()
         sim0 = self.clock.elapsed_s
         with self.companion:
             code = self.companion.run()
@@ -125,4 +132,5 @@ class Chain:
             records=self.recorder.records,
             statuses=[json.loads(p) for p in self.status_out.payloads], exit_code=code,
             sim_s=self.clock.elapsed_s - sim0, wall_s=time.perf_counter() - wall0,
-            scenario_t0_s=self.world.t0_mono_s, fleet=self.fleet_out.payloads)
+            cpu_s=time.process_time() - cpu0, scenario_t0_s=self.world.t0_mono_s,
+            fleet=self.fleet_out.payloads)

@@ -68,8 +68,9 @@ def test_fig12_captured_without_collision(dialect: str, vehicle_type: str,
     summary = monitor.summary("yin2009", DURATION_S)
     print(f"{dialect} {vehicle_type} ({backend} config): captured {summary['captured']} at "
           f"{summary['time_to_capture_s']} s, min clearance {summary['min_clearance_m']} m, "
-          f"{result.sim_s:.1f} s simulated in {result.wall_s:.2f} s "
-          f"({result.speedup:.0f}x real time)")
+          f"{result.sim_s:.1f} s simulated in {result.wall_s:.2f} s wall, "
+          f"{result.cpu_s:.2f} s CPU ({result.speedup:.0f}x real time, "
+          f"{result.cpu_speedup:.0f}x per CPU second)")
     assert result.exit_code == 0
     assert summary["collisions"] == 0 and summary["min_clearance_m"] > 0.0
     assert summary["captured"] is True

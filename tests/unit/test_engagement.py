@@ -320,8 +320,8 @@ def _observations() -> list[Observation]:
 @pytest.mark.parametrize("params", [PX4_MC, PX4_NAV, ARDU_MC, ARDU_ROVER, OPERATOR],
                          ids=["px4", "px4_nav", "ardu_mc", "ardu_rover", "operator"])
 def test_the_field_comes_only_when_the_tick_planned_ahead(params: EngageParams) -> None:
-    """Whenever ``may_fly_field`` says no, no transition decides the field: the tick plans
-    before the machine exactly when the machine might need the plan."""
+    """Whenever ``may_fly_field`` says no, the transition does not decide the field: the
+    tick plans before the machine whenever the machine might need the plan."""
     seqs = [(), (State.MODE_SWITCH,), (State.TAKEOFF,), (State.STREAMING, State.MODE_SWITCH),
             (State.ARMING, State.TAKEOFF), params.engage_sequence()[1:]]
     for state in State:
@@ -329,9 +329,9 @@ def test_the_field_comes_only_when_the_tick_planned_ahead(params: EngageParams) 
             for flags in ({}, {"streaming": True}, {"owned": True, "streaming": True},
                           {"shutting_down": True}):
                 ms = at(state, since_s=90.0, steps=steps, **flags)
-                if may_fly_field(ms, params):
-                    continue
                 for o in _observations():
+                    if may_fly_field(ms, o, params):
+                        continue
                     _, d = transition(ms, o, params)
                     assert d.setpoint != Setpoint.FIELD, (state, steps, flags, o)
 
