@@ -17,6 +17,7 @@ track (a perception source that died).
 from __future__ import annotations
 
 import heapq
+import json
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -25,7 +26,7 @@ import numpy as np
 
 from apf_mav.companion.clock import Clock
 from apf_mav.companion.sources import Drained, Received
-from apf_mav.io.codec import encode_track
+from apf_mav.io.codec import track_object
 from apf_mav.io.zenoh_io import key_command, key_goal, key_obstacle
 from apf_mav.scenario import Kinematics, Motion, PolygonShape, Scenario
 from sitl.sensor import SensorSettings, TrackSample, TrackSensor
@@ -146,11 +147,12 @@ class SimulatedWorldSource:
                     self._seq += 1
 
     def _encode(self, ms: TrackSample) -> bytes:
-        return encode_track(
-            ms.track_id, ms.role, [float(x) for x in ms.pos_ned_m],
-            velocity=None if ms.vel_ned_m_s is None else [float(x) for x in ms.vel_ned_m_s],
-            stamp=ms.stamp_s, position_std=ms.position_std_m,
-            velocity_std=ms.velocity_std_m_s, shape=self._shapes[ms.key])
+        # the v1 object as encode_track builds it; checked once, where the tick decodes it
+        obj = track_object(
+            ms.track_id, ms.role, ms.pos_ned_m, velocity=ms.vel_ned_m_s, stamp=ms.stamp_s,
+            position_std=ms.position_std_m, velocity_std=ms.velocity_std_m_s,
+            shape=self._shapes[ms.key])
+        return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
 
 
 def _held(k: Kinematics) -> Kinematics:
