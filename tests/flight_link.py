@@ -87,6 +87,10 @@ class FlightLink:
                 self._hb_time_s = mono
         return target
 
+    def advance(self, dt_s: float) -> None:
+        """Step the physics up to the clock (which the caller moved by ``dt_s``)."""
+        self._now()
+
     def truth(self) -> Any:
         return self.logic.truth(self._now())
 

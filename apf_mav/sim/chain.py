@@ -6,7 +6,8 @@ loop, :class:`~apf_mav.companion.tick.Tick`, reporter and recorder unchanged) wi
 - the scenario's tracks from :class:`~apf_mav.sim.world_source.SimulatedWorldSource`
   (noise, dropout and latency of the SITL world's sensor model),
 - any vehicle link implementing the link Protocol, built on the chain's clock (a
-  simulated vehicle such as ``sitl.simlink.SimulatedVehicleLink``),
+  simulated vehicle such as ``sitl.simlink.SimulatedVehicleLink``); one that is
+  :class:`Advancing` is stepped by each tick's ``dt`` before the tick,
 - a :class:`~apf_mav.companion.clock.ManualClock` advanced tick by tick by a
   :class:`~apf_mav.companion.loop.SteppedScheduler`: nothing waits, so it runs as fast
   as the CPU allows and the same seed gives the same setpoints.
@@ -23,7 +24,7 @@ import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, Protocol, runtime_checkable
 
 from apf_mav.companion.clock import ManualClock
 from apf_mav.companion.config import CompanionConfig
@@ -36,6 +37,14 @@ from apf_mav.io.mavlink import VehicleLink
 from apf_mav.scenario import Scenario
 from apf_mav.sim.world_source import SimulatedWorldSource
 from sitl.sensor import SensorSettings
+
+
+@runtime_checkable
+class Advancing(Protocol):
+    """A simulated part stepped by the chain: ``advance(dt_s)`` after the chain's clock
+    moved by ``dt_s`` (it reads that clock; it does not move it)."""
+
+    def advance(self, dt_s: float) -> None: ...
 
 
 @dataclass
@@ -114,6 +123,8 @@ class Chain:
         self.companion.request_stop()
 
     def _advanced(self, dt_s: float) -> None:
+        if isinstance(self.link, Advancing):
+            self.link.advance(dt_s)
         if not self.world.started and self.companion.state == State.ENGAGED:
             self.world.start()
         t = self.world.scenario_time_s()
