@@ -8,6 +8,7 @@ than wait when congested).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
@@ -56,7 +57,9 @@ class Reporter:
         self._fleet_due = Every(1.0 / cfg.status.fleet_rate_hz)
 
     def report(self, tick: Tick, inp: TickInputs, out: TickOutputs,
-               stats: LinkStats | None) -> None:
+               stats: Callable[[], LinkStats | None] = lambda: None) -> None:
+        """Publish what is due this tick; ``stats`` gives the link's counters (read only
+        when a status goes out)."""
         now, tel = inp.clock, inp.telemetry
         fresh = (tel is not None and out.position_ok
                  and tel.position_age_s <= self.cfg.failsafe.telemetry_stale_s)
@@ -67,7 +70,7 @@ class Reporter:
                 velocity=tel.vel_ned_m_s, stamp=now.wall_s - tel.position_age_s,
                 shape={"type": "sphere", "radius": self._radius_m}))
         if self._status_due.due(now.mono_s):
-            self.status_out.put(status_message(self.status(tick, inp, out, stats)))
+            self.status_out.put(status_message(self.status(tick, inp, out, stats())))
 
     def status(self, tick: Tick, inp: TickInputs, out: TickOutputs,
                stats: LinkStats | None) -> StatusInputs:

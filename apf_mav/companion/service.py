@@ -190,7 +190,7 @@ class Companion:
         outputs = self.tick.step(inputs)
         self._apply(link, outputs)
         if self._reporter is not None:
-            self._reporter.report(self.tick, inputs, outputs, link.stats)
+            self._reporter.report(self.tick, inputs, outputs, lambda: link.stats)
         if self.recorder is not None:
             self.recorder.record(inputs, outputs)
         return outputs
