@@ -9,6 +9,7 @@ steps)."""
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 import numpy as np
@@ -145,3 +146,38 @@ def test_acceleration_feedforward_is_decided_once(dialect: str, vehicle_type: st
     assert field
     assert all((s.acc_ned_m_s2 is not None) == expect_acc for s in field)
 
+
+
+def test_reporter_status_and_fleet_follow_the_tick() -> None:
+    sc = scenario(goal=(6.0, 2.0), obstacles=[{"id": "ball", "motion": "constant_acceleration",
+                                               "position": [3.0, -3.0], "velocity": [0.0, 0.0],
+                                               "acceleration": [0.0, 0.0],
+                                               "shape": {"type": "sphere", "radius": 0.3}}])
+    chain = make_chain(companion_cfg(status={"rate_hz": 10.0, "fleet_rate_hz": 5.0}), sc,
+                       duration_s=3.0)
+    result = chain.run()
+    by_wall = {r.inputs.clock.wall_s: r for r in result.records}
+    assert len(result.statuses) == pytest.approx(len(result.records) / 2, abs=1)  # 10 of 20 Hz
+    for st in result.statuses:
+        rec = by_wall[st["stamp"]]  # the status of that very tick
+        assert st["state"] == rec.outputs.decision.state.value
+        assert st["loop"]["ticks"] == rec.inputs.info.index + 1
+        entered = next(r for r in result.records if r.outputs.decision.state.value
+                       == st["state"] and r.inputs.clock.wall_s <= st["stamp"]
+                       and all(x.outputs.decision.state.value == st["state"]
+                               for x in result.records
+                               if r.inputs.clock.wall_s <= x.inputs.clock.wall_s
+                               <= st["stamp"]))
+        assert st["state_since"] == pytest.approx(entered.inputs.clock.wall_s, abs=1e-6)
+    engaged = [st for st in result.statuses if st["state"] == "ENGAGED"]
+    assert engaged and all(st["tracks"] == {"goal": 1, "obstacles": 1, "fleet": 0}
+                           for st in engaged)
+    assert all(st["planner_mode"] == "field" and st["min_clearance_m"] > 0 for st in engaged)
+    last = result.statuses[-1]
+    upto = [r for r in result.records if r.inputs.clock.wall_s <= last["stamp"]]
+    assert last["setpoints_sent"] == sum(r.outputs.setpoint is not None for r in upto)
+    assert last["link"]["setpoints_sent"] == last["setpoints_sent"]  # the link's own count
+    fleet = [json.loads(p) for p in result.fleet]
+    assert len(fleet) >= 3 * 5 - 1
+    assert all(f["id"] == "uav1" and f["role"] == "obstacle"
+               and f["shape"] == {"type": "sphere", "radius": 0.7} for f in fleet)
