@@ -27,9 +27,10 @@ and on recorded inputs (:func:`apf_mav.companion.record.replay`), bit for bit::
 6. **report**: the outputs carry what :class:`~apf_mav.companion.reporter.Reporter`
    turns into the status and fleet messages.
 
-Telemetry is validated where it enters the tick: a non-finite position or velocity makes
-the position unusable this tick (counted as ``rejected.telemetry``; the machine brakes as on
-stale telemetry).
+Telemetry is checked where it enters, by the link. The tick's inputs may come from any
+link implementation or a replayed log, so a snapshot that breaks that contract (a
+non-finite position or velocity) is refused here too: the position is unusable this tick
+(counted as ``rejected.telemetry``, normally 0; the machine brakes as on stale telemetry).
 """
 
 from __future__ import annotations
