@@ -19,10 +19,10 @@ import pytest
 from conftest import free_port, free_udp_port
 
 from apf_mav.companion.config import config_from_dict
-from apf_mav.companion.demo import DemoOptions, companion_config
 from apf_mav.companion.engagement import State
 from apf_mav.companion.record import MemoryRecorder, replay, setpoint_differences
 from apf_mav.companion.service import Companion
+from apf_mav.demo.configs import DemoOptions, companion_config
 from apf_mav.io.zenoh_io import loopback_settings, open_session
 from apf_mav.scenario import load_scenario
 from sitl.autopilot import MockAutopilot
@@ -40,7 +40,9 @@ def test_online_setpoints_replay_offline_bit_for_bit(tmp_path: Path) -> None:
     zport, uport = free_port(), free_udp_port()
     opts = DemoOptions("yin2009_fig12", tmp_path, "pymavlink", "px4", "multicopter", 0.0,
                        0.0, FLIGHT_S, 2.5, 0)
-    raw = companion_config(opts, sc, "uav1", 0, zport, uport, [free_port()])
+    zenoh = {"mode": "peer", "listen": [f"tcp/127.0.0.1:{free_port()}"],
+             "connect": [f"tcp/127.0.0.1:{zport}"], "multicast_scouting": False}
+    raw = companion_config(opts, sc, "uav1", 0, zenoh, uport)
     cfg = config_from_dict(raw, env={})
     recorder = MemoryRecorder()
     plan = plan_vehicles(sc, ["uav1"])[0]

@@ -15,9 +15,9 @@ import pytest
 from offline import make_chain, vehicle
 
 from apf_mav.companion.config import config_from_dict
-from apf_mav.companion.demo import VEHICLE_PARAMS, DemoOptions, companion_config
 from apf_mav.companion.engagement import State
 from apf_mav.companion.record import setpoint_differences
+from apf_mav.demo.configs import VEHICLE_PARAMS, DemoOptions, companion_config
 from apf_mav.scenario import load_scenario
 from apf_mav.sim.chain import Chain
 from sitl.monitor import Monitor, TruthSample
@@ -35,7 +35,8 @@ def fig12_chain(dialect: str, vehicle_type: str, backend: str = "pymavlink",
     sc = load_scenario("yin2009_fig12")
     opts = DemoOptions("yin2009_fig12", Path("unused"), backend, dialect, vehicle_type, 0.0,
                        0.0, DURATION_S, 2.5, seed)
-    cfg = config_from_dict(companion_config(opts, sc, "uav1", 0, 1, 2, [3]), env={})
+    unused_zenoh = {"mode": "peer", "listen": [], "connect": [], "multicast_scouting": False}
+    cfg = config_from_dict(companion_config(opts, sc, "uav1", 0, unused_zenoh, 1), env={})
     chain = make_chain(cfg, sc, seed=seed, sensor=SENSOR, duration_s=DURATION_S,
                        params=VEHICLE_PARAMS.get((dialect, vehicle_type), {}))
     monitor = Monitor(sc, plan_vehicles(sc, ["uav1"]), record_rows=False)
