@@ -49,7 +49,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from apf_mav.core.field import (
+from apf_mav.core.field import AttractionTerms
+from apf_mav.core.numerics import (
     DEFAULT_MAX_FORCE,
     DEFAULT_MIN_DISTANCE_M,
     DEFAULT_REG_RADIUS,
@@ -59,21 +60,18 @@ from apf_mav.core.field import (
     MAX_FORCE_RANGE,
     MIN_DISTANCE_RANGE,
     REG_RADIUS_RANGE,
-    AttractionTerms,
-    ObstacleFrame,
     as_radius,
     as_rows,
     as_vector,
-    check_obstacle_inputs,
     check_range,
     norm_rows,
-    obstacle_frame,
     power_force,
     power_potential,
     relative,
     scaled_rows,
     unit_rows,
 )
+from apf_mav.core.repulsion import ObstacleFrame, obstacle_frame
 
 Array = NDArray[np.float64]
 
@@ -163,8 +161,12 @@ class GeCuiRepulsionTerms:
 def khatib_attraction(q: Array, q_g: Array, p: KhatibParams) -> Array:
     """Eq. (2): ``F_att = xi (q_g - q)``, shape (n,), magnitude capped."""
     q = as_vector(q, "q")
-    d = relative(q, as_vector(q_g, "q_g", q.shape[0]))
-    return power_force(d, 0.5 * p.xi, 2.0, DEFAULT_REG_RADIUS, p.max_force)
+    return khatib_attraction_unchecked(q, as_vector(q_g, "q_g", q.shape[0]), p)
+
+
+def khatib_attraction_unchecked(q: Array, q_g: Array, p: KhatibParams) -> Array:
+    """:func:`khatib_attraction` for trusted inputs (finite float arrays, one shape)."""
+    return power_force(relative(q, q_g), 0.5 * p.xi, 2.0, DEFAULT_REG_RADIUS, p.max_force)
 
 
 def khatib_attraction_potential(q: Array, q_g: Array, p: KhatibParams) -> float:
@@ -173,13 +175,10 @@ def khatib_attraction_potential(q: Array, q_g: Array, p: KhatibParams) -> float:
     return power_potential(relative(q, as_vector(q_g, "q_g", q.shape[0])), 0.5 * p.xi, 2.0)
 
 
-def _khatib_frame(q: object, q_obs: object, r_rob: float,
+def _khatib_frame(q: Array, q_obs: Array, r_rob: float,
                   inside: NDArray[np.bool_] | None) -> tuple[Array, Array]:
-    qq = as_vector(q, "q")
-    qo = as_rows(q_obs, "q_obs", qq.shape[0])
-    zeros = np.zeros_like(qo)
-    fr = obstacle_frame(qq, np.zeros_like(qq), np.zeros_like(qq), qo, zeros, zeros,
-                        as_radius(r_rob, "r_rob"), inside)
+    zeros = np.zeros_like(q_obs)
+    fr = obstacle_frame(q, np.zeros_like(q), q_obs, zeros, r_rob, inside)
     return fr.e_ro, fr.surface
 
 
@@ -197,8 +196,17 @@ def khatib_repulsion(q: Array, q_obs: Array, r_rob: float, p: KhatibParams,
         Robot radius, m (``rho = ||q - q_obs|| - r_rob``).
     p : KhatibParams
     inside : array (m,) of bool, optional
-        Obstacles holding the robot centre (see ``field.obstacle_frame``).
+        Obstacles holding the robot centre (see ``repulsion.obstacle_frame``).
     """
+    qq = as_vector(q, "q")
+    return khatib_repulsion_unchecked(qq, as_rows(q_obs, "q_obs", qq.shape[0]),
+                                      as_radius(r_rob, "r_rob"), p, inside)
+
+
+def khatib_repulsion_unchecked(q: Array, q_obs: Array, r_rob: float, p: KhatibParams,
+                               inside: NDArray[np.bool_] | None = None
+                               ) -> KhatibRepulsionTerms:
+    """:func:`khatib_repulsion` for trusted inputs (finite, shapes (n,), (m, n))."""
     e_ro, surface = _khatib_frame(q, q_obs, r_rob, inside)
     rho = np.maximum(surface, p.min_distance_m)
     active = surface <= p.rho_0
@@ -212,7 +220,9 @@ def khatib_repulsion(q: Array, q_obs: Array, r_rob: float, p: KhatibParams,
 def khatib_repulsion_potential(q: Array, q_obs: Array, r_rob: float, p: KhatibParams,
                                inside: NDArray[np.bool_] | None = None) -> Array:
     """Eq. (3) per obstacle, (m,): ``1/2 eta (1/rho - 1/rho_0)^2`` within ``rho_0``."""
-    _, surface = _khatib_frame(q, q_obs, r_rob, inside)
+    qq = as_vector(q, "q")
+    _, surface = _khatib_frame(qq, as_rows(q_obs, "q_obs", qq.shape[0]),
+                               as_radius(r_rob, "r_rob"), inside)
     rho = np.maximum(surface, p.min_distance_m)
     return np.where(surface <= p.rho_0, 0.5 * p.eta * (1.0 / rho - 1.0 / p.rho_0) ** 2, 0.0)
 
@@ -231,11 +241,16 @@ def ge_cui_attraction(q: Array, v: Array, q_g: Array, v_g: Array,
     """
     q = as_vector(q, "q")
     nd = q.shape[0]
-    f_q = power_force(relative(q, as_vector(q_g, "q_g", nd)), p.alpha_p, p.m, p.reg_radius,
-                      p.max_force)
-    f_v = power_force(relative(as_vector(v, "v", nd), as_vector(v_g, "v_g", nd)), p.alpha_v,
-                      p.n, p.reg_radius, p.max_force)
-    return AttractionTerms(f_q=f_q, f_v=f_v, f_a=np.zeros(nd), total=f_q + f_v)
+    return ge_cui_attraction_unchecked(q, as_vector(v, "v", nd), as_vector(q_g, "q_g", nd),
+                                       as_vector(v_g, "v_g", nd), p)
+
+
+def ge_cui_attraction_unchecked(q: Array, v: Array, q_g: Array, v_g: Array,
+                                p: GeCuiParams) -> AttractionTerms:
+    """:func:`ge_cui_attraction` for trusted inputs (finite float arrays, one shape)."""
+    f_q = power_force(relative(q, q_g), p.alpha_p, p.m, p.reg_radius, p.max_force)
+    f_v = power_force(relative(v, v_g), p.alpha_v, p.n, p.reg_radius, p.max_force)
+    return AttractionTerms(f_q=f_q, f_v=f_v, f_a=np.zeros(q.shape[0]), total=f_q + f_v)
 
 
 def ge_cui_attraction_potential(q: Array, v: Array, q_g: Array, v_g: Array,
@@ -248,20 +263,25 @@ def ge_cui_attraction_potential(q: Array, v: Array, q_g: Array, v_g: Array,
                               p.alpha_v, p.n))
 
 
-def _ge_cui_frame(q: object, v: object, q_obs: object, v_obs: object, r_rob: float,
+def _ge_cui_frame(q: Array, v: Array, q_obs: Array, v_obs: Array, r_rob: float,
                   inside: NDArray[np.bool_] | None, p: GeCuiParams
                   ) -> tuple[ObstacleFrame, Array, Array, NDArray[np.bool_], NDArray[np.bool_]]:
-    qq = as_vector(q, "q")
-    zeros = np.zeros_like(as_rows(q_obs, "q_obs", qq.shape[0]))
-    qq, vv, aa, qo, vo, ao = check_obstacle_inputs(qq, v, np.zeros_like(qq), q_obs, v_obs,
-                                                    zeros)
-    fr = obstacle_frame(qq, vv, aa, qo, vo, ao, as_radius(r_rob, "r_rob"), inside)
+    fr = obstacle_frame(q, v, q_obs, v_obs, r_rob, inside)
     closing = fr.v_ro > 0.0
     rho_m = np.where(closing, fr.v_ro * fr.v_ro / (2.0 * p.a_max), 0.0)
     gap = fr.surface - rho_m
     unavoidable = closing & (gap <= 0.0)
     regular = closing & (gap > 0.0) & (gap < p.rho_0)
     return fr, rho_m, gap, regular, unavoidable
+
+
+def _ge_cui_checked(q: object, v: object, q_obs: object, v_obs: object,
+                    r_rob: float) -> tuple[Array, Array, Array, Array, float]:
+    qq = as_vector(q, "q")
+    nd = qq.shape[0]
+    qo = as_rows(q_obs, "q_obs", nd)
+    return (qq, as_vector(v, "v", nd), qo, as_rows(v_obs, "v_obs", nd, qo.shape[0]),
+            as_radius(r_rob, "r_rob"))
 
 
 def ge_cui_repulsion(q: Array, v: Array, q_obs: Array, v_obs: Array, r_rob: float,
@@ -279,8 +299,15 @@ def ge_cui_repulsion(q: Array, v: Array, q_obs: Array, v_obs: Array, r_rob: floa
         Robot radius, m (``rho_s = ||q - q_obs|| - r_rob``).
     p : GeCuiParams
     inside : array (m,) of bool, optional
-        Obstacles holding the robot centre (see ``field.obstacle_frame``).
+        Obstacles holding the robot centre (see ``repulsion.obstacle_frame``).
     """
+    return ge_cui_repulsion_unchecked(*_ge_cui_checked(q, v, q_obs, v_obs, r_rob), p, inside)
+
+
+def ge_cui_repulsion_unchecked(q: Array, v: Array, q_obs: Array, v_obs: Array, r_rob: float,
+                               p: GeCuiParams, inside: NDArray[np.bool_] | None = None
+                               ) -> GeCuiRepulsionTerms:
+    """:func:`ge_cui_repulsion` for trusted inputs (finite, shapes (n,), (m, n))."""
     fr, rho_m, gap, regular, unavoidable = _ge_cui_frame(q, v, q_obs, v_obs, r_rob, inside, p)
     e_or = -fr.e_ro
     g = np.maximum(gap, p.min_distance_m)
@@ -309,7 +336,8 @@ def ge_cui_repulsion_potential(q: Array, v: Array, q_obs: Array, v_obs: Array, r
                                inside: NDArray[np.bool_] | None = None) -> Array:
     """Ge & Cui's repulsive potential per obstacle, (m,); ``inf`` where it is undefined
     (collision unavoidable)."""
-    _, _, gap, regular, unavoidable = _ge_cui_frame(q, v, q_obs, v_obs, r_rob, inside, p)
+    _, _, gap, regular, unavoidable = _ge_cui_frame(*_ge_cui_checked(q, v, q_obs, v_obs, r_rob),
+                                                    inside, p)
     g = np.maximum(gap, p.min_distance_m)
     u = np.where(regular, p.eta * (1.0 / g - 1.0 / p.rho_0), 0.0)
     return np.where(unavoidable, np.inf, u)

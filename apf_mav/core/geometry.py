@@ -66,6 +66,11 @@ def closest_point_sphere(q: Array, centers: Array, radii: Array) -> tuple[Array,
     r = np.asarray(radii, dtype=np.float64).reshape(-1)
     if r.shape[0] != c.shape[0] or not np.all(np.isfinite(r)) or np.any(r < 0.0):
         raise ValueError(f"radii must be {c.shape[0]} finite values >= 0, got {radii!r}")
+    return closest_point_sphere_unchecked(q, c, r)
+
+
+def closest_point_sphere_unchecked(q: Array, c: Array, r: Array) -> tuple[Array, Array]:
+    """:func:`closest_point_sphere` for trusted inputs (finite, shapes (n,), (m, n), (m,))."""
     d = relative(q[None, :], c)
     dist = norm_rows(d)
     u = unit_rows(d, dist)
@@ -124,7 +129,12 @@ def closest_point_polygon(q: Array, position: Array, vertices: Array) -> Polygon
     pos = as_vector(position, "position")
     if pos.shape[0] not in (2, q.shape[0]):
         raise ValueError(f"position must have shape (2,) or {q.shape}, got {pos.shape}")
-    verts = _as_polygon(vertices) + pos[:2]
+    return closest_point_polygon_unchecked(q, pos, _as_polygon(vertices))
+
+
+def closest_point_polygon_unchecked(q: Array, pos: Array, vertices: Array) -> PolygonClosest:
+    """:func:`closest_point_polygon` for trusted inputs (finite q (2,)|(3,), pos, (v, 2))."""
+    verts = vertices + pos[:2]
     start, edge = _edges(verts)
     rel = q[:2] - start                                     # (v, 2)
     len2 = np.einsum("ij,ij->i", edge, edge)

@@ -137,7 +137,9 @@ def yin_closing_state(draw: st.DrawFn, ndim: int, case: int) -> dict[str, object
     p = RepulsionParams(eta_1=draw(st.floats(0.1, 20.0)), eta_2=draw(st.floats(0.1, 20.0)),
                         eta_3=draw(st.floats(0.1, 20.0)), rho_0=draw(st.floats(1.0, 6.0)))
     r_rob = draw(st.floats(0.0, 1.0))
-    s = draw(st.floats(0.05, p.rho_0 - 0.01))
+    # the centre distance r_rob + s at least 0.25 m: the central difference's truncation
+    # error grows as h^2 / rho^3 and exceeded the tolerance at rho = 0.05 m
+    s = draw(st.floats(max(0.05, 0.25 - r_rob), p.rho_0 - 0.01))
     q, e = draw(vec(ndim)), draw(unit(ndim))
     q_obs = q + (r_rob + s) * e
     v_ro = draw(st.floats(0.01, 5.0))
