@@ -5,16 +5,16 @@ obstacle between (Fig. 5), attraction and repulsion balance and the robot is tra
 paper's policy, implemented here as a small state machine driven once per planner tick:
 
 ``field``
-    The plain field. A *trap* is declared when, over the last ``lm_window_s`` seconds,
-    the distance to the goal fell by less than ``lm_progress_m`` while the robot is farther
-    than ``lm_goal_radius_m`` from the goal **and** an obstacle within the influence range
+    The plain field. A *trap* is declared when, over the last ``window_s`` seconds,
+    the distance to the goal fell by less than ``progress_m`` while the robot is farther
+    than ``goal_radius_m`` from the goal **and** an obstacle within the influence range
     rho_0 blocks the straight line to the goal (its disc, grown by the robot radius and
     half the standoff, meets the segment robot-goal). Lag behind a moving goal with a clear
     line of sight is not a trap: the attractive field alone has no local minimum.
 ``waiting``
     "Keep the robot moving according to the total virtual force as usual and wait for the
     goal or obstacles to change their motion": the field is followed unchanged for
-    ``lm_wait_s`` seconds. If the trap dissolves (progress resumes or the line clears) the
+    ``wait_s`` seconds. If the trap dissolves (progress resumes or the line clears) the
     monitor returns to ``field``; if not, the configuration is taken as quasi-static and
 ``escape``
     wall following around the blocking obstacle (the paper's suggested static recovery):
@@ -24,7 +24,7 @@ paper's policy, implemented here as a small state machine driven once per planne
     (counter-clockwise on a tie). The carrot moves with the obstacle (its velocity and
     acceleration), so the attraction also matches the obstacle's motion. The repulsion
     stays on. The escape ends, back to ``field``, when the line of sight to the goal is
-    clear of the obstacle, or after ``lm_escape_timeout_s``.
+    clear of the obstacle, or after ``escape_timeout_s``.
 
 Circling is done in the x-y plane (north-east); in 3-D the carrot is at the robot's own
 height (z). Times are the planner's ``t`` in seconds; the monitor is
@@ -36,14 +36,11 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from apf_mav.core.params import PlannerConfig
-
-if TYPE_CHECKING:
-    from apf_mav.core.planner import TargetState
+from apf_mav.core.params import LocalMinimumConfig
+from apf_mav.core.types import TargetState
 
 FIELD, WAITING, ESCAPE = "field", "waiting", "escape"
 CARROT_LEAD_RAD = math.pi / 4.0
@@ -84,16 +81,20 @@ class LocalMinimumMonitor:
 
     Parameters
     ----------
-    config : PlannerConfig
-        ``lm_*`` settings and ``robot_radius_m``.
+    config : LocalMinimumConfig
+        The ``[planner.local_minimum]`` settings.
+    robot_radius_m : float
+        R_rob, m.
     ndim : int
         2 or 3.
     influence_range_m : float
         rho_0 of the field in use: only obstacles this close (surface to surface) can trap.
     """
 
-    def __init__(self, config: PlannerConfig, ndim: int, influence_range_m: float) -> None:
+    def __init__(self, config: LocalMinimumConfig, robot_radius_m: float, ndim: int,
+                 influence_range_m: float) -> None:
         self.config = config
+        self.robot_radius_m = robot_radius_m
         self.ndim = ndim
         self.influence_range_m = influence_range_m
         self.mode = FIELD
@@ -111,14 +112,14 @@ class LocalMinimumMonitor:
                obstacles: ObstacleView) -> Guidance:
         """Advance the state machine at time ``t`` (s); return the mode and the target."""
         c = self.config
-        if not c.lm_enabled:
+        if not c.enabled:
             return Guidance(FIELD, goal)
-        dist = float(np.linalg.norm(goal.pos - q))
+        dist = float(np.linalg.norm(goal.pos_m - q))
         self._remember(t, dist)
         if self.mode == ESCAPE:
             if (self._blocker >= len(obstacles.radius_m)
-                    or not self._blocks(q, goal.pos, obstacles, self._blocker, in_range=False)
-                    or t - self._since >= c.lm_escape_timeout_s):
+                    or not self._blocks(q, goal.pos_m, obstacles, self._blocker, in_range=False)
+                    or t - self._since >= c.escape_timeout_s):
                 self._enter(FIELD, t)
                 return Guidance(FIELD, goal)
             return Guidance(ESCAPE, self._carrot(q, goal, obstacles))
@@ -127,9 +128,9 @@ class LocalMinimumMonitor:
             self._enter(WAITING, t)
         elif self.mode == WAITING and blocker < 0:
             self._enter(FIELD, t)
-        elif self.mode == WAITING and t - self._since >= c.lm_wait_s:
+        elif self.mode == WAITING and t - self._since >= c.wait_s:
             self._blocker = blocker
-            self._side = self._choose_side(q, goal.pos, obstacles.pos[blocker])
+            self._side = self._choose_side(q, goal.pos_m, obstacles.pos[blocker])
             self._enter(ESCAPE, t)
             return Guidance(ESCAPE, self._carrot(q, goal, obstacles))
         return Guidance(self.mode, goal)
@@ -144,20 +145,20 @@ class LocalMinimumMonitor:
 
     def _remember(self, t: float, dist: float) -> None:
         self._history.append((t, dist))
-        while len(self._history) > 2 and t - self._history[1][0] >= self.config.lm_window_s:
+        while len(self._history) > 2 and t - self._history[1][0] >= self.config.window_s:
             self._history.popleft()
 
     def _trap(self, q: np.ndarray, goal: TargetState, obs: ObstacleView, dist: float) -> int:
         """Index of the obstacle trapping the robot, or -1 when not trapped."""
         c = self.config
-        if dist <= c.lm_goal_radius_m or len(obs.radius_m) == 0 or not self._history:
+        if dist <= c.goal_radius_m or len(obs.radius_m) == 0 or not self._history:
             return -1
         t0, d0 = self._history[0]
         t_now = self._history[-1][0]
-        if t_now - t0 < c.lm_window_s - 1e-9 or d0 - dist >= c.lm_progress_m:
+        if t_now - t0 < c.window_s - 1e-9 or d0 - dist >= c.progress_m:
             return -1
         blocking = [idx for idx in range(len(obs.radius_m))
-                    if self._blocks(q, goal.pos, obs, idx, in_range=True)]
+                    if self._blocks(q, goal.pos_m, obs, idx, in_range=True)]
         if not blocking:
             return -1
         return min(blocking, key=lambda idx: float(obs.clearance_m[idx]))
@@ -167,7 +168,7 @@ class LocalMinimumMonitor:
         c = self.config
         if in_range and obs.clearance_m[idx] > self.influence_range_m:
             return False
-        grown = obs.radius_m[idx] + c.robot_radius_m + 0.5 * c.lm_standoff_m
+        grown = obs.radius_m[idx] + self.robot_radius_m + 0.5 * c.standoff_m
         return bool(segment_distance(q, g, obs.pos[idx:idx + 1])[0] < grown)
 
     @staticmethod
@@ -180,11 +181,9 @@ class LocalMinimumMonitor:
         return 1.0 if cross > 0.0 else -1.0
 
     def _carrot(self, q: np.ndarray, goal: TargetState, obs: ObstacleView) -> TargetState:
-        from apf_mav.core.planner import TargetState
-
         idx, c = self._blocker, self.config
         center = obs.pos[idx]
-        radius = obs.radius_m[idx] + c.robot_radius_m + c.lm_standoff_m
+        radius = obs.radius_m[idx] + self.robot_radius_m + c.standoff_m
         rel = q[:2] - center[:2]
         bearing = math.atan2(float(rel[1]), float(rel[0])) if np.any(rel) else 0.0
         ang = bearing + self._side * CARROT_LEAD_RAD

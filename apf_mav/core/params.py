@@ -1,213 +1,390 @@
-"""Planner configuration: every parameter of the field, the scheme and the limits.
+"""Planner configuration: one frozen dataclass per TOML section, range-checked.
 
-One frozen dataclass, :class:`PlannerConfig`, built from a scenario's ``[planner]`` table or
-the companion's config with :meth:`PlannerConfig.from_mapping`. Unknown keys are refused by
-name, values are range-checked in ``__post_init__``; the error says which key and what range
-is allowed.
-
-TOML keys (all optional; the defaults are the paper's Fig. 12 parameters, Yin et al. 2009)::
+Built from a scenario's ``[planner]`` table or the companion's with
+:meth:`PlannerConfig.from_mapping`. Every key is optional; the defaults are the paper's
+Fig. 12 parameters (Yin et al. 2009; the preset ``paper_fig12``). Unknown keys are refused
+by name, the flat keys of earlier versions with where each one moved, and a value out of
+range with its key path and the allowed range (:class:`PlannerConfigError`)::
 
     [planner]
-    name = "yin2009"               # yin2009 | ge_cui2002 | khatib1986
-    mass = 10.0                    # m_r, eq. (5); force / mass = acceleration
-    robot_radius_m = 0.7           # R_rob; the runner takes it from [robot] radius_m
-    max_speed_m_s = 5.0            # |v_cmd| limit
-    max_accel_m_s2 = 3.0           # |acc_cmd| limit
-    acceleration_scheme = "implicit"  # "explicit": a = F_last / m (eq. 5, Fig. 1);
-                                   # "implicit": solve a = F(a) / m within the tick
-    implicit_tol_m_s2 = 1e-9       # residual |a - F(a)/m| accepted as converged
-    implicit_max_iter = 50
-    # Yin 2009, eqs. (8), (16)-(18) and (19)-(33)
-    alpha_q = 3.0
+    model = "yin2009"            # yin2009 | ge_cui2002 | khatib1986 (the force model)
+    preset = "paper_fig12"       # optional, apf_mav.core.presets; keys below override it
+
+    [planner.vehicle]
+    mass = 10.0                  # m_r, eq. (5): acceleration = force / mass
+    robot_radius_m = 0.7         # R_rob (a scenario takes it from [robot] radius_m)
+    max_speed_m_s = 5.0          # |v_cmd| limit
+    max_accel_m_s2 = 3.0         # |acc_cmd| limit
+
+    [planner.yin2009]            # eqs. (8), (16)-(18), (19)-(33)
+    alpha_q = 3.0                # attraction gains and exponents
     alpha_v = 5.0
     alpha_a = 4.0
     i = 2.0
     j = 2.0
     k = 2.0
-    eta_1 = 12.0
+    eta_1 = 12.0                 # repulsion gains
     eta_2 = 15.0
     eta_3 = 15.0
-    rho_0 = 4.0                    # influence distance, metres (surface to surface)
-    # Khatib 1986, eqs. (1)-(4)
-    khatib_xi = 1.0
-    khatib_eta = 10.0
-    khatib_rho_0 = 4.0
-    # Ge & Cui 2002: velocity potential eq. (10) and braking-distance repulsion
-    gecui_alpha_p = 2.0
-    gecui_alpha_v = 4.0
-    gecui_m = 2.0                  # position exponent
-    gecui_n = 2.0                  # velocity exponent
-    gecui_eta = 12.0
-    gecui_rho_0 = 4.0
-    gecui_a_max = 3.0              # braking deceleration in rho_m = v_ro^2 / (2 a_max)
-    # local minimum, section 2.4 (see apf_mav.core.local_minimum)
-    lm_enabled = true
-    lm_window_s = 3.0              # no progress over this long ...
-    lm_progress_m = 0.5            # ... (goal distance fell by less than this) is a trap
-    lm_goal_radius_m = 1.0         # within this of the goal nothing is a trap
-    lm_wait_s = 3.0                # then keep following the field this long (waiting)
-    lm_standoff_m = 1.0            # escape: detour point this far outside robot + obstacle
-    lm_escape_timeout_s = 30.0     # give up an escape after this long, back to the field
+    rho_0 = 4.0                  # influence distance, m (surface to surface)
+    switch_width_v_m_s = 0.0     # smooth (19)'s on/off switch at v_ro = 0; 0 = the paper's
+    switch_width_a_m_s2 = 0.0    # smooth (19)'s case switch at a_ro = 0; 0 = the paper's
 
-The groups may also be written as nested tables, without their prefix:
-``[planner.local_minimum]`` (``lm_``), ``[planner.khatib1986]`` (``khatib_``),
-``[planner.ge_cui2002]`` (``gecui_``), ``[planner.implicit]`` (``implicit_``).
+    [planner.ge_cui2002]         # velocity potential (10), braking-distance repulsion
+    alpha_p = 2.0
+    alpha_v = 4.0
+    m = 2.0                      # position exponent
+    n = 2.0                      # velocity exponent
+    eta = 12.0
+    rho_0 = 4.0
+    a_max = 3.0                  # braking deceleration in rho_m = v_ro^2 / (2 a_max)
+
+    [planner.khatib1986]         # eqs. (1)-(4)
+    xi = 1.0
+    eta = 10.0
+    rho_0 = 4.0
+
+    [planner.scheme]
+    acceleration = "implicit"    # "explicit": a = F_last / m (eq. 5, Fig. 1);
+                                 # "implicit": solve m a = F(a) within the tick
+    tol_m_s2 = 1e-9              # residual |a - F(a)/m| accepted as converged
+    max_iter = 50
+
+    [planner.local_minimum]      # section 2.4, see apf_mav.core.local_minimum
+    enabled = true
+    window_s = 3.0               # no progress over this long ...
+    progress_m = 0.5             # ... (goal distance fell by less than this) is a trap
+    goal_radius_m = 1.0          # within this of the goal nothing is a trap
+    wait_s = 3.0                 # then keep following the field this long (waiting)
+    standoff_m = 1.0             # escape: detour point this far outside robot + obstacle
+    escape_timeout_s = 30.0      # give up an escape after this long, back to the field
+
+The safety filter's section, ``[planner.safety]``, joins here once ``apf_mav.core.safety``
+exists (its ``SafetyConfig``).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
-from typing import Any
+from dataclasses import dataclass, field, fields
+from typing import Any, ClassVar
 
-PLANNER_NAMES = ("yin2009", "ge_cui2002", "khatib1986")
+from apf_mav.core import presets
+from apf_mav.core.baselines import GeCuiParams, KhatibParams
+from apf_mav.core.field import AttractionParams
+from apf_mav.core.numerics import DISTANCE_RANGE, EXPONENT_RANGE, GAIN_RANGE
+from apf_mav.core.repulsion import SWITCH_WIDTH_RANGE, RepulsionParams
+
+MODELS = ("yin2009", "ge_cui2002", "khatib1986")
 SCHEMES = ("explicit", "implicit")
 
-_NESTED_PREFIX = {
-    "local_minimum": "lm_",
-    "khatib1986": "khatib_",
-    "ge_cui2002": "gecui_",
-    "implicit": "implicit_",
-}
 
-# field -> (low, high, low_inclusive, high_inclusive) for the numeric range checks
+class PlannerConfigError(ValueError):
+    """A planner table that cannot be used. ``problems``: ``(key path, message)`` pairs,
+    key paths like ``planner.yin2009.alpha_q`` (``planner`` for the table itself)."""
+
+    def __init__(self, problems: list[tuple[str, str]]) -> None:
+        self.problems = problems
+        super().__init__("; ".join(msg for _, msg in problems))
+
+
+# -- range-checked sections ----------------------------------------------------------------
+
 _POS = (0.0, math.inf, False, False)
 _NONNEG = (0.0, math.inf, True, False)
-_RANGES: dict[str, tuple[float, float, bool, bool]] = {
-    "mass": _POS, "robot_radius_m": _NONNEG, "max_speed_m_s": _POS, "max_accel_m_s2": _POS,
-    "implicit_tol_m_s2": _POS, "implicit_max_iter": (1, 10_000, True, True),
-    "alpha_q": _POS, "alpha_v": _POS, "alpha_a": _POS,
-    "i": _POS, "j": _POS, "k": _POS,
-    "eta_1": _POS, "eta_2": _POS, "eta_3": _POS, "rho_0": _POS,
-    "khatib_xi": _POS, "khatib_eta": _POS, "khatib_rho_0": _POS,
-    "gecui_alpha_p": _POS, "gecui_alpha_v": _POS, "gecui_m": _POS, "gecui_n": _POS,
-    "gecui_eta": _POS, "gecui_rho_0": _POS, "gecui_a_max": _POS,
-    "lm_window_s": _POS, "lm_progress_m": _NONNEG, "lm_goal_radius_m": _NONNEG,
-    "lm_wait_s": _NONNEG, "lm_standoff_m": _NONNEG, "lm_escape_timeout_s": _POS,
-}
+
+
+def _num(default: float, bounds: tuple[float, float, bool, bool] | tuple[float, float]) -> Any:
+    """A numeric field; two bounds are inclusive (the field's own ranges)."""
+    rng = bounds if len(bounds) == 4 else (bounds[0], bounds[1], True, True)
+    return field(default=default, metadata={"range": rng})
 
 
 def _range_text(lo: float, hi: float, lo_inc: bool, hi_inc: bool) -> str:
     left = f"{lo:g} <=" if lo_inc else f"{lo:g} <"
     if math.isinf(hi):
         return f"{left} value (finite)"
-    right = f"<= {hi:g}" if hi_inc else f"< {hi:g}"
-    return f"{left} value {right}"
+    return f"{left} value {'<=' if hi_inc else '<'} {hi:g}"
+
+
+class _Section:
+    """Checks every field of a section dataclass from its metadata; errors name the key
+    path ``planner.<SECTION>.<key>``."""
+
+    SECTION: ClassVar[str]
+
+    def __post_init__(self) -> None:
+        for f in fields(self):  # type: ignore[arg-type]
+            value, path = getattr(self, f.name), f"planner.{self.SECTION}.{f.name}"
+            if "choices" in f.metadata:
+                if value not in f.metadata["choices"]:
+                    raise PlannerConfigError([(path, f"{path} must be one of "
+                                               f"{', '.join(f.metadata['choices'])}; "
+                                               f"got {value!r}")])
+            elif isinstance(f.default, bool):
+                if not isinstance(value, bool):
+                    raise PlannerConfigError([(path, f"{path} must be true or false; "
+                                               f"got {value!r}")])
+            elif isinstance(f.default, int):
+                _check_number(path, value, f.metadata["range"], integer=True)
+            else:
+                _check_number(path, value, f.metadata["range"], integer=False)
+
+
+def _check_number(path: str, value: object, rng: tuple[float, float, bool, bool],
+                  integer: bool) -> None:
+    if integer and (isinstance(value, bool) or not isinstance(value, int)):
+        raise PlannerConfigError([(path, f"{path} must be an integer; got {value!r}")])
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise PlannerConfigError([(path, f"{path} must be a number; got {value!r}")])
+    lo, hi, lo_inc, hi_inc = rng
+    ok = (math.isfinite(value) and (value >= lo if lo_inc else value > lo)
+          and (value <= hi if hi_inc else value < hi))
+    if not ok:
+        raise PlannerConfigError([(path, f"{path} = {value!r} is out of range: allowed "
+                                   f"{_range_text(lo, hi, lo_inc, hi_inc)}")])
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleConfig(_Section):
+    """``[planner.vehicle]``: the virtual mass (eq. 5), the robot's radius and limits."""
+
+    SECTION: ClassVar[str] = "vehicle"
+    mass: float = _num(10.0, _POS)
+    robot_radius_m: float = _num(0.7, _NONNEG)
+    max_speed_m_s: float = _num(5.0, _POS)
+    max_accel_m_s2: float = _num(3.0, _POS)
+
+
+@dataclass(frozen=True, slots=True)
+class Yin2009Config(_Section):
+    """``[planner.yin2009]``: eqs. (8) and (19) of Yin et al. 2009 and the switch widths."""
+
+    SECTION: ClassVar[str] = "yin2009"
+    alpha_q: float = _num(3.0, GAIN_RANGE)
+    alpha_v: float = _num(5.0, GAIN_RANGE)
+    alpha_a: float = _num(4.0, GAIN_RANGE)
+    i: float = _num(2.0, EXPONENT_RANGE)
+    j: float = _num(2.0, EXPONENT_RANGE)
+    k: float = _num(2.0, EXPONENT_RANGE)
+    eta_1: float = _num(12.0, GAIN_RANGE)
+    eta_2: float = _num(15.0, GAIN_RANGE)
+    eta_3: float = _num(15.0, GAIN_RANGE)
+    rho_0: float = _num(4.0, DISTANCE_RANGE)
+    switch_width_v_m_s: float = _num(0.0, SWITCH_WIDTH_RANGE)
+    switch_width_a_m_s2: float = _num(0.0, SWITCH_WIDTH_RANGE)
+
+    def attraction(self) -> AttractionParams:
+        return AttractionParams(self.alpha_q, self.alpha_v, self.alpha_a, self.i, self.j,
+                                self.k)
+
+    def repulsion(self) -> RepulsionParams:
+        return RepulsionParams(self.eta_1, self.eta_2, self.eta_3, self.rho_0,
+                               switch_width_v_m_s=self.switch_width_v_m_s,
+                               switch_width_a_m_s2=self.switch_width_a_m_s2)
+
+
+@dataclass(frozen=True, slots=True)
+class GeCui2002Config(_Section):
+    """``[planner.ge_cui2002]``: Ge & Cui 2002 (``apf_mav.core.baselines``)."""
+
+    SECTION: ClassVar[str] = "ge_cui2002"
+    alpha_p: float = _num(2.0, GAIN_RANGE)
+    alpha_v: float = _num(4.0, GAIN_RANGE)
+    m: float = _num(2.0, EXPONENT_RANGE)
+    n: float = _num(2.0, EXPONENT_RANGE)
+    eta: float = _num(12.0, GAIN_RANGE)
+    rho_0: float = _num(4.0, DISTANCE_RANGE)
+    a_max: float = _num(3.0, DISTANCE_RANGE)
+
+    def params(self) -> GeCuiParams:
+        return GeCuiParams(alpha_p=self.alpha_p, alpha_v=self.alpha_v, m=self.m, n=self.n,
+                           eta=self.eta, rho_0=self.rho_0, a_max=self.a_max)
+
+
+@dataclass(frozen=True, slots=True)
+class Khatib1986Config(_Section):
+    """``[planner.khatib1986]``: Khatib 1986, eqs. (1)-(4)."""
+
+    SECTION: ClassVar[str] = "khatib1986"
+    xi: float = _num(1.0, GAIN_RANGE)
+    eta: float = _num(10.0, GAIN_RANGE)
+    rho_0: float = _num(4.0, DISTANCE_RANGE)
+
+    def params(self) -> KhatibParams:
+        return KhatibParams(xi=self.xi, eta=self.eta, rho_0=self.rho_0)
+
+
+@dataclass(frozen=True, slots=True)
+class SchemeConfig(_Section):
+    """``[planner.scheme]``: which robot acceleration the field sees (see the planner)."""
+
+    SECTION: ClassVar[str] = "scheme"
+    acceleration: str = field(default="implicit", metadata={"choices": SCHEMES})
+    tol_m_s2: float = _num(1e-9, _POS)
+    max_iter: int = _num(50, (1, 10_000))
+
+
+@dataclass(frozen=True, slots=True)
+class LocalMinimumConfig(_Section):
+    """``[planner.local_minimum]``: the section 2.4 monitor (``apf_mav.core.local_minimum``)."""
+
+    SECTION: ClassVar[str] = "local_minimum"
+    enabled: bool = True
+    window_s: float = _num(3.0, _POS)
+    progress_m: float = _num(0.5, _NONNEG)
+    goal_radius_m: float = _num(1.0, _NONNEG)
+    wait_s: float = _num(3.0, _NONNEG)
+    standoff_m: float = _num(1.0, _NONNEG)
+    escape_timeout_s: float = _num(30.0, _POS)
+
+
+_SECTIONS: dict[str, type[_Section]] = {
+    c.SECTION: c for c in (VehicleConfig, Yin2009Config, GeCui2002Config, Khatib1986Config,
+                           SchemeConfig, LocalMinimumConfig)}
+
+# old flat key -> (section, key): prefixes of the flat layout, then the renamed ones
+_OLD_PREFIX = {"lm_": "local_minimum", "khatib_": "khatib1986", "gecui_": "ge_cui2002",
+               "implicit_": "scheme"}
+_MOVED: dict[str, tuple[str, str]] = {
+    "name": ("", "model"), "acceleration_scheme": ("scheme", "acceleration"),
+    **{k: ("vehicle", k) for k in ("mass", "robot_radius_m", "max_speed_m_s",
+                                   "max_accel_m_s2")},
+    **{k: ("yin2009", k) for k in ("alpha_q", "alpha_v", "alpha_a", "i", "j", "k", "eta_1",
+                                   "eta_2", "eta_3", "rho_0")},
+    **{pre + f.name: (sec, f.name) for pre, sec in _OLD_PREFIX.items()
+       for f in fields(_SECTIONS[sec])},  # type: ignore[arg-type]
+}
 
 
 @dataclass(frozen=True, slots=True)
 class PlannerConfig:
-    """Every planner parameter, with the paper's Fig. 12 values as defaults.
+    """Every planner setting: the force model, the preset it came from, the sections.
 
-    Units are SI: metres, seconds, kilograms (the paper's mass is unitless; force / mass is
-    an acceleration in m/s^2). See the module docstring for the TOML keys.
+    Units are SI (m, s; the paper's mass is unitless: force / mass is an acceleration in
+    m/s^2). See the module docstring for the TOML keys and their defaults.
     """
 
-    name: str = "yin2009"
-    mass: float = 10.0
-    robot_radius_m: float = 0.7
-    max_speed_m_s: float = 5.0
-    max_accel_m_s2: float = 3.0
-    acceleration_scheme: str = "implicit"
-    implicit_tol_m_s2: float = 1e-9
-    implicit_max_iter: int = 50
-    alpha_q: float = 3.0
-    alpha_v: float = 5.0
-    alpha_a: float = 4.0
-    i: float = 2.0
-    j: float = 2.0
-    k: float = 2.0
-    eta_1: float = 12.0
-    eta_2: float = 15.0
-    eta_3: float = 15.0
-    rho_0: float = 4.0
-    khatib_xi: float = 1.0
-    khatib_eta: float = 10.0
-    khatib_rho_0: float = 4.0
-    gecui_alpha_p: float = 2.0
-    gecui_alpha_v: float = 4.0
-    gecui_m: float = 2.0
-    gecui_n: float = 2.0
-    gecui_eta: float = 12.0
-    gecui_rho_0: float = 4.0
-    gecui_a_max: float = 3.0
-    lm_enabled: bool = True
-    lm_window_s: float = 3.0
-    lm_progress_m: float = 0.5
-    lm_goal_radius_m: float = 1.0
-    lm_wait_s: float = 3.0
-    lm_standoff_m: float = 1.0
-    lm_escape_timeout_s: float = 30.0
+    model: str = "yin2009"
+    preset: str | None = None
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    yin2009: Yin2009Config = field(default_factory=Yin2009Config)
+    ge_cui2002: GeCui2002Config = field(default_factory=GeCui2002Config)
+    khatib1986: Khatib1986Config = field(default_factory=Khatib1986Config)
+    scheme: SchemeConfig = field(default_factory=SchemeConfig)
+    local_minimum: LocalMinimumConfig = field(default_factory=LocalMinimumConfig)
+
+    @property
+    def model_section(self) -> Yin2009Config | GeCui2002Config | Khatib1986Config:
+        """The section of the selected force model (the one place ``model`` is read)."""
+        match self.model:
+            case "ge_cui2002":
+                return self.ge_cui2002
+            case "khatib1986":
+                return self.khatib1986
+            case _:
+                return self.yin2009
+
+    @property
+    def influence_range_m(self) -> float:
+        """rho_0 of the selected force model, m (surface to surface)."""
+        return self.model_section.rho_0
 
     def __post_init__(self) -> None:
-        if self.name not in PLANNER_NAMES:
-            raise ValueError(f"planner name must be one of {', '.join(PLANNER_NAMES)}; "
-                             f"got {self.name!r}")
-        if self.acceleration_scheme not in SCHEMES:
-            raise ValueError(f"acceleration_scheme must be one of {', '.join(SCHEMES)}; "
-                             f"got {self.acceleration_scheme!r}")
-        if not isinstance(self.lm_enabled, bool):
-            raise ValueError(f"lm_enabled must be true or false; got {self.lm_enabled!r}")
-        if isinstance(self.implicit_max_iter, bool) or not isinstance(
-                self.implicit_max_iter, int):
-            raise ValueError("implicit_max_iter must be an integer; "
-                             f"got {self.implicit_max_iter!r}")
-        for key, (lo, hi, lo_inc, hi_inc) in _RANGES.items():
-            value = getattr(self, key)
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise ValueError(f"{key} must be a number; got {value!r}")
-            ok = (math.isfinite(value)
-                  and (value >= lo if lo_inc else value > lo)
-                  and (value <= hi if hi_inc else value < hi))
-            if not ok:
-                raise ValueError(f"{key} = {value!r} is out of range: allowed "
-                                 f"{_range_text(lo, hi, lo_inc, hi_inc)}")
+        if self.model not in MODELS:
+            raise PlannerConfigError([("planner.model", f"planner.model must be one of "
+                                       f"{', '.join(MODELS)}; got {self.model!r}")])
+        if self.preset is not None and self.preset not in presets.PRESETS:
+            raise PlannerConfigError([("planner.preset", f"planner.preset must be one of "
+                                       f"{', '.join(presets.PRESETS)}; got {self.preset!r}")])
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> PlannerConfig:
-        """Build from a mapping (a TOML ``[planner]`` table), refusing unknown keys.
+        """Build from a ``[planner]`` table (nested sections), over its preset if named.
 
-        Nested group tables (``local_minimum``, ``khatib1986``, ``ge_cui2002``,
-        ``implicit``) are flattened with their prefix. Integers are accepted for floats.
-
-        Raises
-        ------
-        ValueError
-            On an unknown key (named, with the known ones listed), a key given twice
-            (flat and nested) or a value out of range.
+        Integers are accepted for floats. Raises :class:`PlannerConfigError` (a
+        ``ValueError``) listing every unknown or moved key and every bad value found.
         """
-        flat = _flatten(data)
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(flat) - known)
-        if unknown:
-            raise ValueError(f"unknown planner key(s): {', '.join(unknown)}; known keys: "
-                             f"{', '.join(sorted(known))}")
-        values: dict[str, Any] = {}
-        for key, value in flat.items():
-            if key in _RANGES and key != "implicit_max_iter" and isinstance(value, int) \
-                    and not isinstance(value, bool):
-                value = float(value)
-            values[key] = value
-        return cls(**values)
+        problems: list[tuple[str, str]] = []
+        table = _with_preset(data, problems)
+        top: dict[str, Any] = {}
+        for key, value in table.items():
+            if key in ("model", "preset"):
+                top[key] = value
+            elif key in _SECTIONS and isinstance(value, Mapping):
+                top[key] = _section(_SECTIONS[key], value, problems)
+            elif key in _SECTIONS:
+                problems.append((f"planner.{key}", f"planner.{key} must be a table "
+                                 f"([planner.{key}]); got {value!r}"))
+            else:
+                problems.append(_unknown_top(str(key)))
+        if problems:
+            raise PlannerConfigError(problems)
+        return cls(**top)
 
     def to_mapping(self) -> dict[str, Any]:
-        """The flat key -> value mapping (round-trips through :meth:`from_mapping`)."""
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        """The nested table (round-trips through :meth:`from_mapping`)."""
+        out: dict[str, Any] = {"model": self.model}
+        if self.preset is not None:
+            out["preset"] = self.preset
+        for name in _SECTIONS:
+            sec = getattr(self, name)
+            out[name] = {f.name: getattr(sec, f.name) for f in fields(sec)}
+        return out
 
 
-def _flatten(data: Mapping[str, Any]) -> dict[str, Any]:
-    flat: dict[str, Any] = {}
+def _with_preset(data: Mapping[str, Any], problems: list[tuple[str, str]]) -> dict[str, Any]:
+    """``data`` over the named preset: its sections merged key by key."""
+    name = data.get("preset")
+    if name is None:
+        return dict(data)
+    if name not in presets.PRESETS:
+        problems.append(("planner.preset", f"planner.preset must be one of "
+                         f"{', '.join(presets.PRESETS)}; got {name!r}"))
+        return {k: v for k, v in data.items() if k != "preset"}
+    base = presets.PRESETS[name]
+    if "model" in data and data["model"] != base["model"]:
+        problems.append(("planner.model", f"planner.preset {name!r} is for model "
+                         f"{base['model']}, but planner.model = {data['model']!r}"))
+    out: dict[str, Any] = {k: (dict(v) if isinstance(v, Mapping) else v)
+                           for k, v in base.items()}
     for key, value in data.items():
-        if key in _NESTED_PREFIX and isinstance(value, Mapping):
-            prefix = _NESTED_PREFIX[key]
-            for sub, subvalue in value.items():
-                name = prefix + str(sub)
-                if name in flat:
-                    raise ValueError(f"planner key {name} given twice (flat and in [{key}])")
-                flat[name] = subvalue
+        if isinstance(value, Mapping) and isinstance(out.get(key), dict):
+            out[key] = {**out[key], **value}
+        else:
+            out[key] = value
+    return out
+
+
+def _section(cls: type[_Section], values: Mapping[str, Any],
+             problems: list[tuple[str, str]]) -> _Section | None:
+    known = [f.name for f in fields(cls)]  # type: ignore[arg-type]
+    kwargs: dict[str, Any] = {}
+    for key, value in values.items():
+        path = f"planner.{cls.SECTION}.{key}"
+        if key not in known:
+            problems.append((path, f"unknown key {path}; known keys in "
+                             f"[planner.{cls.SECTION}]: {', '.join(known)}"))
             continue
-        if key in flat:
-            raise ValueError(f"planner key {key} given twice (flat and nested)")
-        flat[str(key)] = value
-    return flat
+        default = next(f.default for f in fields(cls) if f.name == key)  # type: ignore[arg-type]
+        if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        kwargs[key] = value
+    try:
+        return cls(**kwargs)
+    except PlannerConfigError as exc:
+        problems.extend(exc.problems)
+        return None
+
+
+def _unknown_top(key: str) -> tuple[str, str]:
+    path = f"planner.{key}"
+    if key in _MOVED:
+        section, new = _MOVED[key]
+        where = f"[planner.{section}] {new}" if section else f"[planner] {new}"
+        return path, f"{path} moved to {where}"
+    if key == "implicit":
+        return path, f"{path} moved to [planner.scheme]"
+    known = ["model", "preset", *(f"[planner.{s}]" for s in _SECTIONS)]
+    return path, f"unknown key {path}; known: {', '.join(known)}"

@@ -8,7 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from apf_mav.core.params import PlannerConfig
-from apf_mav.core.planner import Obstacles, Planner, RobotState, TargetState
+from apf_mav.core.planner import Planner
+from apf_mav.core.types import Obstacles, RobotState, TargetState
 
 pytestmark = pytest.mark.property
 
@@ -32,7 +33,7 @@ def world(draw: st.DrawFn, n: int) -> tuple:
         np.array([draw(st.floats(0.0, 5.0)) for _ in range(m)]),
         polygons=polys if m else None)
     if m and draw(st.booleans()):  # sometimes right at (or inside) an obstacle
-        robot = RobotState(obs.pos[0] + draw(vec(n, st.floats(-1.0, 1.0))), draw(vec(n, speed)))
+        robot = RobotState(obs.pos_m[0] + draw(vec(n, st.floats(-1.0, 1.0))), draw(vec(n, speed)))
     else:
         robot = RobotState(draw(vec(n, coord)), draw(vec(n, speed)))
     goal = TargetState(draw(vec(n, coord)), draw(vec(n, speed)), draw(vec(n, speed)))
@@ -49,13 +50,14 @@ def world(draw: st.DrawFn, n: int) -> tuple:
 def test_setpoints_are_finite_and_within_limits(data: st.DataObject, n: int, name: str,
                                                 scheme: str, vmax: float, amax: float,
                                                 k: float, dt: float) -> None:
-    cfg = PlannerConfig(name=name, acceleration_scheme=scheme, max_speed_m_s=vmax,
-                        max_accel_m_s2=amax, k=k, j=k)
+    cfg = PlannerConfig.from_mapping({
+        "model": name, "scheme": {"acceleration": scheme}, "yin2009": {"k": k, "j": k},
+        "vehicle": {"max_speed_m_s": vmax, "max_accel_m_s2": amax}})
     planner = Planner(cfg, n)
     for step_idx in range(3):  # a few ticks: the remembered acceleration feeds back
         robot, goal, obs = data.draw(world(n))
         out = planner.step(robot, goal, obs, step_idx * dt, dt)
-        for arr in (out.vel_cmd_m_s, out.acc_cmd_m_s2, out.force, out.robot_acc_m_s2):
+        for arr in (out.vel_cmd_m_s, out.acc_cmd_m_s2, out.force_n, out.robot_acc_m_s2):
             assert arr.shape == (n,) and np.all(np.isfinite(arr))
         assert np.linalg.norm(out.vel_cmd_m_s) <= vmax * (1 + 1e-12)
         assert np.linalg.norm(out.acc_cmd_m_s2) <= amax * (1 + 1e-12)

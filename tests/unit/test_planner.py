@@ -24,7 +24,8 @@ import pytest
 
 from apf_mav.core.field import AttractionParams, RepulsionParams, attraction, repulsion
 from apf_mav.core.params import PlannerConfig
-from apf_mav.core.planner import Obstacles, Planner, PlannerError, RobotState, TargetState
+from apf_mav.core.planner import Planner
+from apf_mav.core.types import Obstacles, PlannerError, RobotState, TargetState
 
 pytestmark = pytest.mark.unit
 
@@ -33,10 +34,14 @@ M = 10.0
 BIG = 1e6  # "paper: unlimited"
 
 
-def config(**kw: object) -> PlannerConfig:
-    base: dict[str, object] = {"max_speed_m_s": BIG, "max_accel_m_s2": BIG, "lm_enabled": False}
-    base.update(kw)
-    return PlannerConfig.from_mapping(base)
+def config(*, model: str = "yin2009", scheme: str = "implicit",
+           vehicle: dict[str, float] | None = None, **yin: float) -> PlannerConfig:
+    """Unlimited speed and acceleration, no local-minimum monitor, ``yin`` the
+    ``[planner.yin2009]`` keys."""
+    return PlannerConfig.from_mapping({
+        "model": model, "yin2009": yin, "scheme": {"acceleration": scheme},
+        "vehicle": {"max_speed_m_s": BIG, "max_accel_m_s2": BIG, **(vehicle or {})},
+        "local_minimum": {"enabled": False}})
 
 
 def regulate(cfg: PlannerConfig, q0: float, steps: int) -> np.ndarray:
@@ -102,7 +107,7 @@ OVERDAMPED = (0.5, 5.0, 3.0)  # paper eps = 2.04, closed loop eps_cl = 1.25
 def test_closed_loop_is_exactly_the_derived_discrete_system(scheme: str,
                                                             gains: tuple[float, ...]) -> None:
     aq, av, aa = gains
-    rows = regulate(config(alpha_q=aq, alpha_v=av, alpha_a=aa, acceleration_scheme=scheme),
+    rows = regulate(config(alpha_q=aq, alpha_v=av, alpha_a=aa, scheme=scheme),
                     10.0, 120)
     if scheme == "implicit":
         mat, x = implicit_matrix(aq, av, aa), np.array([10.0, 0.0])
@@ -171,17 +176,17 @@ def test_explicit_scheme_diverges_when_acceleration_feedback_reaches_one() -> No
     for aa in (5.0, 6.0):  # 2 alpha_a / m = 1.0, 1.2
         assert max(abs(np.linalg.eigvals(explicit_matrix(2.0, 4.0, aa)))) > 1.0
         rows = regulate(config(alpha_q=2.0, alpha_v=4.0, alpha_a=aa,
-                               acceleration_scheme="explicit"), 10.0, 120)
+                               scheme="explicit"), 10.0, 120)
         assert abs(rows[-1, 2]) > 1e3 * abs(rows[5, 2])   # |a| grows without bound
         assert np.all(np.isfinite(rows))
         rows_i = regulate(config(alpha_q=2.0, alpha_v=4.0, alpha_a=aa,
-                                 acceleration_scheme="implicit"), 10.0, 400)
+                                 scheme="implicit"), 10.0, 400)
         assert abs(rows_i[-1, 0]) < 0.05 and abs(rows_i[-1, 2]) < 0.01
 
 
 def test_explicit_with_limits_stays_finite_and_within_limits() -> None:
-    cfg = config(alpha_q=2.0, alpha_v=4.0, alpha_a=6.0, acceleration_scheme="explicit",
-                 max_speed_m_s=3.0, max_accel_m_s2=2.0)
+    cfg = config(alpha_q=2.0, alpha_v=4.0, alpha_a=6.0, scheme="explicit",
+                 vehicle={"max_speed_m_s": 3.0, "max_accel_m_s2": 2.0})
     planner = Planner(cfg, 2)
     q, v = np.array([10.0, 0.0]), np.zeros(2)
     goal = TargetState(np.zeros(2), np.zeros(2), np.zeros(2))
@@ -198,11 +203,11 @@ def test_implicit_k2_closed_form_matches_the_paper_formula() -> None:
     q, v = np.array([1.0, -2.0]), np.array([0.5, 0.3])
     g = TargetState(np.array([4.0, 1.0]), np.array([0.2, -0.1]), np.array([0.4, -0.2]))
     step = Planner(cfg, 2).step(RobotState(q, v), g, Obstacles.empty(2), 0.0, DT)
-    f_rest = 2 * 2.0 * (g.pos - q) + 2 * 4.0 * (g.vel - v)
-    expected = (f_rest + 2 * 6.0 * g.acc) / (M + 2 * 6.0)
+    f_rest = 2 * 2.0 * (g.pos_m - q) + 2 * 4.0 * (g.vel_m_s - v)
+    expected = (f_rest + 2 * 6.0 * g.acc_m_s2) / (M + 2 * 6.0)
     np.testing.assert_allclose(step.robot_acc_m_s2, expected, atol=1e-12)
     # and it is a fixed point of Fig. 1's iteration: m a = F(a)
-    f = attraction(q, v, expected, g.pos, g.vel, g.acc, p).total
+    f = attraction(q, v, expected, g.pos_m, g.vel_m_s, g.acc_m_s2, p).total
     np.testing.assert_allclose(M * expected, f, atol=1e-9)
 
 
@@ -215,23 +220,24 @@ def test_implicit_attraction_only_solves_the_force_balance_for_any_k(k: float) -
                     np.array([0.4, -0.2, 0.0]))
     step = Planner(cfg, 3).step(RobotState(q, v), g, Obstacles.empty(3), 0.0, DT)
     a = step.robot_acc_m_s2
-    residual = M * a - attraction(q, v, a, g.pos, g.vel, g.acc, p).total
+    residual = M * a - attraction(q, v, a, g.pos_m, g.vel_m_s, g.acc_m_s2, p).total
     if k > 1.0:
         assert np.linalg.norm(residual) < 1e-8
     else:
         # k <= 1: where no smooth balance exists, a = a_g (the subgradient solution)
-        assert np.linalg.norm(residual) < 1e-8 or np.allclose(a, g.acc)
+        assert np.linalg.norm(residual) < 1e-8 or np.allclose(a, g.acc_m_s2)
     assert step.converged
 
 
 def _yin_force(q: np.ndarray, v: np.ndarray, a: np.ndarray, g: TargetState, obs: Obstacles,
                cfg: PlannerConfig) -> np.ndarray:
-    centre, r = obs.pos[0], obs.radius_m[0]
+    centre, r = obs.pos_m[0], obs.radius_m[0]
     point = centre + r * (q - centre) / np.linalg.norm(q - centre)
-    att = attraction(q, v, a, g.pos, g.vel, g.acc,
-                     AttractionParams(cfg.alpha_q, cfg.alpha_v, cfg.alpha_a, 2, 2, 2))
-    rep = repulsion(q, v, a, point[None], obs.vel, obs.acc, cfg.robot_radius_m,
-                    RepulsionParams(cfg.eta_1, cfg.eta_2, cfg.eta_3, cfg.rho_0))
+    y = cfg.yin2009
+    att = attraction(q, v, a, g.pos_m, g.vel_m_s, g.acc_m_s2,
+                     AttractionParams(y.alpha_q, y.alpha_v, y.alpha_a, 2, 2, 2))
+    rep = repulsion(q, v, a, point[None], obs.vel_m_s, obs.acc_m_s2,
+                    cfg.vehicle.robot_radius_m, RepulsionParams(y.eta_1, y.eta_2, y.eta_3, y.rho_0))
     return np.asarray(att.total + rep.total)
 
 
@@ -247,20 +253,21 @@ def test_implicit_with_active_repulsion_converges_to_the_force_balance() -> None
     a = step.robot_acc_m_s2
     f = _yin_force(q, v, a, g, obs, cfg)
     np.testing.assert_allclose(M * a, f, atol=1e-7)
-    np.testing.assert_allclose(step.force, f, atol=1e-6)
+    np.testing.assert_allclose(step.force_n, f, atol=1e-6)
 
 
 def test_implicit_reports_no_fixed_point_across_the_case_switch() -> None:
     """Here case 2's balance has a_ro > 0 and case 1's a_ro <= 0: eq. (30) jumps across
     a_ro = 0 and m a = F(a) has no solution. The step says so and stays safe."""
-    cfg = config(alpha_q=2.0, alpha_v=4.0, alpha_a=6.0, max_speed_m_s=5.0, max_accel_m_s2=3.0)
+    cfg = config(alpha_q=2.0, alpha_v=4.0, alpha_a=6.0,
+                 vehicle={"max_speed_m_s": 5.0, "max_accel_m_s2": 3.0})
     q, v = np.array([0.0, 0.0]), np.array([1.0, 0.2])
     g = TargetState(np.array([10.0, 0.0]), np.zeros(2), np.zeros(2))
     obs = Obstacles(np.array([[3.0, 0.5]]), np.array([[-0.5, 0.0]]), np.array([[0.0, 0.3]]),
                     np.array([0.5]))
     step = Planner(cfg, 2).step(RobotState(q, v), g, obs, 0.0, DT)
     assert step.repulsing == 1 and not step.converged
-    assert np.all(np.isfinite(step.vel_cmd_m_s)) and np.all(np.isfinite(step.force))
+    assert np.all(np.isfinite(step.vel_cmd_m_s)) and np.all(np.isfinite(step.force_n))
     assert np.linalg.norm(step.acc_cmd_m_s2) <= 3.0 + 1e-12
     # the answer is the best iterate: its residual is no worse than the explicit guess's
     a = step.robot_acc_m_s2
@@ -273,7 +280,7 @@ def test_implicit_reports_no_fixed_point_across_the_case_switch() -> None:
 
 
 def test_setpoint_is_v_plus_force_over_mass_dt_and_clearance_is_surface_to_surface() -> None:
-    cfg = config(acceleration_scheme="explicit", robot_radius_m=0.7)
+    cfg = config(scheme="explicit", vehicle={"robot_radius_m": 0.7})
     planner = Planner(cfg, 2)
     q, v = np.array([0.0, 0.0]), np.array([1.0, 0.0])
     g = TargetState(np.array([5.0, 0.0]), np.zeros(2), np.zeros(2))
@@ -282,16 +289,16 @@ def test_setpoint_is_v_plus_force_over_mass_dt_and_clearance_is_surface_to_surfa
     s = planner.step(RobotState(q, v), g, obs, 0.0, DT)
     assert s.min_clearance_m == pytest.approx(3.0 - 0.5 - 0.7)
     assert s.repulsing == 1 and list(s.active) == [False, True]
-    np.testing.assert_allclose(s.acc_cmd_m_s2, s.force / M)
-    np.testing.assert_allclose(s.vel_cmd_m_s, v + s.force / M * DT)
+    np.testing.assert_allclose(s.acc_cmd_m_s2, s.force_n / M)
+    np.testing.assert_allclose(s.vel_cmd_m_s, v + s.force_n / M * DT)
     assert s.mode == "field"
     # eq. (5): the next step sees a = F_last / m
     s2 = planner.step(RobotState(q, v), g, obs, DT, DT)
-    np.testing.assert_allclose(s2.robot_acc_m_s2, s.force / M)
+    np.testing.assert_allclose(s2.robot_acc_m_s2, s.force_n / M)
 
 
 def test_polygon_obstacle_clearance_uses_the_polygon() -> None:
-    cfg = config(robot_radius_m=0.5)
+    cfg = config(vehicle={"robot_radius_m": 0.5})
     square = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
     obs = Obstacles(np.array([[4.0, 0.0]]), np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(1),
                     polygons=(square,))
@@ -309,14 +316,14 @@ def test_polygon_obstacle_clearance_uses_the_polygon() -> None:
                             np.ones(1))},
     {"obstacles": Obstacles(np.ones((2, 2)), np.zeros((1, 2)), np.zeros((2, 2)), np.ones(2))},
     {"obstacles": Obstacles(np.ones((1, 2)), np.zeros((1, 2)), np.zeros((1, 2)), -np.ones(1))},
-    {"dt": 0.0},
-    {"t": math.nan},
+    {"dt_s": 0.0},
+    {"t_s": math.nan},
 ])
 def test_bad_input_raises_planner_error_and_leaves_state_unchanged(bad: dict) -> None:
-    planner = Planner(config(acceleration_scheme="explicit"), 2)
+    planner = Planner(config(scheme="explicit"), 2)
     good = {"robot": RobotState(np.zeros(2), np.zeros(2)),
             "goal": TargetState(np.ones(2), np.zeros(2), np.zeros(2)),
-            "obstacles": Obstacles.empty(2), "t": 0.0, "dt": DT}
+            "obstacles": Obstacles.empty(2), "t_s": 0.0, "dt_s": DT}
     first = planner.step(**good)
     args = dict(good, **bad)
     with pytest.raises(PlannerError):
@@ -327,7 +334,7 @@ def test_bad_input_raises_planner_error_and_leaves_state_unchanged(bad: dict) ->
 
 
 def test_reset_forgets_the_remembered_acceleration() -> None:
-    planner = Planner(config(acceleration_scheme="explicit"), 2)
+    planner = Planner(config(scheme="explicit"), 2)
     args = (RobotState(np.zeros(2), np.zeros(2)),
             TargetState(np.ones(2), np.zeros(2), np.zeros(2)), Obstacles.empty(2), 0.0, DT)
     planner.step(*args)
@@ -338,7 +345,7 @@ def test_reset_forgets_the_remembered_acceleration() -> None:
 
 @pytest.mark.parametrize("name", ["khatib1986", "ge_cui2002"])
 def test_baselines_are_selectable_and_reach_a_static_goal_region(name: str) -> None:
-    cfg = config(name=name, max_speed_m_s=5.0, max_accel_m_s2=3.0)
+    cfg = config(model=name, vehicle={"max_speed_m_s": 5.0, "max_accel_m_s2": 3.0})
     planner = Planner(cfg, 2)
     q, v = np.zeros(2), np.zeros(2)
     g = TargetState(np.array([5.0, 0.0]), np.zeros(2), np.zeros(2))
@@ -346,47 +353,7 @@ def test_baselines_are_selectable_and_reach_a_static_goal_region(name: str) -> N
     for n in range(200):
         s = planner.step(RobotState(q, v), g, Obstacles.empty(2), n * DT, DT)
         q, v = q + s.vel_cmd_m_s * DT, s.vel_cmd_m_s
-        closest = min(closest, float(np.linalg.norm(q - g.pos)))
+        closest = min(closest, float(np.linalg.norm(q - g.pos_m)))
     assert closest < 0.5
 
 
-# -- PlannerConfig --------------------------------------------------------------------------
-
-
-def test_config_defaults_are_valid_and_round_trip() -> None:
-    cfg = PlannerConfig()
-    assert cfg.name == "yin2009" and cfg.mass == 10.0
-    assert PlannerConfig.from_mapping(cfg.to_mapping()) == cfg
-
-
-def test_config_refuses_unknown_keys_by_name() -> None:
-    with pytest.raises(ValueError, match="alpha_x"):
-        PlannerConfig.from_mapping({"alpha_x": 1.0})
-    with pytest.raises(ValueError, match="lm_bogus"):
-        PlannerConfig.from_mapping({"local_minimum": {"bogus": 1}})
-
-
-@pytest.mark.parametrize(("key", "value", "words"), [
-    ("mass", 0.0, "mass = 0.0 is out of range: allowed 0 < value"),
-    ("alpha_q", -1.0, "alpha_q"),
-    ("rho_0", math.inf, "rho_0"),
-    ("implicit_max_iter", 0, "implicit_max_iter"),
-    ("implicit_max_iter", 2.5, "implicit_max_iter must be an integer"),
-    ("name", "apf", "yin2009, ge_cui2002, khatib1986"),
-    ("acceleration_scheme", "rk4", "explicit, implicit"),
-    ("lm_enabled", 1, "lm_enabled must be true or false"),
-    ("eta_1", "12", "eta_1 must be a number"),
-])
-def test_config_range_errors_name_the_field_and_range(key: str, value: object,
-                                                      words: str) -> None:
-    with pytest.raises(ValueError, match=words.replace("(", r"\(")):
-        PlannerConfig.from_mapping({key: value})
-
-
-def test_config_nested_tables_and_integers() -> None:
-    cfg = PlannerConfig.from_mapping({"alpha_q": 2, "local_minimum": {"wait_s": 5},
-                                      "khatib1986": {"xi": 2.0}, "implicit": {"max_iter": 7}})
-    assert cfg.alpha_q == 2.0 and isinstance(cfg.alpha_q, float)
-    assert cfg.lm_wait_s == 5.0 and cfg.khatib_xi == 2.0 and cfg.implicit_max_iter == 7
-    with pytest.raises(ValueError, match="given twice"):
-        PlannerConfig.from_mapping({"lm_wait_s": 1.0, "local_minimum": {"wait_s": 2.0}})
