@@ -20,8 +20,8 @@ File layout (2-D vectors are ``[x, y]``, 3-D ``[x, y, z]``; local NED metres)::
     velocity = [0.0, 0.0]
     radius_m = 0.7
 
-    [planner]                # passed to apf_mav.core (validated there); ``name`` selects
-    name = "yin2009"         # yin2009 | ge_cui2002 | khatib1986
+    [planner]                # passed to apf_mav.core (validated there); ``model`` selects
+    model = "yin2009"        # yin2009 | ge_cui2002 | khatib1986
 
     [goal]
     motion = "constant_acceleration"   # or "waypoints", "circle"
@@ -149,7 +149,7 @@ class ScenarioFile(_Strict):
     capture_radius_m: Annotated[float, Field(gt=0.0)] = 0.5
     capture_speed_m_s: Annotated[float, Field(gt=0.0)] = 0.5
     robot: RobotSpec
-    planner: dict[str, Any] = Field(default_factory=lambda: {"name": "yin2009"})
+    planner: dict[str, Any] = Field(default_factory=lambda: {"model": "yin2009"})
     goal: GoalSpec
     obstacles: list[ObstacleSpec] = Field(default_factory=list)
     sitl: dict[str, Any] = Field(default_factory=dict)

@@ -465,7 +465,7 @@ class World:
     def planner_label(self) -> str:
         if self.monitor_settings.planner:
             return self.monitor_settings.planner
-        name = self.scenario.spec.planner.get("name")
+        name = self.scenario.spec.planner.get("model")
         return str(name) if name else "external"
 
     def summary(self) -> dict[str, Any]:

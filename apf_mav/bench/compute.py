@@ -127,7 +127,7 @@ def bench_tick(n_obstacles: int, budget: TimingBudget, ndim: int = 3) -> dict[st
     table, last_stamp, _, _ = _table_with_tracks(n_obstacles, ndim)
     planner = Planner(PlannerConfig(), ndim)
     encode = _setpoint_encoder()
-    robot = RobotState(pos=np.zeros(ndim), vel=np.zeros(ndim))
+    robot = RobotState(pos_m=np.zeros(ndim), vel_m_s=np.zeros(ndim))
     t_tick = last_stamp + 0.02
     sink: list[int] = []
 

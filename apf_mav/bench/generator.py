@@ -57,7 +57,7 @@ def generate_suite(spec: SuiteSpec) -> list[dict[str, Any]]:
 def generate_scenario(seed: int, index: int) -> dict[str, Any]:
     """Scenario ``index`` of suite ``seed``: a dict for ``Scenario.from_dict``.
 
-    The planner table holds only ``name = "yin2009"``; the benchmark replaces it with
+    The planner table holds only ``model = "yin2009"``; the benchmark replaces it with
     each planner's own table before running.
     """
     rng = np.random.default_rng([seed, index])
@@ -84,7 +84,7 @@ def generate_scenario(seed: int, index: int) -> dict[str, Any]:
         "capture_speed_m_s": CAPTURE_SPEED_M_S,
         "robot": {"position": _l(robot), "velocity": _l(np.zeros(ndim)),
                   "radius_m": ROBOT_RADIUS_M},
-        "planner": {"name": "yin2009"},
+        "planner": {"model": "yin2009"},
         "goal": goal,
         "obstacles": obstacles,
     }

@@ -134,8 +134,9 @@ url = "udpin://127.0.0.1:{daemon_port}"
 listen = ["tcp/127.0.0.1:{zenoh_port}"]
 multicast_scouting = false
 [planner]
-name = "yin2009"
-lm_enabled = false
+model = "yin2009"
+[planner.local_minimum]
+enabled = false
 [loop]
 rate_hz = {RATE_HZ}
 [engage]

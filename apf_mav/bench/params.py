@@ -1,5 +1,7 @@
 """The planner settings the benchmark runs, chosen by the tuning search (``tune.py``).
 
+The tuned gains are the ``bench_tuned_*`` presets of ``apf_mav.core.presets``.
+
 Every planner flies the same vehicle: mass 10 (the paper's), speed limit 4 m/s,
 acceleration limit 4 m/s^2, robot radius 0.5 m (from the scenario), the default
 local-minimum monitor. Each planner's own gains were chosen by the same two-round search
@@ -20,25 +22,20 @@ from __future__ import annotations
 
 from typing import Any
 
+#: The benchmark's vehicle (``[planner.vehicle]``; the radius comes from each scenario).
 VEHICLE: dict[str, Any] = {"mass": 10.0, "max_speed_m_s": 4.0, "max_accel_m_s2": 4.0}
 
+#: Each model's tuned gains: the presets of ``apf_mav.core.presets`` (moved there so that a
+#: user can pick them by name), on the benchmark's vehicle.
 PLANNER_TABLES: dict[str, dict[str, Any]] = {
-    # the paper's Fig. 12 gains (3, 5, 4; 12, 15, 15; rho_0 4) scaled x4, x4; rho_0 5
-    "yin2009": {"name": "yin2009", **VEHICLE,
-                "alpha_q": 12.0, "alpha_v": 20.0, "alpha_a": 16.0,
-                "eta_1": 48.0, "eta_2": 60.0, "eta_3": 60.0, "rho_0": 5.0},
-    # defaults (2, 4; 12; rho_0 4) scaled x4, x2; rho_0 3
-    "ge_cui2002": {"name": "ge_cui2002", **VEHICLE,
-                   "gecui_alpha_p": 8.0, "gecui_alpha_v": 16.0, "gecui_eta": 24.0,
-                   "gecui_rho_0": 3.0},
-    # defaults (1; 10; rho_0 4) scaled x0.25, x8; rho_0 5
-    "khatib1986": {"name": "khatib1986", **VEHICLE,
-                   "khatib_xi": 0.25, "khatib_eta": 80.0, "khatib_rho_0": 5.0},
+    "yin2009": {"preset": "bench_tuned_yin2009", "vehicle": VEHICLE},
+    "ge_cui2002": {"preset": "bench_tuned_ge_cui2002", "vehicle": VEHICLE},
+    "khatib1986": {"preset": "bench_tuned_khatib1986", "vehicle": VEHICLE},
 }
 
 #: The paper's own Fig. 12 gains (the PlannerConfig defaults) on the same vehicle, run as
 #: the extra row ``yin2009_paper`` so the effect of the tuning is visible.
-PAPER_TABLE: dict[str, Any] = {"name": "yin2009", **VEHICLE}
+PAPER_TABLE: dict[str, Any] = {"preset": "paper_fig12", "vehicle": VEHICLE}
 
 #: ORCA's settings (``apf_mav.bench.orca.OrcaParams`` fields).
 ORCA: dict[str, Any] = {"k_p_per_s": 1.0, "time_horizon_s": 4.0, "neighbor_dist_m": 15.0,

@@ -65,7 +65,7 @@ def run_job(job: Job) -> RunMetrics:
     if job.planner == "orca":
         from apf_mav.bench.orca import OrcaParams, run_orca
 
-        scen = Scenario.from_dict(generator.strip_private(raw, {"name": "yin2009"}))
+        scen = Scenario.from_dict(generator.strip_private(raw, {"model": "yin2009"}))
         summary = run_orca(scen, OrcaParams(**settings), generator.MAX_SPEED_M_S,
                            generator.MAX_ACCEL_M_S2)
     else:

@@ -28,11 +28,11 @@ ATT_SCALES = (0.5, 1.0, 2.0, 4.0)
 REP_SCALES = (1.0, 2.0, 4.0)
 RHOS = (3.0, 5.0)
 
-# planner -> (attraction keys, repulsion keys, influence-range key)
+# model -> (attraction keys, repulsion keys, influence-range key) of its [planner.<model>]
 _GROUPS = {
     "yin2009": (("alpha_q", "alpha_v", "alpha_a"), ("eta_1", "eta_2", "eta_3"), "rho_0"),
-    "ge_cui2002": (("gecui_alpha_p", "gecui_alpha_v"), ("gecui_eta",), "gecui_rho_0"),
-    "khatib1986": (("khatib_xi",), ("khatib_eta",), "khatib_rho_0"),
+    "ge_cui2002": (("alpha_p", "alpha_v"), ("eta",), "rho_0"),
+    "khatib1986": (("xi",), ("eta",), "rho_0"),
 }
 
 
@@ -40,27 +40,21 @@ def apf_grid(name: str) -> Iterator[dict[str, Any]]:
     """Attraction gains x {0.5, 1, 2, 4}, repulsion gains x {1, 2, 4}, rho_0 in {3, 5} m."""
     base = PLANNER_TABLES[name]
     att, rep, rho = _GROUPS[name]
-    defaults = _defaults()
+    start = _section_values(base, name)
     for s_att, s_rep, rho_0 in itertools.product(ATT_SCALES, REP_SCALES, RHOS):
-        table = dict(base)
-        for key in att:
-            table[key] = round(_base(base, defaults, key) * s_att, 6)
-        for key in rep:
-            table[key] = round(_base(base, defaults, key) * s_rep, 6)
-        table[rho] = rho_0
-        yield table
+        gains = {key: round(start[key] * s_att, 6) for key in att}
+        gains |= {key: round(start[key] * s_rep, 6) for key in rep}
+        yield _with_section(base, name, {**gains, rho: rho_0})
 
 
 def refine_grid(name: str, best: dict[str, Any]) -> Iterator[dict[str, Any]]:
     """Round 2: the round-1 winner's attraction and repulsion gains x {0.5, 1, 2}."""
     att, rep, _ = _GROUPS[name]
+    start = _section_values(best, name)
     for s_att, s_rep in itertools.product((0.5, 1.0, 2.0), (0.5, 1.0, 2.0)):
-        table = dict(best)
-        for key in att:
-            table[key] = round(float(best[key]) * s_att, 6)
-        for key in rep:
-            table[key] = round(float(best[key]) * s_rep, 6)
-        yield table
+        gains = {key: round(start[key] * s_att, 6) for key in att}
+        gains |= {key: round(start[key] * s_rep, 6) for key in rep}
+        yield _with_section(best, name, gains)
 
 
 def orca_grid() -> Iterator[dict[str, Any]]:
@@ -70,14 +64,15 @@ def orca_grid() -> Iterator[dict[str, Any]]:
         yield {**ORCA, "k_p_per_s": k_p, "time_horizon_s": tau, "safety_margin_m": margin}
 
 
-def _defaults() -> dict[str, Any]:
+def _section_values(table: dict[str, Any], model: str) -> dict[str, Any]:
+    """The resolved ``[planner.<model>]`` values of a planner table (preset applied)."""
     from apf_mav.core.params import PlannerConfig
 
-    return PlannerConfig().to_mapping()
+    return dict(PlannerConfig.from_mapping(table).to_mapping()[model])
 
 
-def _base(table: dict[str, Any], defaults: dict[str, Any], key: str) -> float:
-    return float(table.get(key, defaults[key]))
+def _with_section(table: dict[str, Any], model: str, values: dict[str, Any]) -> dict[str, Any]:
+    return {**table, model: {**table.get(model, {}), **values}}
 
 
 def score(block: dict[str, Any]) -> tuple[float, float, float]:

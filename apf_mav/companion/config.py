@@ -2,8 +2,9 @@
 
 Every table refuses unknown keys by name (pydantic ``extra='forbid'``) and every number is
 range checked; :func:`load_config` reports *all* problems at once, each with its dotted key
-path and the allowed range (``planner.alpha_q: alpha_q = -1.0 is out of range: allowed
-0 < value (finite)``). The file is documented field by field in ``config/companion.toml``.
+path and the allowed range (``planner.vehicle.mass: planner.vehicle.mass = -1.0 is out of
+range: allowed 0 < value (finite)``). The file is documented field by field in
+``config/companion.toml``.
 
 Secrets never need to sit in the file. Any string value may reference the environment:
 ``"${NAME}"`` is replaced by ``$NAME`` (an error naming the key if it is unset) and
@@ -32,7 +33,7 @@ from apf_mav.companion.sections import (
     Strict,
     VehicleSection,
 )
-from apf_mav.core.params import PlannerConfig
+from apf_mav.core.params import PlannerConfig, PlannerConfigError
 from apf_mav.estimation.config import EstimationConfig
 from apf_mav.io.mavlink import LinkSettings
 from apf_mav.io.zenoh_io import ZenohSettings
@@ -43,8 +44,8 @@ __all__ = ["CompanionConfig", "ConfigError", "EngageSection", "FailsafeSection",
 
 class CompanionConfig(Strict):
     """The whole ``companion.toml``. ``planner`` is validated by the core's
-    :meth:`PlannerConfig.from_mapping` (errors carry the ``planner.<key>`` path) and kept
-    as the validated :class:`PlannerConfig` in :attr:`planner_config`."""
+    :meth:`PlannerConfig.from_mapping` (errors carry the ``planner.<section>.<key>`` path)
+    and kept as the validated :class:`PlannerConfig` in :attr:`planner_config`."""
 
     vehicle: VehicleSection
     mavlink: LinkSettings = Field(default_factory=lambda: LinkSettings.model_validate({}))
@@ -143,15 +144,11 @@ def _problems(exc: ValidationError) -> list[tuple[str, str]]:
     for err in exc.errors():
         loc = [str(p) for p in err["loc"]]
         msg = err["msg"].removeprefix("Value error, ")
-        if loc == ["planner"]:
-            key = re.match(r"([a-z_0-9]+)\b", msg)
-            if key and key.group(1) in PlannerConfig.__dataclass_fields__:
-                loc.append(key.group(1))
-            else:
-                unknown = re.match(r"unknown planner key\(s\): ([a-z_0-9, ]+);", msg)
-                if unknown:
-                    loc.append(unknown.group(1).split(",")[0].strip())
-        elif len(loc) == 1 and loc[0] in _SECTIONS:
+        planner_error = err.get("ctx", {}).get("error")
+        if loc == ["planner"] and isinstance(planner_error, PlannerConfigError):
+            out += planner_error.problems  # each with its key path, planner.<section>.<key>
+            continue
+        if len(loc) == 1 and loc[0] in _SECTIONS:
             first = re.match(r"([a-z_0-9]+)\b", msg)
             if first and first.group(1) in _SECTIONS[loc[0]].model_fields:
                 loc.append(first.group(1))
@@ -210,8 +207,8 @@ def summary_lines(cfg: CompanionConfig) -> list[str]:
         f"mavlink   {cfg.mavlink.backend} {cfg.mavlink.url} -> autopilot "
         f"{cfg.mavlink.target_sysid}/{cfg.mavlink.target_compid} ({signing})",
         f"zenoh     {_zenoh_summary(cfg.zenoh)}",
-        f"planner   {pc.name}, max speed {pc.max_speed_m_s:g} m/s, robot radius "
-        f"{pc.robot_radius_m:g} m",
+        f"planner   {pc.model}, max speed {pc.vehicle.max_speed_m_s:g} m/s, robot radius "
+        f"{pc.vehicle.robot_radius_m:g} m",
         f"loop      {cfg.loop.rate_hz:g} Hz (period {1000 * loop_period_s(cfg):.1f} ms), "
         f"accel feed-forward {'on' if cfg.loop.accel_feedforward else 'off'}",
         f"engage    {cfg.engage.mode}, take-off altitude {cfg.engage.takeoff_altitude_m:g} m",

@@ -52,7 +52,7 @@ class Reporter:
         self.cfg = cfg
         self.status_out = status_out
         self.fleet_out = fleet_out if cfg.status.fleet_publish else None
-        self._radius_m = cfg.planner_config.robot_radius_m
+        self._radius_m = cfg.planner_config.vehicle.robot_radius_m
         self._status_due = Every(1.0 / cfg.status.rate_hz)
         self._fleet_due = Every(1.0 / cfg.status.fleet_rate_hz)
 

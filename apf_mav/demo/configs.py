@@ -165,17 +165,19 @@ def companion_config(opts: DemoOptions, scenario: Scenario, name: str, index: in
     unlimited) and the implicit acceleration scheme (stable at any rate).
     """
     planner = dict(scenario.spec.planner)
-    planner["max_speed_m_s"] = min(float(planner.get("max_speed_m_s", 8.0)), 8.0)
-    planner["max_accel_m_s2"] = min(float(planner.get("max_accel_m_s2", 4.0)), 4.0)
-    planner["acceleration_scheme"] = "implicit"
+    veh = planner["vehicle"] = dict(planner.get("vehicle", {}))
+    yin = planner["yin2009"] = dict(planner.get("yin2009", {}))
+    veh["max_speed_m_s"] = min(float(veh.get("max_speed_m_s", 8.0)), 8.0)
+    veh["max_accel_m_s2"] = min(float(veh.get("max_accel_m_s2", 4.0)), 4.0)
+    planner["scheme"] = {**planner.get("scheme", {}), "acceleration": "implicit"}
     # a safety margin on the robot's radius: the real-time loop sees the world through
     # noisy tracks and a lagging vehicle (a rover turns through its heading, later still)
     # (and more with an injected link delay, which the companion cannot measure)
-    planner["robot_radius_m"] = (float(scenario.spec.robot.radius_m) + MARGIN_M[opts.vehicle]
-                                 + DELAY_MARGIN_M_PER_MS * opts.delay_ms)
+    veh["robot_radius_m"] = (float(scenario.spec.robot.radius_m) + MARGIN_M[opts.vehicle]
+                             + DELAY_MARGIN_M_PER_MS * opts.delay_ms)
     if opts.vehicle == "rover":  # it must start turning earlier than a copter side-steps
-        planner["rho_0"] = max(float(planner.get("rho_0", 4.0)), ROVER_RHO_0_M)
-        planner["max_speed_m_s"] = min(planner["max_speed_m_s"], ROVER_MAX_SPEED_M_S)
+        yin["rho_0"] = max(float(yin.get("rho_0", 4.0)), ROVER_RHO_0_M)
+        veh["max_speed_m_s"] = min(veh["max_speed_m_s"], ROVER_MAX_SPEED_M_S)
     mav: dict[str, Any] = {"backend": opts.backend, "url": f"udpin://127.0.0.1:{mav_port}",
                            "target_sysid": index + 1, "own_sysid": index + 1}
     if opts.signing:  # the key file's path comes from the environment, as in production

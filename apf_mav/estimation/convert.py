@@ -18,13 +18,14 @@ from apf_mav.estimation.types import FloatArray, TrackEstimate, TrackSnapshot
 
 
 def _target(pos: FloatArray, vel: FloatArray, acc: FloatArray) -> TargetState:
-    return TargetState(pos=pos, vel=vel, acc=acc)
+    return TargetState(pos_m=pos, vel_m_s=vel, acc_m_s2=acc)
 
 
 def _obstacles(pos: FloatArray, vel: FloatArray, acc: FloatArray, radius_m: FloatArray,
                polygons: tuple[FloatArray | None, ...] | None,
                ids: tuple[str, ...]) -> Obstacles:
-    return Obstacles(pos=pos, vel=vel, acc=acc, radius_m=radius_m, polygons=polygons, ids=ids)
+    return Obstacles(pos_m=pos, vel_m_s=vel, acc_m_s2=acc, radius_m=radius_m, polygons=polygons,
+                     ids=ids)
 
 
 def _check_ndim(ndim: int) -> None:

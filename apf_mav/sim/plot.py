@@ -96,9 +96,7 @@ def encounter_steps(result: RunResult) -> list[int | None]:
 
 def _influence_m(result: RunResult) -> float:
     """The planner's influence distance rho_0 (the field the run used)."""
-    cfg = result.config
-    return {"yin2009": cfg.rho_0, "khatib1986": cfg.khatib_rho_0,
-            "ge_cui2002": cfg.gecui_rho_0}[cfg.name]
+    return result.config.influence_range_m
 
 
 def _obstacle_art(scenario: Scenario, first: Sequence[int | None] = (),
@@ -123,7 +121,7 @@ def plot_trajectory(result: RunResult, path: Path) -> None:
     draw(Figure2D(
         vehicles=[("robot", cols)],
         obstacles=_obstacle_art(result.scenario, encounter_steps(result),
-                                result.config.robot_radius_m + _influence_m(result)),
+                                result.config.vehicle.robot_radius_m + _influence_m(result)),
         marks=marked_steps(result), modes=result.modes,
         title=f"{s['scenario']} ({s['planner']}): robot and goal, t = 0 to {t[-1]:.1f} s, "
               f"dt = {result.scenario.spec.dt_s:g} s",

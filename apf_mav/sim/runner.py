@@ -21,8 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from apf_mav.core.params import PLANNER_NAMES, PlannerConfig
+from apf_mav.core.params import MODELS, PlannerConfig
 from apf_mav.core.planner import Obstacles, Planner, PlanStep, RobotState, TargetState
+from apf_mav.core.presets import PRESETS
 from apf_mav.scenario import PolygonShape, Scenario, ScenarioError
 
 BASE_COLUMNS = (
@@ -76,23 +77,31 @@ class RunResult:
 def planner_config(scenario: Scenario, planner_name: str | None = None) -> PlannerConfig:
     """The scenario's ``[planner]`` table as a config, the robot radius from ``[robot]``.
 
+    ``planner_name`` overrides ``[planner] model`` (and drops a preset made for another
+    model).
+
     Raises
     ------
     ScenarioError
-        On an unknown planner name, key or out-of-range value (the message names it).
+        On an unknown model, key or out-of-range value (the message names it).
     """
     where = f"{scenario.source}: " if scenario.source else ""
     table = dict(scenario.spec.planner)
     r_rob = scenario.spec.robot.radius_m
-    if "robot_radius_m" in table and float(table["robot_radius_m"]) != r_rob:
-        raise ScenarioError(f"{where}[planner] robot_radius_m = {table['robot_radius_m']} "
-                            f"differs from [robot] radius_m = {r_rob}; set it once, in [robot]")
-    table["robot_radius_m"] = r_rob
+    vehicle = dict(table.get("vehicle") or {})
+    if "robot_radius_m" in vehicle and float(vehicle["robot_radius_m"]) != r_rob:
+        raise ScenarioError(f"{where}[planner.vehicle] robot_radius_m = "
+                            f"{vehicle['robot_radius_m']} differs from [robot] radius_m = "
+                            f"{r_rob}; set it once, in [robot]")
+    table["vehicle"] = {**vehicle, "robot_radius_m": r_rob}
     if planner_name is not None:
-        if planner_name not in PLANNER_NAMES:
-            raise ScenarioError(f"planner must be one of {', '.join(PLANNER_NAMES)}, "
+        if planner_name not in MODELS:
+            raise ScenarioError(f"planner must be one of {', '.join(MODELS)}, "
                                 f"got {planner_name!r}")
-        table["name"] = planner_name
+        preset = PRESETS.get(str(table.get("preset")))
+        if preset is not None and preset["model"] != planner_name:
+            table.pop("preset")
+        table["model"] = planner_name
     try:
         return PlannerConfig.from_mapping(table)
     except ValueError as exc:
@@ -156,12 +165,12 @@ def _assemble(scenario: Scenario, config: PlannerConfig, records: list[Any]) -> 
     vel = _pad3(np.array([r[2] for r in records]))
     gpos = _pad3(np.array([r[3].pos for r in records]))
     gvel = _pad3(np.array([r[3].vel for r in records]))
-    force = _pad3(np.array([r[5].force for r in records]))
+    force = _pad3(np.array([r[5].force_n for r in records]))
     clear = np.array([r[5].min_clearance_m for r in records])
     rep = np.array([r[5].repulsing for r in records], float)
     cols = [t[:, None], pos, vel, gpos, gvel, force, clear[:, None], rep[:, None]]
     if m:
-        cols.append(np.concatenate([_pad3(r[4].pos) for r in records]).reshape(len(t), 3 * m))
+        cols.append(np.concatenate([_pad3(r[4].pos_m) for r in records]).reshape(len(t), 3 * m))
     rows = np.hstack(cols)
     active = np.array([r[5].active for r in records], dtype=bool).reshape(len(t), m)
     robot_acc = np.array([r[5].robot_acc_m_s2 for r in records])
@@ -203,7 +212,7 @@ def summarise(result: RunResult) -> dict[str, Any]:
                               & (vel_err < spec.capture_speed_m_s))
     return {
         "scenario": spec.name,
-        "planner": result.config.name,
+        "planner": result.config.model,
         "duration_s": float(t[-1]),
         "collisions": int(np.count_nonzero(clear <= 0.0)) if has_obs else 0,
         "min_clearance_m": float(np.min(clear)) if has_obs else None,

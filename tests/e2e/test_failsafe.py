@@ -221,7 +221,7 @@ def _companion_config(tmp: Path, mav_port: int, zenoh_port: int, listen_port: in
         "mavlink": {"url": f"udpin://127.0.0.1:{mav_port}", "backend": backend},
         "zenoh": {"connect": [f"tcp/127.0.0.1:{zenoh_port}"],
                   "listen": [f"tcp/127.0.0.1:{listen_port}"]},
-        "planner": {"max_speed_m_s": 3.0, "max_accel_m_s2": 3.0},
+        "planner": {"vehicle": {"max_speed_m_s": 3.0, "max_accel_m_s2": 3.0}},
         "engage": {"mode": "auto", "takeoff_altitude_m": 2.0},
         "loop": {"rate_hz": RATE_HZ, "max_climb_m_s": 1.5},
         "failsafe": {"goal_stale_s": GOAL_STALE_S, "telemetry_stale_s": TELEMETRY_STALE_S,

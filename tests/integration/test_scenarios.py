@@ -205,7 +205,8 @@ def _generated(ndim: int, shape: dict) -> Scenario:
     return Scenario.from_dict({
         "name": f"gen{ndim}", "ndim": ndim, "duration_s": 40.0, "dt_s": 0.1,
         "robot": {"position": [0.0, 0.2, *z], "radius_m": 0.5},
-        "planner": {"name": "yin2009", "max_speed_m_s": 1.0, "max_accel_m_s2": 5.0},
+        "planner": {"model": "yin2009",
+                    "vehicle": {"max_speed_m_s": 1.0, "max_accel_m_s2": 5.0}},
         "goal": {"motion": "waypoints", "waypoints": [[12.0, 0.0, *z]], "speed_m_s": 1.0},
         "obstacles": [{"id": "o", "motion": "circle", "center": [6.0, 0.0, *z],
                        "radius_m": 0.5, "angular_rate_rad_s": 0.2, "shape": shape}]})

@@ -78,7 +78,7 @@ def moving_scenario(duration_s: float) -> Scenario:
         "name": "world_test", "ndim": 2, "duration_s": duration_s, "dt_s": 0.1,
         "capture_radius_m": 0.5, "capture_speed_m_s": 0.5,
         "robot": {"position": [0.0, 0.0], "radius_m": 0.5},
-        "planner": {"name": "yin2009"},
+        "planner": {"model": "yin2009"},
         "goal": {"motion": "constant_acceleration", "position": [10.0, 5.0],
                  "velocity": [0.5, -0.3], "acceleration": [0.2, 0.1]},
         "obstacles": [

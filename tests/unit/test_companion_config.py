@@ -38,14 +38,14 @@ def test_shipped_config_is_valid_and_as_documented() -> None:
     assert cfg.vehicle.name == "uav1"
     assert cfg.loop.rate_hz == 20.0
     assert cfg.mavlink.signing_key_file is None  # ${APF_MAV_SIGNING_KEY_FILE:-} unset
-    assert cfg.planner_config.alpha_q == 3.0
+    assert cfg.planner_config.yin2009.alpha_q == 3.0
     assert cfg.failsafe.shutdown_brake_s + cfg.failsafe.shutdown_hold_timeout_s <= 1.5
 
 
 def test_minimal_config_takes_defaults() -> None:
     cfg = config_from_dict({"vehicle": {"name": "r1", "type": "rover"}}, env={})
     assert cfg.loop.rate_hz == 20.0 and cfg.engage.mode == "operator"
-    assert cfg.planner_config.name == "yin2009"
+    assert cfg.planner_config.model == "yin2009"
 
 
 # (key path, bad value, text the message must contain)
@@ -83,10 +83,11 @@ BAD = [
     ("estimation.k_sigma", 11, "less than or equal to 10"),
     ("estimation.gate_probability", 1.5, "less than 1"),
     ("estimation.kalman", {}, "unknown key"),
-    ("planner.alpha_q", -1.0, "out of range"),
-    ("planner.rho_0", 0, "out of range"),
-    ("planner.name", "astar", "yin2009"),
-    ("planner.alpah_q", 3.0, "unknown planner key"),
+    ("planner.yin2009.alpha_q", -1.0, "out of range"),
+    ("planner.yin2009.rho_0", 0, "out of range"),
+    ("planner.model", "astar", "yin2009"),
+    ("planner.yin2009.alpah_q", 3.0, "unknown key planner.yin2009.alpah_q"),
+    ("planner.alpha_q", 3.0, "planner.alpha_q moved to [planner.yin2009] alpha_q"),
 ]
 
 
@@ -95,19 +96,18 @@ def test_bad_value_is_refused_naming_its_key(path: str, value: Any, text: str) -
     with pytest.raises(ConfigError) as info:
         config_from_dict(with_value(path, value), env={})
     locs = [loc for loc, _ in info.value.problems]
-    expected_loc = path if path != "planner.name" else "planner"
-    assert any(loc.startswith(expected_loc) for loc in locs), info.value.problems
+    assert any(loc.startswith(path) for loc in locs), info.value.problems
     assert text in str(info.value), str(info.value)
 
 
 def test_every_problem_is_listed_at_once() -> None:
     data = with_value("loop.rate_hz", 500)
     data["engage"]["mode"] = "maybe"
-    data["planner"]["eta_1"] = -3
+    data["planner"]["yin2009"]["eta_1"] = -3
     with pytest.raises(ConfigError) as info:
         config_from_dict(data, env={})
     locs = sorted(loc for loc, _ in info.value.problems)
-    assert locs == ["engage.mode", "loop.rate_hz", "planner.eta_1"]
+    assert locs == ["engage.mode", "loop.rate_hz", "planner.yin2009.eta_1"]
 
 
 def test_cross_field_rules() -> None:
@@ -142,11 +142,11 @@ def test_config_check_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     out = capsys.readouterr().out
     assert "OK" in out and "uav1" in out and "20 Hz" in out
     bad = tmp_path / "bad.toml"
-    bad.write_text('[vehicle]\nname = "x"\n[loop]\nrate_hz = 0\n[planner]\nalpha_q = -1\n')
+    bad.write_text('[vehicle]\nname = "x"\n[loop]\nrate_hz = 0\n[planner.yin2009]\nalpha_q = -1\n')
     assert main(["config", "check", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "loop.rate_hz" in err and "greater than or equal to 1" in err
-    assert "planner.alpha_q" in err and "out of range" in err
+    assert "planner.yin2009.alpha_q" in err and "out of range" in err
     broken = tmp_path / "broken.toml"
     broken.write_text("[vehicle\n")
     assert main(["config", "check", str(broken)]) == 2

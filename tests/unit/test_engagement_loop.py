@@ -96,7 +96,7 @@ ROVER = VehicleGeometry(ndim=2, multicopter=False, hold_alt_m=5.0, altitude_gain
 
 def plan(vel: list[float], acc: list[float]) -> PlanStep:
     return PlanStep(vel_cmd_m_s=np.array(vel), acc_cmd_m_s2=np.array(acc),
-                    force=np.array(acc) * 10, robot_acc_m_s2=np.array(acc), repulsing=0,
+                    force_n=np.array(acc) * 10, robot_acc_m_s2=np.array(acc), repulsing=0,
                     min_clearance_m=float("inf"), mode="field", converged=True)
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from apf_mav.core.planner import Obstacles, TargetState
+from apf_mav.core.types import Obstacles, TargetState
 from apf_mav.estimation import (
     COUNTER_NAMES,
     OUTCOME_COUNTERS,
@@ -194,11 +194,11 @@ def test_to_target_and_to_obstacles():
     goal = next(e for e in ests if e.role == "goal")
     target = to_target(goal, 2)
     assert isinstance(target, TargetState)
-    np.testing.assert_allclose(target.pos, [5.0, 6.0])
-    np.testing.assert_allclose(target.vel, [1.0, 0.0])
+    np.testing.assert_allclose(target.pos_m, [5.0, 6.0])
+    np.testing.assert_allclose(target.vel_m_s, [1.0, 0.0])
     obs = to_obstacles(ests, 2)
     assert isinstance(obs, Obstacles) and len(obs) == 2
-    assert obs.ids == ("s", "p") and obs.pos.shape == (2, 2)
+    assert obs.ids == ("s", "p") and obs.pos_m.shape == (2, 2)
     np.testing.assert_allclose(obs.radius_m, [0.5 + 0.1, 0.1])
     assert obs.polygons is not None and obs.polygons[0] is None
     np.testing.assert_array_equal(obs.polygons[1], square)
