@@ -1,7 +1,9 @@
 """The pure core: potentials, forces, geometry and the planner step (numpy only).
 
-Field and geometry (this package's math) are re-exported here; the planner lives in
-``apf_mav.core.planner`` and its configuration in ``apf_mav.core.params``.
+Field and geometry (this package's math) and the boundary types (``apf_mav.core.types``)
+are re-exported here; the planner lives in ``apf_mav.core.planner``, its configuration in
+``apf_mav.core.params`` (named presets in ``apf_mav.core.presets``), the force models in
+``apf_mav.core.forces`` and the implicit solve in ``apf_mav.core.implicit``.
 """
 
 from apf_mav.core.baselines import (
@@ -36,6 +38,13 @@ from apf_mav.core.geometry import (
     polygon_surface_distance,
     surface_distance,
 )
+from apf_mav.core.types import (
+    Obstacles,
+    PlannerError,
+    PlanStep,
+    RobotState,
+    TargetState,
+)
 
 __all__ = [
     "AttractionParams",
@@ -44,9 +53,14 @@ __all__ = [
     "GeCuiRepulsionTerms",
     "KhatibParams",
     "KhatibRepulsionTerms",
+    "Obstacles",
+    "PlanStep",
+    "PlannerError",
     "PolygonClosest",
     "RepulsionParams",
     "RepulsionTerms",
+    "RobotState",
+    "TargetState",
     "attraction",
     "attraction_potential",
     "closest_point_polygon",

@@ -153,7 +153,7 @@ def affine_balance(field: YinField, on: NDArray[np.bool_],
         a = np.asarray(np.linalg.solve(lhs, rhs), dtype=np.float64)
     except np.linalg.LinAlgError:
         return None
-    if not np.all(np.isfinite(a)):
+    if not math.isfinite(float(np.linalg.norm(a))):
         return None
     return a, field.force(a)
 
@@ -245,7 +245,7 @@ def newton_balance(force: Callable[[Array], Array], jacobian: Callable[[Array], 
         r_cand = resid(cand)
         n_cand = float(np.linalg.norm(r_cand))
         predicted = norm * norm - float(np.linalg.norm(r + jac @ step)) ** 2
-        actual = norm * norm - n_cand * n_cand if np.isfinite(n_cand) else -math.inf
+        actual = norm * norm - n_cand * n_cand if math.isfinite(n_cand) else -math.inf
         ratio = actual / predicted if predicted > 0.0 else -math.inf
         step_norm = float(np.linalg.norm(step))
         if ratio < 0.25:
@@ -265,20 +265,23 @@ def newton_balance(force: Callable[[Array], Array], jacobian: Callable[[Array], 
 def _dogleg(jac: Array, r: Array, radius: float) -> Array:
     """The dogleg step for the model ``|r + J p|^2`` within ``|p| <= radius``."""
     grad = jac.T @ r                                   # half the gradient of |r|^2
+    newton: Array | None
     try:
         newton = -np.asarray(np.linalg.solve(jac, r), dtype=np.float64)
     except np.linalg.LinAlgError:
         newton = None
-    if newton is not None and np.all(np.isfinite(newton)) \
-            and float(np.linalg.norm(newton)) <= radius:
+    n_norm = float(np.linalg.norm(newton)) if newton is not None else math.inf
+    if newton is not None and n_norm <= radius:
         return newton
+    if not math.isfinite(n_norm):
+        newton = None
     jg = jac @ grad
     g2, jg2 = float(grad @ grad), float(jg @ jg)
     if g2 == 0.0 or jg2 == 0.0:
         return np.zeros_like(r)
     cauchy = -(g2 / jg2) * grad                        # the model's minimum along -grad
     c_norm = float(np.linalg.norm(cauchy))
-    if newton is None or not np.all(np.isfinite(newton)) or c_norm >= radius:
+    if newton is None or c_norm >= radius:
         return cauchy * (min(radius, c_norm) / c_norm)
     # from the Cauchy point toward the Newton point, to the boundary: |c + t d| = radius
     d = newton - cauchy

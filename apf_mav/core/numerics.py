@@ -95,6 +95,9 @@ def relative(a: Array, b: Array) -> Array:
             r = math.hypot(*d.tolist())
             if r <= MAX_RELATIVE:  # False for inf
                 return d
+        # fast path for rows: every norm is at most sqrt(n) max|d| (False for inf and NaN)
+        if d.size == 0 or float(np.max(np.abs(d))) * math.sqrt(d.shape[-1]) <= MAX_RELATIVE:
+            return d
         n = np.linalg.norm(d, axis=-1, keepdims=True)
     ok = np.isfinite(n) & (n <= MAX_RELATIVE)
     if np.all(ok):

@@ -80,7 +80,7 @@ class RepulsionParams:
     max_force : float
         Cap on each term's magnitude.
     switch_width_v_m_s, switch_width_a_m_s2 : float
-        ``w_v`` and ``w_a`` of the module docstring; 0 is the paper's exact switch.
+        ``w_v``, ``w_a`` of the module docstring; 0 is the paper's exact switch.
     """
 
     eta_1: float
@@ -104,11 +104,10 @@ class RepulsionParams:
 class RepulsionTerms:
     """Eqs. (30)-(33) per obstacle (rows, shape (m, n)) and superposed (``total``, (n,)).
 
-    ``case`` (m,) is eq. (19)'s case: 1 (closing, ``a_ro > 0``), 2 (closing, ``a_ro <= 0``)
-    or 3 (inactive: out of range or receding). ``active`` is ``case != 3``.
-    ``surface_dist_m`` (m,) is the unclamped ``rho_obs - R_rob`` (negative when
-    overlapping), ``v_ro`` and ``a_ro`` (m,) the closing speed and acceleration.
-    ``f_sw`` is the smooth switch's gradient term (zero with the exact switch).
+    ``case`` (m,): eq. (19)'s case, 1 (closing, ``a_ro > 0``), 2 (closing, ``a_ro <= 0``)
+    or 3 (inactive: out of range or receding); ``active`` is ``case != 3``.
+    ``surface_dist_m`` (m,): the unclamped ``rho_obs - R_rob``; ``v_ro``, ``a_ro`` (m,);
+    ``f_sw``: the smooth switch's gradient term (zero with the exact switch).
     """
 
     f_q1: Array
@@ -175,8 +174,7 @@ def obstacle_frame(q: Array, v: Array, q_obs: Array, v_obs: Array, r_rob: float,
                          v_perp=v_perp)
 
 
-# ---------------------------------------------------------------------------------------
-# the switch of (19)
+# -- the switch of (19) ---------------------------------------------------------------------
 
 
 def switch(v_ro: Array, in_range: NDArray[np.bool_], width: float) -> tuple[Array, Array]:
@@ -199,8 +197,7 @@ def case_ramp(a_ro: Array, width: float) -> tuple[Array, Array, Array]:
     return g, t, np.where(ramp, 1.0 / width, 0.0)
 
 
-# ---------------------------------------------------------------------------------------
-# the trusted split: a-independent preparation, a-dependent terms
+# -- the trusted split: a-independent preparation, a-dependent terms ------------------------
 
 
 @dataclass(frozen=True, slots=True)
@@ -305,12 +302,10 @@ def repulsion_terms(prep: RepulsionPrep, a: Array) -> RepulsionTerms:
 
 
 def repulsion_affine(prep: RepulsionPrep, on: NDArray[np.bool_]) -> tuple[Array, Array]:
-    """``(J, c)`` with ``F_rep(a) = c + J a`` summed over the obstacles, each active one
-    held in its region of ``g``: ``on`` (``a_ro >= w_a``: ``g' = 1``, ``g = a_ro - w_a/2``)
-    or off (``a_ro <= 0``: ``g = g' = 0``), magnitudes below the caps (checked by the
-    caller through the residual). From (31)-(33): F_rep_q3 = s eta_3 P (a - a_obs) / rho
-    with ``P = I - e_ro e_ro^T``; F_rep_a = s eta_3 e_or; F_rep_sw adds
-    ``s' eta_3 (e_ro^T (a - a_obs) - w_a/2) u``."""
+    """``(J, c)`` with ``F_rep(a) = c + J a``, each active obstacle held ``on`` (``a_ro >=
+    w_a``: ``g' = 1``, ``g = a_ro - w_a/2``) or off (``a_ro <= 0``: ``g = g' = 0``), caps not
+    reached (the caller checks both through the residual). (31): F_rep_q3 = s eta_3 P
+    (a - a_obs) / rho, ``P = I - e_ro e_ro^T``; (33): s eta_3 e_or; F_rep_sw: ``s' eta_3 g u``."""
     p = prep.p
     n = prep.e_ro.shape[1]
     rows = prep.f_q12 + prep.f_v
@@ -357,8 +352,7 @@ def repulsion_jacobian(prep: RepulsionPrep, a: Array) -> Array:
     return jac
 
 
-# ---------------------------------------------------------------------------------------
-# the checked public functions
+# -- the checked public functions ---------------------------------------------------------
 
 
 def repulsion(q: Array, v: Array, a: Array, q_obs: Array, v_obs: Array, a_obs: Array,

@@ -278,3 +278,82 @@ def test_ge_cui_attraction_is_neg_gradient(ndim: int, data: st.DataObject) -> No
     assert_is_neg_grad(t.f_q, lambda x: ge_cui_attraction_potential(x, v_g, q_g, v_g, p), q)
     assert_is_neg_grad(t.f_v, lambda x: ge_cui_attraction_potential(q_g, x, q_g, v_g, p), v)
     assert not t.f_a.any()
+
+
+# ---------------------------------------------------------------------------------------
+# Yin repulsion with the smooth switch (widths w_v, w_a > 0)
+
+REGIONS_V = ("ramp", "flat")
+REGIONS_A = ("off", "ramp", "flat")
+
+
+@st.composite
+def yin_smooth_state(draw: st.DrawFn, ndim: int, v_region: str,
+                     a_region: str) -> dict[str, object]:
+    """A state with v_ro in the switch's ramp (0, w_v) or past it, and a_ro below 0, in
+    the ramp (0, w_a) or past it, each with margins far larger than the difference step."""
+    w_v, w_a = draw(st.floats(0.5, 2.0)), draw(st.floats(0.5, 2.0))
+    p = RepulsionParams(eta_1=draw(st.floats(0.1, 20.0)), eta_2=draw(st.floats(0.1, 20.0)),
+                        eta_3=draw(st.floats(0.1, 20.0)), rho_0=draw(st.floats(1.0, 6.0)),
+                        switch_width_v_m_s=w_v, switch_width_a_m_s2=w_a)
+    r_rob = draw(st.floats(0.0, 1.0))
+    s = draw(st.floats(max(0.05, 0.25 - r_rob), p.rho_0 - 0.01))
+    q, e = draw(vec(ndim)), draw(unit(ndim))
+    q_obs = q + (r_rob + s) * e
+    v_ro = w_v * (draw(st.floats(0.1, 0.9)) if v_region == "ramp" else draw(st.floats(1.1, 3.0)))
+    a_ro = w_a * {"off": -draw(st.floats(0.1, 3.0)), "ramp": draw(st.floats(0.1, 0.9)),
+                  "flat": draw(st.floats(1.1, 3.0))}[a_region]
+    v_obs, a_obs = draw(vec(ndim, 5.0)), draw(vec(ndim, 5.0))
+    v = v_obs + v_ro * e + draw(perpendicular(e, 5.0))
+    a = a_obs + a_ro * e + draw(perpendicular(e, 5.0))
+    return dict(q=q, v=v, a=a, q_obs=q_obs[None], v_obs=v_obs[None], a_obs=a_obs[None],
+                r_rob=r_rob, p=p)
+
+
+def _u_smooth(q: Array, v: Array, a: Array, st_: dict[str, object]) -> float:
+    """The smoothed eq. (19) written out (test oracle, q_obs fixed):
+    s(v_ro) [eta_1 (1/(rho - R) - 1/rho_0) + eta_2 v_ro + eta_3 g(a_ro)] with the C^1
+    smoothstep s (3t^2 - 2t^3 on [0, w_v]) and g (a^2 / (2 w_a) on [0, w_a], then
+    a - w_a / 2)."""
+    p = st_["p"]
+    assert isinstance(p, RepulsionParams)
+    q_obs, v_obs, a_obs = (np.asarray(st_[k])[0] for k in ("q_obs", "v_obs", "a_obs"))
+    rho = float(np.linalg.norm(q_obs - q))
+    e_ro = (q_obs - q) / rho
+    v_ro, a_ro = float((v - v_obs) @ e_ro), float((a - a_obs) @ e_ro)
+    w_v, w_a = p.switch_width_v_m_s, p.switch_width_a_m_s2
+    t = min(max(v_ro / w_v, 0.0), 1.0)
+    s = t * t * (3.0 - 2.0 * t)
+    g = 0.0 if a_ro <= 0.0 else (a_ro * a_ro / (2.0 * w_a) if a_ro < w_a else a_ro - w_a / 2)
+    bracket = (p.eta_1 * (1.0 / (rho - float(st_["r_rob"])) - 1.0 / p.rho_0)  # type: ignore[arg-type]
+               + p.eta_2 * v_ro + p.eta_3 * g)
+    return s * bracket
+
+
+@NDIMS
+@pytest.mark.parametrize("v_region", REGIONS_V)
+@pytest.mark.parametrize("a_region", REGIONS_A)
+@SETTINGS
+@given(data=st.data())
+def test_smoothed_yin_repulsion_is_neg_gradient(ndim: int, v_region: str, a_region: str,
+                                                data: st.DataObject) -> None:
+    s = data.draw(yin_smooth_state(ndim, v_region, a_region))
+    q, v, a = (np.asarray(s[k]) for k in ("q", "v", "a"))
+    t = repulsion(**s)  # type: ignore[arg-type]
+    assert t.active.tolist() == [True]
+    # F_rep_sw = s' B (e_or + v_perp / rho): its part along e_or is -grad_v, the rest -grad_q
+    e_or = (q - np.asarray(s["q_obs"])[0]) / np.linalg.norm(q - np.asarray(s["q_obs"])[0])
+    sw_v = float(t.f_sw[0] @ e_or) * e_or
+    sw_q = t.f_sw[0] - sw_v
+    if v_region == "flat":
+        assert not t.f_sw.any()
+    f_q = t.f_q1[0] + t.f_q2[0] + t.f_q3[0] + sw_q
+    assert_is_neg_grad(f_q, lambda x: _u_smooth(x, v, a, s), q)
+    assert_is_neg_grad(t.f_v[0] + sw_v, lambda x: _u_smooth(q, x, a, s), v)
+    assert_is_neg_grad(t.f_a[0], lambda x: _u_smooth(q, v, x, s), a)
+    # the library's own smoothed potential agrees with the oracle
+    rest = {k: s[k] for k in ("q_obs", "v_obs", "a_obs", "r_rob", "p")}
+    lib = float(repulsion_potential(q, v, a, **rest).sum())  # type: ignore[arg-type]
+    assert lib == pytest.approx(_u_smooth(q, v, a, s), rel=1e-12, abs=1e-12)
+    np.testing.assert_allclose(t.total, f_q + t.f_v[0] + sw_v + t.f_a[0], rtol=1e-12,
+                               atol=1e-12)

@@ -185,3 +185,71 @@ def test_extreme_finite_inputs_stay_finite() -> None:
     assert all(np.all(np.isfinite(getattr(t, k))) for k in ("f_q1", "f_q2", "f_v", "total"))
     t = repulsion(Q, big, -big, [[5e-324, 0.0]], Z, Z, 0.0, P)
     assert np.all(np.isfinite(t.total)) and t.active.tolist() == [True]
+
+
+# -- the smooth switch (switch_width_v_m_s, switch_width_a_m_s2) ----------------------------
+
+SMOOTH = RepulsionParams(eta_1=12.0, eta_2=15.0, eta_3=15.0, rho_0=4.0,
+                         switch_width_v_m_s=1.0, switch_width_a_m_s2=2.0)
+
+
+def test_smooth_case_switch_hand_values_in_the_ramp() -> None:
+    # the hand state with a = (1, -2): a_ro = 1 is half way up the ramp (w_a = 2), so
+    # g' = 1/2 and g = 1^2 / (2 * 2) = 1/4; v_ro = 2 >= w_v: s = 1, s' = 0 (no F_sw).
+    # F_q3 = (1/2)(0, -10) = (0, -5); F_a = (1/2)(-15, 0); the rest as in case 1.
+    t = repulsion(Q, V, [1.0, -2.0], QOBS, Z, Z, R_ROB, SMOOTH)
+    np.testing.assert_allclose(t.f_q3, [[0.0, -5.0]], rtol=1e-14)
+    np.testing.assert_allclose(t.f_a, [[-7.5, 0.0]], rtol=1e-14)
+    assert not t.f_sw.any()
+    np.testing.assert_allclose(t.total, [-3.0 - 15.0 - 7.5, 5.0 - 5.0], rtol=1e-14)
+    # U = 12 (1/2 - 1/4) + 15 * 2 + 15 * 1/4 = 36.75
+    u = repulsion_potential(Q, V, [1.0, -2.0], QOBS, Z, Z, R_ROB, SMOOTH)
+    np.testing.assert_allclose(u, [36.75], rtol=1e-14)
+
+
+def test_smooth_on_off_switch_hand_values_in_the_ramp() -> None:
+    # v = (0.5, 1): v_ro = 0.5, t = 0.5 in the ramp (w_v = 1): s = 3/4 - 1/4 = 1/2,
+    # s' = 6 t (1 - t) / w_v = 3/2. a = (-1, 0): a_ro = -1, no eta_3 term.
+    # B = 12 (1/2 - 1/4) + 15 * 0.5 = 10.5; F_sw = s' B (e_or + v_perp / rho)
+    #   = 15.75 ((-1, 0) + (0, 1) / 3) = (-15.75, 5.25)
+    # F_q1 = s (-3, 0) = (-1.5, 0); F_q2 = s 15 (0, 1) / 3 = (0, 2.5); F_v = s 15 e_or.
+    t = repulsion(Q, [0.5, 1.0], [-1.0, 0.0], QOBS, Z, Z, R_ROB, SMOOTH)
+    np.testing.assert_allclose(t.f_sw, [[-15.75, 5.25]], rtol=1e-14)
+    np.testing.assert_allclose(t.f_q1, [[-1.5, 0.0]], rtol=1e-14)
+    np.testing.assert_allclose(t.f_q2, [[0.0, 2.5]], rtol=1e-14)
+    np.testing.assert_allclose(t.f_v, [[-7.5, 0.0]], rtol=1e-14)
+    np.testing.assert_allclose(t.total, [-1.5 - 7.5 - 15.75, 2.5 + 5.25], rtol=1e-14)
+    u = repulsion_potential(Q, [0.5, 1.0], [-1.0, 0.0], QOBS, Z, Z, R_ROB, SMOOTH)
+    np.testing.assert_allclose(u, [0.5 * 10.5], rtol=1e-14)
+
+
+@pytest.mark.parametrize("params", [P, SMOOTH])
+def test_smooth_switch_makes_the_force_continuous_across_both_switches(
+        params: RepulsionParams) -> None:
+    """Across a_ro = 0 the exact (30) jumps by eta_3 e_or (F_rep_a); across v_ro = 0 by
+    eta_1 / s^2 e_or + eta_2 e_or (+ F_rep_q2). The smooth forms are continuous."""
+    eps = 1e-9
+    a_lo, a_hi = (repulsion(Q, V, [ax, 0.0], QOBS, Z, Z, R_ROB, params).total
+                  for ax in (-eps, eps))
+    v_lo, v_hi = (repulsion(Q, [vx, 1.0], [-1.0, 0.0], QOBS, Z, Z, R_ROB, params).total
+                  for vx in (-eps, eps))
+    if params is P:
+        np.testing.assert_allclose(a_hi - a_lo, [-15.0, 0.0], atol=1e-6)
+        np.testing.assert_allclose(v_hi - v_lo, [-3.0 - 15.0, 5.0], atol=1e-6)
+    else:
+        np.testing.assert_allclose(a_hi - a_lo, [0.0, 0.0], atol=1e-6)
+        np.testing.assert_allclose(v_hi - v_lo, [0.0, 0.0], atol=1e-6)
+
+
+def test_zero_widths_are_the_papers_switch_exactly() -> None:
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        q, v, a = rng.normal(size=(3, 2)) * 2
+        q_obs, v_obs, a_obs = rng.normal(size=(3, 4, 2)) * 2
+        t = repulsion(q, v, a, q_obs, v_obs, a_obs, 0.3, P)
+        # (30) by hand from the case: case 1 all five terms, case 2 without q3 and a
+        expect = np.where((t.case == 1)[:, None], t.f_q1 + t.f_q2 + t.f_q3 + t.f_v + t.f_a,
+                          np.where((t.case == 2)[:, None], t.f_q1 + t.f_q2 + t.f_v, 0.0))
+        np.testing.assert_array_equal(t.total, expect.sum(axis=0))
+        assert not t.f_sw.any()
+        assert not t.f_q3[t.case != 1].any() and not t.f_a[t.case != 1].any()
