@@ -128,7 +128,7 @@ def test_generator_is_reproducible_and_valid() -> None:
     assert first == again
     assert first[0] != generator.generate_scenario(8, 0)
     for raw in first:
-        scen = Scenario.from_dict(generator.strip_private(raw, {"name": "yin2009"}))
+        scen = Scenario.from_dict(generator.strip_private(raw, {"model": "yin2009"}))
         assert 1 <= len(scen.obstacles) <= 10
         assert scen.ndim in (2, 3)
 
@@ -141,7 +141,7 @@ def test_aimed_obstacles_reach_the_predicted_path() -> None:
     checked = 0
     for k in range(40):
         raw = generator.generate_scenario(11, k)
-        scen = Scenario.from_dict(generator.strip_private(raw, {"name": "yin2009"}))
+        scen = Scenario.from_dict(generator.strip_private(raw, {"model": "yin2009"}))
         start = np.asarray(raw["robot"]["position"])
         for spec, obs in zip(raw["obstacles"], scen.obstacles, strict=True):
             if spec["_kind"] == "local_minimum":

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import tomllib
-from pathlib import Path
 
 import pytest
 
@@ -18,11 +17,9 @@ from apf_mav.core.params import (
 )
 from apf_mav.core.planner import Planner
 from apf_mav.core.presets import PRESETS
+from apf_mav.paths import data_dir
 
 pytestmark = pytest.mark.unit
-
-ROOT = Path(__file__).resolve().parents[2]
-
 
 def test_defaults_are_the_papers_fig12_and_round_trip() -> None:
     cfg = PlannerConfig()
@@ -165,9 +162,9 @@ def test_the_model_is_chosen_once_with_its_own_section(model: str, cls: type,
 
 
 def test_shipped_planner_tables_are_valid_and_nested() -> None:
-    """Every [planner] table in config/ loads (the old flat keys would be refused)."""
+    """Every shipped [planner] table loads (the old flat keys would be refused)."""
     tables = [tomllib.loads(p.read_text(encoding="utf-8")).get("planner")
-              for p in sorted((ROOT / "config").rglob("*.toml"))]
+              for p in sorted(data_dir().rglob("*.toml"))]
     assert len([t for t in tables if t is not None]) >= 10
     for table in tables:
         if table is not None:

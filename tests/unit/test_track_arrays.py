@@ -112,17 +112,17 @@ def test_snapshot_converters_build_the_planners_types():
     assert snap.ids[newest_goal(snap)] == "g2"  # newest of any key
     target = goal_target(snap, row, 2)
     assert isinstance(target, TargetState)
-    np.testing.assert_allclose(target.pos, [5.5, 6.0])
-    np.testing.assert_allclose(target.vel, [1.0, 0.0])
+    np.testing.assert_allclose(target.pos_m, [5.5, 6.0])
+    np.testing.assert_allclose(target.vel_m_s, [1.0, 0.0])
     obs = snapshot_obstacles(snap, 2)
-    assert isinstance(obs, Obstacles) and obs.ids == ("s", "p") and obs.pos.shape == (2, 2)
+    assert isinstance(obs, Obstacles) and obs.ids == ("s", "p") and obs.pos_m.shape == (2, 2)
     ref = to_obstacles(table.estimates(T0 + 0.5), 2)
-    np.testing.assert_array_equal(obs.pos, ref.pos)
+    np.testing.assert_array_equal(obs.pos_m, ref.pos_m)
     np.testing.assert_array_equal(obs.radius_m, ref.radius_m)
     assert obs.polygons is not None and obs.polygons[0] is None
     np.testing.assert_array_equal(obs.polygons[1], SQUARE)
     only_s = snapshot_obstacles(snap, 3, mask=snap.ids == "s")
-    assert only_s.ids == ("s",) and only_s.polygons is None and only_s.pos.shape == (1, 3)
+    assert only_s.ids == ("s",) and only_s.polygons is None and only_s.pos_m.shape == (1, 3)
     with pytest.raises(ValueError, match="ndim"):
         goal_target(snap, row, 4)
 
@@ -230,7 +230,7 @@ def test_a_full_table_of_far_fakes_never_refuses_the_obstacle_ahead():
     snap = table.snapshot(T0 + 0.9)
     obs = snapshot_obstacles(snap, 2)
     assert "real" in obs.ids
-    clearance = np.linalg.norm(obs.pos, axis=1) - obs.radius_m
+    clearance = np.linalg.norm(obs.pos_m, axis=1) - obs.radius_m
     assert obs.ids[int(np.argmin(clearance))] == "real"
     assert len(table) == 1000
     counted = sum(table.counters[c] for c in OUTCOME_COUNTERS)
