@@ -31,7 +31,7 @@ def companion_cfg(dialect: str = "px4", vehicle: str = "multicopter",
     """A companion config for offline runs (auto engage, 20 Hz, status at 10 Hz)."""
     base: dict[str, Any] = {
         "vehicle": {"name": "uav1", "dialect": dialect, "type": vehicle},
-        "planner": {"max_speed_m_s": 3.0, "max_accel_m_s2": 3.0},
+        "planner": {"vehicle": {"max_speed_m_s": 3.0, "max_accel_m_s2": 3.0}},
         "engage": {"mode": "auto", "takeoff_altitude_m": 2.0},
         "loop": {"rate_hz": 20.0, "max_climb_m_s": 1.5},
         "status": {"rate_hz": 10.0},
