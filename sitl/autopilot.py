@@ -23,7 +23,6 @@ telemetry, STATUSTEXT and PARAM_VALUE after a PARAM_SET go to every peer of ever
 from __future__ import annotations
 
 import logging
-import math
 import threading
 import time
 from collections.abc import Callable
@@ -34,19 +33,13 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sitl import telemetry as tm
 from sitl.autopilot_config import AutopilotConfig
+from sitl.autopilot_handlers import HandlersMixin
 from sitl.dynamics import VehicleState
 from sitl.faults import DelayLine, FaultInjector
-from sitl.flight import (
-    ACCEPTED,
-    DENIED,
-    FAILED,
-    FORCE_DISARM_MAGIC,
-    UNSUPPORTED,
-    FlightLogic,
-    Truth,
-)
+from sitl.flight import FlightLogic, Truth
 from sitl.mavlink_endpoint import LinkHub, PeerKey
 from sitl.params import ParamStore
+from sitl.streams import StreamSchedule
 
 __all__ = ["MockAutopilot", "Truth"]
 
@@ -56,16 +49,6 @@ MAX_CATCH_UP_STEPS = 5
 SIGNING_EPOCH_S = 1_420_070_400  # 2015-01-01, MAVLink 2 signing timestamps (10 us units)
 JOIN_TIMEOUT_S = 2.0
 
-MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
-MAV_CMD_NAV_LAND = 21
-MAV_CMD_NAV_TAKEOFF = 22
-MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-MAV_CMD_GET_HOME_POSITION = 410
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
-MAV_CMD_REQUEST_MESSAGE = 512
-MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
-
 
 class _Sink:
     """File object for the encoder: the autopilot packs messages itself."""
@@ -74,7 +57,7 @@ class _Sink:
         del data
 
 
-class MockAutopilot:
+class MockAutopilot(HandlersMixin):
     """A simulated PX4 or ArduPilot vehicle on real UDP/TCP sockets.
 
     Parameters
@@ -115,9 +98,7 @@ class MockAutopilot:
         self._fault_out = FaultInjector(config.faults.for_outbound(), fseed + 1)
         self._delayed_in: DelayLine[tuple[PeerKey, bytes]] = DelayLine()
         self._delayed_out: DelayLine[tuple[PeerKey | None, bytes]] = DelayLine()
-        self._intervals_s = {name: (1.0 / hz if hz > 0 else None)
-                             for name, hz in config.initial_stream_rates_hz().items()}
-        self._next_due_s = dict.fromkeys(self._intervals_s, 0.0)
+        self._streams = StreamSchedule(config.initial_stream_rates_hz(), config.rate_hz)
         self._hub: LinkHub | None = None
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -250,19 +231,13 @@ class MockAutopilot:
         with self._lock:
             lg = self._logic
             s = lg.state
-            return tm.Snapshot(self._now_s, lg.dialect, lg.vehicle, lg.mode, lg.custom_mode,
-                               lg.behaviour, lg.armed, lg.landed_state(), s.pos_ned_m.copy(),
+            return tm.Snapshot(self._now_s, lg.rules.autopilot_id, lg.vehicle, lg.mode,
+                               lg.custom_mode, lg.behaviour, lg.rules.manual_input(lg.mode),
+                               lg.armed, lg.landed_state(), s.pos_ned_m.copy(),
                                s.vel_ned_m_s.copy(), s.acc_ned_m_s2.copy(), s.yaw_rad)
 
     def _send_streams(self) -> None:
-        now = self.now_s()
-        due = []
-        for name, interval in self._intervals_s.items():
-            if interval is None or now < self._next_due_s[name]:
-                continue
-            nxt = self._next_due_s[name] + interval
-            self._next_due_s[name] = nxt if nxt > now else now + interval
-            due.append(name)
+        due = self._streams.due(self.now_s())
         if due:
             snap = self._snapshot()
             for name in due:
@@ -275,8 +250,8 @@ class MockAutopilot:
         if name == "GLOBAL_POSITION_INT":
             return tm.global_position_int(home, snap, enc)
         if name == "AUTOPILOT_VERSION":
-            return tm.autopilot_version(self.config.dialect, self.config.system_id,
-                                        self.seed, enc)
+            return tm.autopilot_version(self._logic.rules, self.config.system_id, self.seed,
+                                        enc)
         builder = {"HEARTBEAT": tm.heartbeat, "SYS_STATUS": tm.sys_status,
                    "SYSTEM_TIME": tm.system_time, "EXTENDED_SYS_STATE": tm.extended_sys_state,
                    "LOCAL_POSITION_NED": tm.local_position_ned,
@@ -373,103 +348,6 @@ class MockAutopilot:
             out["rejected"] += parser.signing.reject_count
         return out
 
-    def _for_me(self, msg: mavlink.MAVLink_message) -> bool:
-        ts = getattr(msg, "target_system", 0)
-        tc = getattr(msg, "target_component", 0)
-        return ts in (0, self.config.system_id) and tc in (0, self.config.component_id)
-
-    # ------------------------------------------------------------------ commands
-    def _on_command_long(self, msg: mavlink.MAVLink_message, peer: PeerKey) -> None:
-        if not self._for_me(msg):
-            return
-        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
-                  msg.param7)
-        self._command(msg, peer, msg.command, params)
-
-    def _on_command_int(self, msg: mavlink.MAVLink_message, peer: PeerKey) -> None:
-        if not self._for_me(msg):
-            return
-        params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x),
-                  float(msg.y), msg.z)
-        self._command(msg, peer, msg.command, params)
-
-    def _command(self, msg: mavlink.MAVLink_message, peer: PeerKey, command: int,
-                 p: tuple[float, ...]) -> None:
-        follow_up: str | None = None
-        now = self.now_s()
-        if command == MAV_CMD_SET_MESSAGE_INTERVAL:
-            result = self._set_interval(p[0], p[1], now)
-        elif command in (MAV_CMD_REQUEST_MESSAGE, MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
-                         MAV_CMD_GET_HOME_POSITION):
-            msg_id = {MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: tm.AUTOPILOT_VERSION_ID,
-                      MAV_CMD_GET_HOME_POSITION: tm.STREAM_IDS["HOME_POSITION"]}.get(
-                          command, _as_int(p[0]))
-            follow_up = "AUTOPILOT_VERSION" if msg_id == tm.AUTOPILOT_VERSION_ID \
-                else tm.STREAM_NAMES.get(msg_id)
-            result = ACCEPTED if follow_up else DENIED
-        else:
-            with self._lock:
-                result = self._flight_command(command, p, now)
-        self._send(self._enc.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(),
-                                                msg.get_srcComponent()), peer)
-        if follow_up is not None:
-            self._send(self._build(follow_up, self._snapshot()), peer)
-
-    def _flight_command(self, command: int, p: tuple[float, ...], now: float) -> int:
-        lg = self._logic
-        if command == MAV_CMD_COMPONENT_ARM_DISARM:
-            return lg.arm(p[0] > 0.5, abs(p[1] - FORCE_DISARM_MAGIC) < 0.5, now)
-        if command == MAV_CMD_DO_SET_MODE:
-            name = self._mode_from_params(p[0], p[1], p[2])
-            if name is None:
-                return DENIED if lg.dialect == "px4" else FAILED
-            return lg.set_mode(name, now)
-        if command == MAV_CMD_NAV_TAKEOFF:
-            return lg.nav_takeoff(p[6], now)
-        if command == MAV_CMD_NAV_LAND:
-            return lg.nav_land(now)
-        if command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            return lg.nav_rtl(now)
-        return UNSUPPORTED
-
-    def _mode_from_params(self, base: float, main: float, sub: float) -> str | None:
-        if not math.isfinite(base) or not int(base) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            return None
-        if self.config.dialect == "px4":
-            custom = (_as_int(main) << 16) | (_as_int(sub) << 24)
-        else:
-            custom = _as_int(main)
-        return self._mode_name(custom)
-
-    def _mode_name(self, custom_mode: int) -> str | None:
-        for name, value in self._logic.table.items():
-            if value == custom_mode:
-                return name
-        return None
-
-    def _on_set_mode(self, msg: mavlink.MAVLink_message, peer: PeerKey) -> None:
-        del peer
-        if msg.target_system not in (0, self.config.system_id):
-            return
-        name = self._mode_name(msg.custom_mode)
-        if name is not None:
-            with self._lock:
-                self._logic.set_mode(name, self.now_s())
-
-    def _set_interval(self, msg_id: float, interval_us: float, now: float) -> int:
-        name = tm.STREAM_NAMES.get(_as_int(msg_id))
-        if name is None or not math.isfinite(interval_us):
-            return DENIED
-        if interval_us < 0:
-            self._intervals_s[name] = None
-        elif interval_us == 0:
-            hz = self.config.initial_stream_rates_hz()[name]
-            self._intervals_s[name] = 1.0 / hz if hz > 0 else None
-        else:
-            self._intervals_s[name] = max(interval_us / 1e6, 1.0 / self.config.rate_hz)
-        self._next_due_s[name] = now
-        return ACCEPTED
-
     # ------------------------------------------------------------------ setpoints
     def _on_position_target(self, msg: mavlink.MAVLink_message, peer: PeerKey) -> None:
         del peer
@@ -484,56 +362,4 @@ class MockAutopilot:
         if why is not None:
             log.debug("setpoint dropped: %s", why)
 
-    # ------------------------------------------------------------------ parameters
-    def _param_value(self, name: str) -> mavlink.MAVLink_message:
-        value, ptype = self.params.encode(name)
-        return self._enc.param_value_encode(name.encode(), value, ptype, len(self.params),
-                                            self.params.index(name))
 
-    def _on_param_list(self, msg: mavlink.MAVLink_message, peer: PeerKey) -> None:
-        if not self._for_me(msg):
-            return
-        for name in self.params.names():
-            self._send(self._param_value(name), peer)
-
-    def _on_param_read(self, msg: mavlink.MAVLink_message, peer: PeerKey) -> None:
-        if not self._for_me(msg):
-            return
-        names = self.params.names()
-        name = _param_id(msg.param_id)
-        if msg.param_index >= 0:
-            if msg.param_index >= len(names):
-                return
-            name = names[msg.param_index]
-        if name in names:
-            self._send(self._param_value(name), peer)
-
-    def _on_param_set(self, msg: mavlink.MAVLink_message, peer: PeerKey) -> None:
-        if not self._for_me(msg):
-            return
-        name = _param_id(msg.param_id)
-        if name not in self.params.names():
-            log.warning("PARAM_SET of unknown parameter %r ignored", name)
-            return
-        try:
-            value = self.params.decode(name, msg.param_value, msg.param_type)
-            self.params.set(name, value)
-        except ValueError as exc:
-            self._send(self._enc.statustext_encode(4, str(exc)[:50].encode()))
-            self._send(self._param_value(name), peer)  # the unchanged value: refused
-            return
-        self._send(self._param_value(name))
-
-    def _on_timesync(self, msg: mavlink.MAVLink_message, peer: PeerKey) -> None:
-        if msg.tc1 == 0:
-            self._send(self._enc.timesync_encode(int(self.now_s() * 1e9), msg.ts1), peer)
-
-
-def _as_int(value: float) -> int:
-    return int(value) if math.isfinite(value) else -1
-
-
-def _param_id(raw: object) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", "replace")
-    return str(raw).rstrip("\x00")

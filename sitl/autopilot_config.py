@@ -89,9 +89,16 @@ class WindConfig(_Strict):
 
 
 class DynamicsConfig(_Strict):
-    """Vehicle dynamics. Speed and acceleration limits live in the parameters
-    (MPC_XY_VEL_MAX, WPNAV_SPEED, ...) so a client can read and change them."""
+    """Vehicle dynamics. Speed and acceleration limits and the velocity-loop gains live in
+    the parameters (MPC_XY_VEL_MAX, MPC_XY_VEL_P_ACC, WPNAV_ACCEL, PSC_JERK_XY, ...) so a
+    client can read and change them.
 
+    ``model``: a multicopter's velocity response: ``autopilot`` (default) models the
+    autopilot's own loop (PX4's velocity PID, ArduCopter's jerk-limited shaping;
+    ``sitl/vehicle_loops.py``); ``first_order`` is a first-order lag with
+    ``velocity_time_constant_s`` and the acceleration limits, which rovers always use."""
+
+    model: Literal["autopilot", "first_order"] = "autopilot"
     velocity_time_constant_s: PosFloat = 0.3
     rover_model: Literal["holonomic", "heading_speed"] = "heading_speed"
     position_gain_1_s: PosFloat = 1.0
@@ -149,9 +156,6 @@ class AutopilotConfig(_Strict):
     params
         Overrides of the dialect's parameters (``sitl/params.py``), e.g.
         ``{COM_OF_LOSS_T = 0.5}``; unknown names are refused.
-    offboard_stream_required_s
-        PX4: how long setpoints must have been streaming at > 2 Hz before OFFBOARD is
-        accepted.
     signing
         MAVLink 2 signing (key as 64 hex digits); none by default.
     """
@@ -166,10 +170,19 @@ class AutopilotConfig(_Strict):
     stream_rates_hz: dict[str, NonNegFloat] = Field(default_factory=dict)
     home: HomeConfig = HomeConfig()
     params: dict[str, float] = Field(default_factory=dict)
-    offboard_stream_required_s: Annotated[float, Field(ge=0.0, le=10.0)] = 1.0
     dynamics: DynamicsConfig = DynamicsConfig()
     faults: FaultsConfig = FaultsConfig()
     signing: SigningConfig | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _refuse_removed_keys(cls, data: object) -> object:
+        if isinstance(data, dict) and "offboard_stream_required_s" in data:
+            raise ValueError(
+                "offboard_stream_required_s was removed: like PX4 (offboardCheck.cpp), the "
+                "mock accepts OFFBOARD while the newest setpoint is younger than "
+                "COM_OF_LOSS_T; set params.COM_OF_LOSS_T instead")
+        return data
 
     @field_validator("links")
     @classmethod

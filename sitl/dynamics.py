@@ -3,16 +3,12 @@
 Frames: local NED, metres, seconds; z is down, so the ground is z = 0 and the vehicle is
 in the air when z < 0. Arrays are shape (3,) floats (the rover keeps z = 0).
 
-Multicopter: the autopilot's velocity loop is modelled as a first-order lag,
-
-    dv/dt = (v_inf - v) / tau,      v_inf = v_cmd + tau * a_ff + w_gust,
-
-integrated exactly over a step (v(t) = v_inf + (v0 - v_inf) exp(-t/tau)) unless the
-resulting average acceleration exceeds the limits, in which case the acceleration is
-clipped (horizontal norm, and up/down separately) and integrated as constant over the
-step. ``a_ff`` is the acceleration feed-forward of a setpoint; ``w_gust`` an
-Ornstein-Uhlenbeck gust the loop does not reject (mean wind is taken out by the
-autopilot's integrator and so is not modelled).
+Multicopter: the velocity command (clipped to the speed limits), its acceleration
+feed-forward ``a_ff`` and an Ornstein-Uhlenbeck gust ``w_gust`` added to the command (a
+disturbance the loop does not reject; mean wind is taken out by the autopilot's
+integrator and so is not modelled) go through the autopilot's own velocity loop,
+:mod:`sitl.vehicle_loops` (PX4's PID, ArduCopter's jerk-limited shaping, or a first-order
+lag).
 
 Rover: holonomic (the same loop in 2-D) or ArduPilot style: the velocity command becomes
 a heading atan2(vy, vx) reached at a limited turn rate and a forward speed |v| reached
@@ -28,9 +24,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sitl.params import VehicleLimits
+from sitl.vehicle_loops import GRAVITY_M_S2, VelocityLoop, clip_norm, first_order_step
+
+__all__ = ["GRAVITY_M_S2", "MotionCommand", "VehicleState", "clip_norm", "limit_velocity",
+           "step_multicopter", "step_rover_heading_speed", "step_rover_holonomic"]
 
 Vec = NDArray[np.float64]
-GRAVITY_M_S2 = 9.80665
 GROUND_EPS_M = 1e-3
 
 
@@ -84,11 +83,6 @@ def wrap_pi(angle_rad: float) -> float:
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def clip_norm(v: Vec, limit: float) -> Vec:
-    n = float(np.linalg.norm(v))
-    return v * (limit / n) if n > limit > 0.0 or (limit == 0.0 and n > 0.0) else v
-
-
 def limit_velocity(vel: Vec, limits: VehicleLimits) -> Vec:
     """Clip a velocity command: horizontal norm, climb (-z) and descent (+z) limits."""
     out = vel.copy()
@@ -97,48 +91,29 @@ def limit_velocity(vel: Vec, limits: VehicleLimits) -> Vec:
     return out
 
 
-def _first_order(v: Vec, v_inf: Vec, dt: float, tau: float,
-                 a_max_pos: float, a_max_neg: float, norm: bool) -> tuple[Vec, Vec]:
-    """One exact first-order step of a velocity group; returns (v_new, displacement).
-
-    ``norm``: the limit is on the vector norm (``a_max_pos``); otherwise per component,
-    ``a_max_pos`` for positive and ``a_max_neg`` for negative acceleration.
-    """
-    decay = math.exp(-dt / tau)
-    v_exact = v_inf + (v - v_inf) * decay
-    a = (v_exact - v) / dt
-    a_clipped = clip_norm(a, a_max_pos) if norm else np.clip(a, -a_max_neg, a_max_pos)
-    if np.allclose(a_clipped, a, rtol=0.0, atol=1e-12):
-        # x(t) = x0 + v_inf t + (v0 - v_inf) tau (1 - exp(-t/tau))
-        return v_exact, v_inf * dt + (v - v_inf) * tau * (1.0 - decay)
-    return v + a_clipped * dt, v * dt + 0.5 * a_clipped * dt * dt
-
-
-def step_multicopter(state: VehicleState, cmd: MotionCommand, dt: float, tau: float,
+def step_multicopter(state: VehicleState, cmd: MotionCommand, dt: float, loop: VelocityLoop,
                      limits: VehicleLimits, armed: bool,
                      gust_m_s: Vec | None = None) -> VehicleState:
-    """Advance a multicopter by ``dt`` seconds (see the module docstring for the model).
+    """Advance a multicopter by ``dt`` seconds through its autopilot's velocity ``loop``.
 
     Disarmed in the air it falls at g; disarmed or armed-and-not-climbing on the ground it
-    stays put (PX4 and ArduPilot block horizontal motion until takeoff).
+    stays put (PX4 and ArduPilot block horizontal motion until takeoff) and the loop is
+    reset (the controllers start afresh at takeoff).
     """
     p, v = state.pos_ned_m, state.vel_ned_m_s
     if not armed or (state.on_ground and cmd.vel_ned_m_s[2] >= 0.0 and v[2] >= 0.0):
         if state.on_ground:
+            loop.reset(np.zeros(3))
             return VehicleState(np.array([p[0], p[1], 0.0]), np.zeros(3), np.zeros(3),
                                 state.yaw_rad)
+        loop.reset(v)
         a = np.array([0.0, 0.0, GRAVITY_M_S2])
         return _ground_contact(p + v * dt + 0.5 * a * dt * dt, v + a * dt, a, state.yaw_rad)
     v_ref = limit_velocity(cmd.vel_ned_m_s, limits)
-    v_inf = v_ref + tau * cmd.acc_ff_ned_m_s2
     if gust_m_s is not None:
-        v_inf = v_inf + gust_m_s
-    v_xy, d_xy = _first_order(v[:2], v_inf[:2], dt, tau, limits.max_accel_xy_m_s2,
-                              limits.max_accel_xy_m_s2, norm=True)
-    v_z, d_z = _first_order(v[2:], v_inf[2:], dt, tau, limits.max_accel_down_m_s2,
-                            limits.max_accel_up_m_s2, norm=False)
-    v_new = np.concatenate([v_xy, v_z])
-    p_new = p + np.concatenate([d_xy, d_z])
+        v_ref = v_ref + gust_m_s
+    v_new, disp = loop.step(v, v_ref, cmd.acc_ff_ned_m_s2, dt, limits)
+    p_new = p + disp
     yaw = state.yaw_rad if cmd.yaw_rad is None else turn_toward(
         state.yaw_rad, cmd.yaw_rad, limits.max_turn_rate_rad_s * dt)
     return _ground_contact(p_new, v_new, (v_new - v) / dt, yaw)
@@ -167,7 +142,7 @@ def step_rover_holonomic(state: VehicleState, cmd: MotionCommand, dt: float, tau
     if armed:
         target = clip_norm(cmd.vel_ned_m_s[:2], limits.max_speed_xy_m_s) \
             + tau * cmd.acc_ff_ned_m_s2[:2]
-    v_xy, d_xy = _first_order(v[:2], target, dt, tau, limits.max_accel_xy_m_s2,
+    v_xy, d_xy = first_order_step(v[:2], target, dt, tau, limits.max_accel_xy_m_s2,
                               limits.max_accel_xy_m_s2, norm=True)
     speed = float(np.linalg.norm(v_xy))
     yaw = math.atan2(v_xy[1], v_xy[0]) if speed > 0.1 else state.yaw_rad
@@ -198,7 +173,7 @@ def step_rover_heading_speed(state: VehicleState, cmd: MotionCommand, dt: float,
         yaw = turn_toward(yaw, cmd.yaw_rad, max_turn)
     if not armed:
         speed_cmd = 0.0
-    s_new, ds = _first_order(np.array([speed]), np.array([speed_cmd]), dt, tau,
+    s_new, ds = first_order_step(np.array([speed]), np.array([speed_cmd]), dt, tau,
                              limits.max_accel_xy_m_s2, limits.max_accel_xy_m_s2, norm=False)
     s = max(float(s_new[0]), 0.0)
     mid_yaw = state.yaw_rad + 0.5 * wrap_pi(yaw - state.yaw_rad)

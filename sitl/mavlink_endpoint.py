@@ -114,10 +114,12 @@ class LinkHub:
         return out
 
     def _read_udp(self, ep: _Endpoint, out: list[tuple[PeerKey, bytes]]) -> None:
-        assert ep.sock is not None
+        sock = ep.sock
+        if sock is None:
+            return
         for _ in range(64):
             try:
-                data, addr = ep.sock.recvfrom(65535)
+                data, addr = sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
                 return
             except ConnectionRefusedError:
@@ -131,7 +133,8 @@ class LinkHub:
             out.append((PeerKey(ep.index, addr), data))
 
     def _accept(self, ep: _Endpoint) -> None:
-        assert ep.sock is not None
+        if ep.sock is None:
+            return
         try:
             conn, addr = ep.sock.accept()
         except (BlockingIOError, InterruptedError):
@@ -149,7 +152,8 @@ class LinkHub:
 
     def _read_tcp(self, ep: _Endpoint, cid: int, conn: object,
                   out: list[tuple[PeerKey, bytes]]) -> None:
-        assert isinstance(conn, socket.socket)
+        if not isinstance(conn, socket.socket):
+            return
         try:
             data = conn.recv(65535)
         except (BlockingIOError, InterruptedError):
@@ -196,7 +200,8 @@ class LinkHub:
     def _send_ep(self, ep: _Endpoint, data: bytes, to: PeerKey | None) -> int:
         sent = 0
         if ep.scheme in ("udpout", "udpin"):
-            assert ep.sock is not None
+            if ep.sock is None:
+                return 0
             targets = ep.peers if to is None or to.address is None else [to.address]
             for addr in targets:
                 try:

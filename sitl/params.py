@@ -56,7 +56,16 @@ _PX4_MC = (
     _f("MPC_XY_VEL_MAX", 12.0, 0.0, 20.0, "m/s", "horizontal speed limit"),
     _f("MPC_Z_VEL_MAX_UP", 3.0, 0.5, 8.0, "m/s", "climb speed limit"),
     _f("MPC_Z_VEL_MAX_DN", 1.5, 0.5, 4.0, "m/s", "descent speed limit"),
-    _f("MPC_ACC_HOR_MAX", 5.0, 2.0, 15.0, "m/s^2", "horizontal acceleration limit"),
+    _f("MPC_ACC_HOR", 3.0, 2.0, 15.0, "m/s^2", "horizontal acceleration of the auto modes "
+       "(takeoff, hold, land, return); OFFBOARD is limited by MPC_TILTMAX_AIR only"),
+    _f("MPC_TILTMAX_AIR", 45.0, 20.0, 89.0, "deg", "maximum tilt: limits the horizontal "
+       "acceleration of the velocity loop to g tan(tilt)"),
+    _f("MPC_XY_VEL_P_ACC", 1.8, 1.2, 5.0, "1/s", "horizontal velocity loop P gain"),
+    _f("MPC_XY_VEL_I_ACC", 0.4, 0.0, 60.0, "1/s^2", "horizontal velocity loop I gain"),
+    _f("MPC_XY_VEL_D_ACC", 0.2, 0.1, 2.0, "", "horizontal velocity loop D gain"),
+    _f("MPC_Z_VEL_P_ACC", 4.0, 2.0, 15.0, "1/s", "vertical velocity loop P gain"),
+    _f("MPC_Z_VEL_I_ACC", 2.0, 0.2, 3.0, "1/s^2", "vertical velocity loop I gain"),
+    _f("MC_ROLL_P", 6.5, 0.0, 12.0, "1/s", "attitude P gain (the tilt follows with 1/P)"),
     _f("MPC_ACC_UP_MAX", 4.0, 1.0, 15.0, "m/s^2", "upward acceleration limit"),
     _f("MPC_ACC_DOWN_MAX", 3.0, 1.0, 15.0, "m/s^2", "downward acceleration limit"),
     _f("MPC_TKO_SPEED", 1.5, 1.0, 5.0, "m/s", "takeoff climb speed"),
@@ -79,6 +88,12 @@ _AP_COPTER = (
     _f("WPNAV_SPEED_DN", 150.0, 10.0, 500.0, "cm/s", "descent speed limit"),
     _f("WPNAV_ACCEL", 250.0, 50.0, 500.0, "cm/s^2", "horizontal acceleration limit"),
     _f("WPNAV_ACCEL_Z", 100.0, 50.0, 500.0, "cm/s^2", "vertical acceleration limit"),
+    _f("PSC_JERK_XY", 5.0, 1.0, 20.0, "m/s^3", "horizontal jerk of the velocity shaping"),
+    _f("PSC_JERK_Z", 5.0, 5.0, 50.0, "m/s^3", "vertical jerk of the velocity shaping"),
+    _f("PSC_VELXY_P", 2.0, 0.1, 6.0, "1/s", "horizontal velocity loop P gain"),
+    _f("PSC_VELZ_P", 5.0, 1.0, 8.0, "1/s", "vertical velocity loop P gain"),
+    _f("ANGLE_MAX", 3000.0, 1000.0, 8000.0, "cdeg", "maximum lean angle"),
+    _f("ATC_INPUT_TC", 0.15, 0.0, 1.0, "s", "attitude input time constant"),
     _f("LAND_SPEED", 50.0, 30.0, 200.0, "cm/s", "final landing descent speed"),
     _f("RTL_ALT", 1500.0, 200.0, 300000.0, "cm", "return altitude above home"),
 )
@@ -100,7 +115,11 @@ def param_specs(dialect: str, vehicle: str) -> tuple[ParamSpec, ...]:
 
 @dataclass(frozen=True, slots=True)
 class VehicleLimits:
-    """Limits in SI units, derived from the parameters (ArduPilot's cm become m)."""
+    """Limits in SI units, derived from the parameters (ArduPilot's cm become m).
+
+    ``max_accel_xy_m_s2`` is the acceleration the autopilot's own guidance (takeoff, hold,
+    land, return) plans with: PX4 ``MPC_ACC_HOR``, ArduPilot ``WPNAV_ACCEL`` (which also
+    shapes ArduCopter's GUIDED velocity targets), the rovers' acceleration limit."""
 
     max_speed_xy_m_s: float
     max_speed_up_m_s: float
@@ -128,6 +147,8 @@ class ParamStore:
     def __init__(self, dialect: str, vehicle: str,
                  overrides: Mapping[str, float] | None = None) -> None:
         self.dialect = dialect
+        # PX4 sends int32 parameters byte-wise; ArduPilot casts them to float
+        self._bytewise = dialect == "px4"
         self._specs = {s.name: s for s in param_specs(dialect, vehicle)}
         self._order = list(self._specs)
         self._values = {s.name: s.default for s in self._specs.values()}
@@ -180,14 +201,14 @@ class ParamStore:
         """(param_value field, param_type) for PARAM_VALUE."""
         spec = self.spec(name)
         value = self.get(name)
-        if spec.kind == "int" and self.dialect == "px4":
+        if spec.kind == "int" and self._bytewise:
             return struct.unpack("<f", struct.pack("<i", int(value)))[0], spec.mav_type
         return value, spec.mav_type
 
     def decode(self, name: str, wire_value: float, wire_type: int) -> float:
         """The value a PARAM_SET means (PX4 int32 parameters arrive byte-wise)."""
         spec = self.spec(name)
-        if spec.kind == "int" and self.dialect == "px4" and wire_type == MAV_PARAM_TYPE_INT32:
+        if spec.kind == "int" and self._bytewise and wire_type == MAV_PARAM_TYPE_INT32:
             return float(struct.unpack("<i", struct.pack("<f", wire_value))[0])
         return float(wire_value)
 
@@ -197,7 +218,7 @@ class ParamStore:
         names = set(self._order)
         if "MPC_XY_VEL_MAX" in names:
             return VehicleLimits(g("MPC_XY_VEL_MAX"), g("MPC_Z_VEL_MAX_UP"),
-                                 g("MPC_Z_VEL_MAX_DN"), g("MPC_ACC_HOR_MAX"),
+                                 g("MPC_Z_VEL_MAX_DN"), g("MPC_ACC_HOR"),
                                  g("MPC_ACC_UP_MAX"), g("MPC_ACC_DOWN_MAX"),
                                  g("MPC_TKO_SPEED"), g("MPC_LAND_SPEED"), math.pi,
                                  g("RTL_RETURN_ALT"))

@@ -18,6 +18,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from apf_mav.io.mavlink import protocol as modes
 from sitl.autopilot_config import HomeConfig
 from sitl.dynamics import GRAVITY_M_S2, Vec
+from sitl.rules import AutopilotRules, Behaviour
 
 EARTH_RADIUS_M = 6_378_137.0
 
@@ -52,11 +53,12 @@ class Snapshot:
     """What the telemetry needs, copied under the autopilot's lock."""
 
     time_s: float
-    dialect: str
+    autopilot_id: int
     vehicle: str
     mode: str
     custom_mode: int
-    behaviour: str
+    behaviour: Behaviour
+    manual_input: bool
     armed: bool
     landed_state: int
     pos_ned_m: Vec
@@ -79,16 +81,15 @@ def _boot_ms(s: Snapshot) -> int:
 
 def heartbeat(s: Snapshot, enc: mavlink.MAVLink) -> mavlink.MAVLink_message:
     base = modes.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
-    if s.behaviour in ("offboard", "takeoff", "land", "rtl"):
+    if s.behaviour.guided:
         base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink.MAV_MODE_FLAG_AUTO_ENABLED
-    elif s.dialect == "px4" and s.mode in ("MANUAL", "ALTCTL", "POSCTL", "STABILIZED", "ACRO"):
+    elif s.manual_input:
         base |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
     if s.armed:
         base |= modes.MAV_MODE_FLAG_SAFETY_ARMED
     mav_type = (mavlink.MAV_TYPE_QUADROTOR if s.vehicle == "multicopter"
                 else mavlink.MAV_TYPE_GROUND_ROVER)
-    autopilot = modes.MAV_AUTOPILOT_PX4 if s.dialect == "px4" else \
-        modes.MAV_AUTOPILOT_ARDUPILOTMEGA
+    autopilot = s.autopilot_id
     status = mavlink.MAV_STATE_ACTIVE if s.armed else mavlink.MAV_STATE_STANDBY
     return enc.heartbeat_encode(mav_type, autopilot, base, s.custom_mode, status, 3)
 
@@ -144,12 +145,10 @@ def global_position_int(home: HomeConfig, s: Snapshot,
                                           int(v[0]), int(v[1]), int(v[2]), hdg)
 
 
-def autopilot_version(dialect: str, system_id: int, seed: int,
+def autopilot_version(rules: AutopilotRules, system_id: int, seed: int,
                       enc: mavlink.MAVLink) -> mavlink.MAVLink_message:
-    caps = CAPABILITIES | (mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-                           if dialect == "px4"
-                           else mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
-    major, minor = (1, 15) if dialect == "px4" else (4, 5)
+    caps = CAPABILITIES | rules.param_encoding_capability
+    major, minor = rules.firmware_version
     sw = (major << 24) | (minor << 16) | FIRMWARE_OFFICIAL
     uid = (0x4D4F434B << 24) | ((seed & 0xFFFF) << 8) | system_id  # "MOCK", seed, sysid
     return enc.autopilot_version_encode(caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,

@@ -1,5 +1,8 @@
 """The mock autopilot as PX4 multicopter, over real UDP with a pymavlink client.
 
+The velocity loop here is the first-order model (``dynamics.model = "first_order"``, time
+constant 0.3 s): these tests are about the MAVLink contract; PX4's own velocity PID is
+checked against its transfer function in tests/unit/test_vehicle_loops.py.
 Tolerances (stated, measured): a streamed velocity setpoint is followed in steady state
 (after 5 time constants) to within 0.05 m/s, and LOCAL_POSITION_NED displacement over a
 measured interval matches v * dt to within 3 % + 0.02 m. Failsafe delays are measured
@@ -29,7 +32,7 @@ ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 
 def _config(port: int, **over: object) -> AutopilotConfig:
     base: dict[str, object] = {"links": [f"udpout://127.0.0.1:{port}"],
-                               "offboard_stream_required_s": 0.5,
+                               "dynamics": {"model": "first_order"},
                                "stream_rates_hz": {"HEARTBEAT": 10.0},  # quicker checks
                                "params": {"COM_OF_LOSS_T": 0.5, "COM_OBL_RC_ACT": 5,
                                           "MIS_TAKEOFF_ALT": 1.5, "MPC_TKO_SPEED": 3.0,
@@ -76,14 +79,23 @@ def test_heartbeat_encoding_and_mavutil_mode_names(px4: tuple[MockAutopilot, ApC
         assert c.conn.flightmode == name
 
 
-def test_offboard_refused_without_setpoint_stream(px4: tuple[MockAutopilot, ApClient]) -> None:
+def test_offboard_needs_a_recent_setpoint_not_a_stream(
+        px4: tuple[MockAutopilot, ApClient]) -> None:
+    """PX4's offboardCheck.cpp: the newest setpoint younger than COM_OF_LOSS_T (0.5 s
+    here) is enough; no minimum streaming time."""
     ap, c = px4
     assert c.arm() == ACCEPTED
-    assert c.set_mode_px4(modes.Px4Main.OFFBOARD) == TEMPORARILY_REJECTED
-    c.setpoint((0.0, 0.0, 0.0))  # one setpoint is not a stream
-    assert c.set_mode_px4(modes.Px4Main.OFFBOARD) == TEMPORARILY_REJECTED
+    assert c.set_mode_px4(modes.Px4Main.OFFBOARD) == TEMPORARILY_REJECTED  # none yet
     assert c.mode_after_next_heartbeat() == "POSCTL"
-    assert ap.truth().mode == "POSCTL"
+    assert any("Offboard is currently not available" in t for t in c.statustexts)
+    c.setpoint((0.0, 0.0, 0.0))  # one setpoint, then the switch: MAVSDK's canonical start
+    assert c.set_mode_px4(modes.Px4Main.OFFBOARD) == ACCEPTED
+    c.wait_mode("OFFBOARD")
+    # no more setpoints: offboard is lost after COM_OF_LOSS_T, and a switch back needs a
+    # fresh one
+    c.wait_mode("LOITER", timeout=5.0)
+    assert c.set_mode_px4(modes.Px4Main.OFFBOARD) == TEMPORARILY_REJECTED
+    assert ap.truth().mode == "LOITER"
 
 
 def test_streamed_velocity_moves_local_position(px4: tuple[MockAutopilot, ApClient]) -> None:
@@ -91,7 +103,7 @@ def test_streamed_velocity_moves_local_position(px4: tuple[MockAutopilot, ApClie
     vel = (1.0, -0.5, -0.8)  # north, east, up 0.8 m/s: PX4 climbs from an offboard setpoint
     assert c.arm() == ACCEPTED
     with c.stream(vel):
-        time.sleep(0.8)  # let the stream run > offboard_stream_required_s before switching
+        _wait_first_setpoint(ap)
         assert c.set_mode_px4(modes.Px4Main.OFFBOARD) == ACCEPTED
         c.wait_mode("OFFBOARD")
         time.sleep(5 * ap.config.dynamics.velocity_time_constant_s + 0.5)
@@ -121,7 +133,7 @@ def test_offboard_loss_failsafe_after_com_of_loss_t(px4: tuple[MockAutopilot, Ap
     assert c.set_rate(mavutil.mavlink.MAVLINK_MSG_ID_HEARTBEAT, 20.0) == ACCEPTED
     assert c.arm() == ACCEPTED
     with c.stream((0.0, 0.0, -1.0)) as sent:
-        time.sleep(0.8)
+        _wait_first_setpoint(ap)
         assert c.set_mode_px4(modes.Px4Main.OFFBOARD) == ACCEPTED
         c.wait_mode("OFFBOARD")
         time.sleep(1.0)
@@ -132,6 +144,13 @@ def test_offboard_loss_failsafe_after_com_of_loss_t(px4: tuple[MockAutopilot, Ap
     assert [e[1:] for e in events] == [("offboard_loss", fallback)]
     assert loss_t - 0.05 <= delay <= loss_t + 0.6, f"failsafe after {delay:.3f} s"
     assert any("offboard" in t.lower() for t in c.statustexts)
+
+
+def _wait_first_setpoint(ap: MockAutopilot, timeout_s: float = 5.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while ap.stats()["setpoints_accepted"] == 0:
+        assert time.monotonic() < deadline, "the mock took no setpoint"
+        time.sleep(0.01)  # polling period
 
 
 def _int_bytes(value: int) -> float:
@@ -218,7 +237,7 @@ def test_position_and_body_frame_setpoints_and_command_int(
     target = (2.0, 1.0, -3.0)
     mask = modes.MASK_POSITION & ~modes.TypeMask.IGNORE_YAW  # position + yaw
     with c.stream((0.0, 0.0, 0.0), mask=mask, pos=target, yaw=math.pi / 2):
-        time.sleep(0.8)
+        _wait_first_setpoint(ap)
         # DO_SET_MODE as COMMAND_INT this time
         c.send("command_int_send", 1, 1, 1, 176, 0, 0,
                float(modes.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), 6.0, 0.0, 0.0, 0, 0, 0.0)

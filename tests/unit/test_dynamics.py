@@ -10,6 +10,7 @@ import pytest
 from sitl import dynamics as dyn
 from sitl.dynamics import MotionCommand, VehicleState
 from sitl.params import VehicleLimits
+from sitl.vehicle_loops import FirstOrderLoop
 
 pytestmark = pytest.mark.unit
 
@@ -24,7 +25,7 @@ WIDE = VehicleLimits(max_speed_xy_m_s=50.0, max_speed_up_m_s=50.0, max_speed_dow
 def _fly(state: VehicleState, cmd: MotionCommand, seconds: float,
          limits: VehicleLimits = WIDE, armed: bool = True) -> VehicleState:
     for _ in range(round(seconds / DT)):
-        state = dyn.step_multicopter(state, cmd, DT, TAU, limits, armed)
+        state = dyn.step_multicopter(state, cmd, DT, FirstOrderLoop(TAU), limits, armed)
     return state
 
 
@@ -61,7 +62,7 @@ def _with(lim: VehicleLimits, **changes: float) -> VehicleLimits:
 def test_horizontal_acceleration_limit_is_on_the_norm() -> None:
     lim = _with(WIDE, max_accel_xy_m_s2=1.0)
     cmd = MotionCommand(np.array([10.0, 10.0, 0.0]), np.zeros(3))
-    s = dyn.step_multicopter(_airborne(), cmd, DT, TAU, lim, True)
+    s = dyn.step_multicopter(_airborne(), cmd, DT, FirstOrderLoop(TAU), lim, True)
     assert np.linalg.norm(s.acc_ned_m_s2[:2]) == pytest.approx(1.0)
     assert s.acc_ned_m_s2[0] == pytest.approx(s.acc_ned_m_s2[1])
 
@@ -80,8 +81,8 @@ def test_acceleration_feed_forward_shifts_the_steady_state_by_tau_a() -> None:
     # dv/dt = (v_c + tau a_ff - v) / tau -> v_inf = v_c + tau a_ff
     assert s.vel_ned_m_s[0] == pytest.approx(1.0 + TAU * 1.0, abs=1e-6)
     # and it accelerates at exactly a_ff more at the start than without it
-    s0 = dyn.step_multicopter(_airborne(), MotionCommand(np.zeros(3), a_ff), 1e-4, TAU, WIDE,
-                              True)
+    s0 = dyn.step_multicopter(_airborne(), MotionCommand(np.zeros(3), a_ff), 1e-4,
+                              FirstOrderLoop(TAU), WIDE, True)
     assert s0.acc_ned_m_s2[0] == pytest.approx(1.0, rel=1e-3)
 
 
@@ -163,7 +164,7 @@ def test_multicopter_yaw_turns_the_short_way_at_the_rate_limit() -> None:
     start = VehicleState(np.array([0.0, 0.0, -10.0]), np.zeros(3), np.zeros(3),
                          yaw_rad=math.radians(170.0))
     cmd = MotionCommand(np.zeros(3), np.zeros(3), yaw_rad=math.radians(-170.0))
-    s = dyn.step_multicopter(start, cmd, 0.05, TAU, WIDE, True)  # 90 deg/s * 0.05 s = 4.5
+    s = dyn.step_multicopter(start, cmd, 0.05, FirstOrderLoop(TAU), WIDE, True)  # 90 deg/s * 0.05 s
     assert math.degrees(s.yaw_rad) == pytest.approx(174.5)
     s = _fly(start, cmd, 1.0)
     assert math.degrees(s.yaw_rad) == pytest.approx(-170.0)

@@ -12,8 +12,9 @@ import pytest
 from apf_mav.io.mavlink import protocol as modes
 from sitl.autopilot_config import AutopilotConfig
 from sitl.dynamics import VehicleState
-from sitl.flight import ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED, FlightLogic
+from sitl.flight import FlightLogic
 from sitl.params import MAV_PARAM_TYPE_INT32, ParamStore
+from sitl.rules import ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED
 
 pytestmark = pytest.mark.unit
 
@@ -23,7 +24,7 @@ NAN3 = np.full(3, math.nan)
 
 def _logic(dialect: str = "px4", vehicle: str = "multicopter", **params: float) -> FlightLogic:
     cfg = AutopilotConfig(dialect=dialect, vehicle=vehicle,  # type: ignore[arg-type]
-                          params=params, offboard_stream_required_s=1.0)
+                          params=params)
     return FlightLogic(cfg, ParamStore(dialect, vehicle, cfg.params), VehicleState.at_rest())
 
 
@@ -46,37 +47,40 @@ class Clock:
             self.logic.step(DT, self.t)
 
 
-def test_px4_offboard_needs_one_second_of_stream_faster_than_2_hz() -> None:
-    lg = _logic()
-    clk = Clock(lg)
+def test_px4_offboard_needs_only_a_setpoint_younger_than_com_of_loss_t() -> None:
+    """offboardCheck.cpp: data_is_recent = now < timestamp + COM_OF_LOSS_T; no minimum
+    streaming time (MAVSDK's canonical start: one setpoint, then the mode switch)."""
+    lg = _logic(COM_OF_LOSS_T=0.5)
     assert lg.arm(True, False, 0.0) == ACCEPTED
-    clk.run(0.9, vel=(0.0, 0.0, 0.0))
-    assert lg.set_mode("OFFBOARD", clk.t) == TEMPORARILY_REJECTED
-    clk.run(0.2, vel=(0.0, 0.0, 0.0))
-    assert lg.set_mode("OFFBOARD", clk.t) == ACCEPTED
-    # a 1.5 Hz stream never qualifies, however long it runs
-    lg2 = _logic()
-    clk2 = Clock(lg2)
-    clk2.run(3.0, vel=(0.0, 0.0, 0.0), period=1 / 1.5)
-    assert lg2.set_mode("OFFBOARD", clk2.t) == TEMPORARILY_REJECTED
+    assert lg.set_mode("OFFBOARD", 0.0) == TEMPORARILY_REJECTED  # nothing received yet
+    assert any("Offboard is currently not available" in t for _, t in lg.statustexts)
+    assert lg.position_target(modes.MASK_VELOCITY_YAW, modes.MAV_FRAME_LOCAL_NED, NAN3,
+                              np.zeros(3), NAN3, 0.0, 1.0) is None  # one setpoint at 1.0 s
+    assert lg.set_mode("OFFBOARD", 1.0) == ACCEPTED  # at once
+    late = _logic(COM_OF_LOSS_T=0.5)
+    late.arm(True, False, 0.0)
+    late.position_target(modes.MASK_VELOCITY, modes.MAV_FRAME_LOCAL_NED, NAN3, np.zeros(3),
+                         NAN3, 0.0, 1.0)
+    assert late.set_mode("OFFBOARD", 1.5) == TEMPORARILY_REJECTED  # 0.5 s old: not recent
+    assert late.set_mode("OFFBOARD", 1.49) == ACCEPTED
 
 
 @pytest.mark.parametrize(("action", "mode"), [(0, "POSCTL"), (3, "RTL"), (4, "LAND"),
                                               (5, "LOITER")])
-def test_px4_offboard_loss_fires_on_the_first_tick_after_com_of_loss_t(action: int,
+def test_px4_offboard_loss_fires_on_the_first_tick_at_com_of_loss_t(action: int,
                                                                        mode: str) -> None:
     lg = _logic(COM_OF_LOSS_T=0.5, COM_OBL_RC_ACT=action)
     clk = Clock(lg)
     lg.arm(True, False, 0.0)
-    clk.run(1.2, vel=(0.0, 0.0, -1.0))
+    clk.run(0.1, vel=(0.0, 0.0, -1.0))
     assert lg.set_mode("OFFBOARD", clk.t) == ACCEPTED
-    clk.run(0.8, vel=(0.0, 0.0, -1.0))
+    clk.run(1.9, vel=(0.0, 0.0, -1.0))
     last = lg.last_setpoint_s
     assert last is not None
     clk.run(1.0)
     (when, kind, after), = lg.failsafe_events
     assert kind == "offboard_loss" and after == mode == lg.mode
-    assert 0.5 < when - last <= 0.5 + DT + 1e-9
+    assert 0.5 - 1e-9 <= when - last < 0.5 + DT  # lost once now >= last + COM_OF_LOSS_T
 
 
 def test_px4_loss_action_disarm() -> None:

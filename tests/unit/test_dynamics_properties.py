@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from sitl import dynamics as dyn
 from sitl.dynamics import MotionCommand, VehicleState
 from sitl.params import VehicleLimits
+from sitl.vehicle_loops import FirstOrderLoop
 
 pytestmark = pytest.mark.property
 
@@ -34,7 +35,7 @@ def test_multicopter_respects_limits_and_the_ground(v0: tuple[float, float, floa
         for _ in range(25):
             prev = state
             state = dyn.step_multicopter(state, MotionCommand(np.array(c), np.zeros(3)), 0.02,
-                                         0.3, LIM, True)
+                                         FirstOrderLoop(0.3), LIM, True)
             a = state.acc_ned_m_s2
             if state.pos_ned_m[2] < 0.0:  # ground contact may stop it harder
                 assert np.hypot(a[0], a[1]) <= LIM.max_accel_xy_m_s2 + 1e-9
