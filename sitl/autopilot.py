@@ -358,7 +358,7 @@ class MockAutopilot(HandlersMixin):
         acc = np.array([msg.afx, msg.afy, msg.afz], dtype=np.float64)
         with self._lock:
             why = self._logic.position_target(msg.type_mask, msg.coordinate_frame, pos, vel,
-                                              acc, msg.yaw, self.now_s())
+                                              acc, msg.yaw, self.now_s(), msg.yaw_rate)
         if why is not None:
             log.debug("setpoint dropped: %s", why)
 

@@ -66,12 +66,14 @@ class MotionCommand:
     """What the flight logic asks the dynamics for.
 
     ``vel_ned_m_s`` is the velocity reference; ``acc_ff_ned_m_s2`` its feed-forward
-    (zeros when not given); ``yaw_rad`` a heading to turn to (None: keep).
+    (zeros when not given); ``yaw_rad`` a heading to turn to (None: keep), else
+    ``yaw_rate_rad_s`` a turn rate (None: none); both within the turn-rate limit.
     """
 
     vel_ned_m_s: Vec
     acc_ff_ned_m_s2: Vec
     yaw_rad: float | None = None
+    yaw_rate_rad_s: float | None = None
 
     @staticmethod
     def stop() -> MotionCommand:
@@ -114,9 +116,17 @@ def step_multicopter(state: VehicleState, cmd: MotionCommand, dt: float, loop: V
         v_ref = v_ref + gust_m_s
     v_new, disp = loop.step(v, v_ref, cmd.acc_ff_ned_m_s2, dt, limits)
     p_new = p + disp
-    yaw = state.yaw_rad if cmd.yaw_rad is None else turn_toward(
-        state.yaw_rad, cmd.yaw_rad, limits.max_turn_rate_rad_s * dt)
-    return _ground_contact(p_new, v_new, (v_new - v) / dt, yaw)
+    return _ground_contact(p_new, v_new, (v_new - v) / dt, _turn(state.yaw_rad, cmd, dt,
+                                                                 limits))
+
+
+def _turn(yaw_rad: float, cmd: MotionCommand, dt: float, limits: VehicleLimits) -> float:
+    max_rate = limits.max_turn_rate_rad_s
+    if cmd.yaw_rad is not None:
+        return turn_toward(yaw_rad, cmd.yaw_rad, max_rate * dt)
+    if cmd.yaw_rate_rad_s is not None:
+        return wrap_pi(yaw_rad + min(max(cmd.yaw_rate_rad_s, -max_rate), max_rate) * dt)
+    return yaw_rad
 
 
 def turn_toward(yaw_rad: float, target_rad: float, max_step_rad: float) -> float:

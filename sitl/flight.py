@@ -13,6 +13,7 @@ and ArduPilot do differently is asked of the :class:`~sitl.rules.AutopilotRules`
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from sitl import dynamics as dyn
@@ -232,9 +233,9 @@ class FlightLogic:
 
     # ------------------------------------------------------------------ setpoints
     def position_target(self, type_mask: int, frame: int, pos: Vec, vel: Vec, acc: Vec,
-                        yaw: float, now_s: float) -> str | None:
+                        yaw: float, now_s: float, yaw_rate: float = math.nan) -> str | None:
         """SET_POSITION_TARGET_LOCAL_NED; returns None if taken, else why it was not."""
-        why = self._take_target(type_mask, frame, pos, vel, acc, yaw, now_s)
+        why = self._take_target(type_mask, frame, pos, vel, acc, yaw, yaw_rate, now_s)
         if why is None:
             self.setpoints_accepted += 1
         else:
@@ -243,13 +244,13 @@ class FlightLogic:
         return why
 
     def _take_target(self, type_mask: int, frame: int, pos: Vec, vel: Vec, acc: Vec,
-                     yaw: float, now_s: float) -> str | None:
+                     yaw: float, yaw_rate: float, now_s: float) -> str | None:
         why = check_frame_and_force(type_mask, frame, self.rules.frames) \
             or self.rules.refuse_target(self, accel_used(type_mask))
         if why is not None:
             return why
         parsed = parse_target(self.rules.target_mask(type_mask), frame, pos, vel, acc, yaw,
-                              self.state, not self.is_copter, now_s)
+                              self.state, not self.is_copter, now_s, yaw_rate)
         self.setpoints_with_nan += int(parsed.nan_in_used_field)
         if parsed.setpoint is None:
             return parsed.reason

@@ -52,7 +52,7 @@ def follow(sp: Setpoint, pos: Vec, vel: Vec, gain: float, lim: VehicleLimits) ->
     ff = np.where(has_vel, sp.vel_ned_m_s, 0.0)
     v = np.where(has_pos | keep, v_pos + ff, np.where(has_vel, sp.vel_ned_m_s, vel))
     acc = np.where(has_acc, sp.acc_ned_m_s2, 0.0)
-    return MotionCommand(dyn.limit_velocity(v, lim), acc, sp.yaw_rad)
+    return MotionCommand(dyn.limit_velocity(v, lim), acc, sp.yaw_rad, sp.yaw_rate_rad_s)
 
 
 def rtl(pos: Vec, gain: float, lim: VehicleLimits, is_copter: bool) -> MotionCommand:

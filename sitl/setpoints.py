@@ -32,6 +32,7 @@ class Setpoint:
     received_s: float
     hold_pos_ned_m: Vec  # where the vehicle was: axes with nothing given hold this
     expires: bool = True  # False for the stop target GUID_TIMEOUT installs
+    yaw_rate_rad_s: float | None = None
 
     @property
     def has_vel_or_acc(self) -> bool:
@@ -75,7 +76,8 @@ def check_frame_and_force(type_mask: int, frame: int, frames: frozenset[int]) ->
 
 
 def parse_target(mask: int, frame: int, pos: Vec, vel: Vec, acc: Vec, yaw: float,
-                 state: VehicleState, horizontal_only: bool, now_s: float) -> ParsedTarget:
+                 state: VehicleState, horizontal_only: bool, now_s: float,
+                 yaw_rate: float = math.nan) -> ParsedTarget:
     """Read one target with the (already autopilot-adjusted) type_mask ``mask``."""
     p = _masked(pos, mask, (_TM.IGNORE_PX, _TM.IGNORE_PY, _TM.IGNORE_PZ))
     v = _masked(vel, mask, (_TM.IGNORE_VX, _TM.IGNORE_VY, _TM.IGNORE_VZ))
@@ -91,7 +93,9 @@ def parse_target(mask: int, frame: int, pos: Vec, vel: Vec, acc: Vec, yaw: float
     elif frame == modes.MAV_FRAME_LOCAL_OFFSET_NED:
         p = state.pos_ned_m + p
     yaw_sp = None if mask & _TM.IGNORE_YAW or not math.isfinite(yaw) else float(yaw)
-    sp = Setpoint(p, v, a, yaw_sp, now_s, state.pos_ned_m.copy())
+    rate_sp = None if mask & _TM.IGNORE_YAW_RATE or not math.isfinite(yaw_rate) \
+        else float(yaw_rate)
+    sp = Setpoint(p, v, a, yaw_sp, now_s, state.pos_ned_m.copy(), yaw_rate_rad_s=rate_sp)
     if not (np.any(np.isfinite(p)) or sp.has_vel_or_acc):
         return ParsedTarget(None, "nothing to follow: every field ignored", nan_used)
     return ParsedTarget(sp, None, nan_used)

@@ -3,9 +3,10 @@
 The autopilot's ``udpout`` link sends to the port MAVSDK listens on with
 ``udpin://0.0.0.0:PORT``, exactly like PX4 SITL and port 14540. MAVSDK connects, sees a
 healthy autopilot (global position, home, armable), arms, takes off, starts offboard and
-flies a velocity NED leg. Tolerances: velocity within 0.05 m/s of the command in steady
-state; displacement over a wall-clock-timed interval within 5 % + 0.1 m of v * dt
-(telemetry is 30 Hz, so each sample may be up to ~35 ms old).
+flies a velocity NED leg. The velocity loop is the first-order model (``dynamics.model =
+"first_order"``, 0.3 s) so the tolerances below hold after 1.6 s. Tolerances: velocity
+within 0.05 m/s of the command in steady state; displacement over a wall-clock-timed
+interval within 5 % + 0.1 m of v * dt (telemetry is 30 Hz, so each sample may be up to ~35 ms old).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import mavsdk  # a required dependency: a missing wheel must fail, not skip
 import pytest
 from conftest import free_udp_port
 from mavsdk.plugins.action import Action
-from mavsdk.plugins.offboard import Offboard, OffboardError, VelocityNedYaw
+from mavsdk.plugins.offboard import Offboard, VelocityNedYaw
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry
 
 from sitl.autopilot import MockAutopilot
@@ -52,7 +53,8 @@ def _connected(dialect: str) -> Iterator[tuple[MockAutopilot, Any]]:
     quick = ({"MPC_TKO_SPEED": 3.0, "MPC_LAND_SPEED": 2.0} if dialect == "px4"
              else {"WPNAV_SPEED_UP": 500.0})
     ap = MockAutopilot(AutopilotConfig(dialect=dialect,  # type: ignore[arg-type]
-                                       links=[f"udpout://127.0.0.1:{port}"], params=quick))
+                                       links=[f"udpout://127.0.0.1:{port}"], params=quick,
+                                       dynamics={"model": "first_order"}))
     ap.start()
     m = None
     try:
@@ -88,12 +90,7 @@ def test_mavsdk_arms_takes_off_and_flies_an_offboard_velocity_leg(
     assert -tel.position_velocity_ned().position.down_m == pytest.approx(2.0, abs=0.15)
 
     offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
-    # The mock wants ~1 s of stream (PROTOCOL.md: > 2 Hz for about 1 s); MAVSDK re-sends
-    # the setpoint at 20 Hz by itself, so an immediate start() is refused.
-    with pytest.raises(OffboardError):
-        offboard.start()
-    time.sleep(1.2)
-    offboard.start()
+    offboard.start()  # at once, as PX4 takes it (offboardCheck.cpp: a recent setpoint)
     _until(lambda: tel.flight_mode() == FlightMode.OFFBOARD, 5.0, "OFFBOARD")
 
     _fly_leg(tel, offboard, (1.0, -0.5, -0.3))  # north, east, down (0.3 m/s up)
