@@ -1,8 +1,12 @@
 """``apf-mav sitl --config FILE``: the mock autopilot(s) and the world simulator, together.
 
 One process runs one mock autopilot per vehicle (MAVLink on the configured links) and the
-world (tracks over Zenoh, the referee). It ends when the scenario's duration is over, or
-on SIGINT/SIGTERM: the handler only sets a flag, the main loop then stops the world
+world (tracks over Zenoh, the referee). Like PX4's SITL it runs until stopped: after the
+scenario's end the world holds its tracks at their final state (``[world] after_end``:
+``hold``, or ``loop``, or ``stop`` to end there) and the autopilots keep flying, so a
+ground station or a script can stay connected. ``--duration S`` (``[world] duration_s``)
+bounds the run: it ends by itself at that scenario time. On SIGINT/SIGTERM the handler
+only sets a flag, the main loop then stops the world
 (bounded), stops the autopilots, closes the Zenoh session, writes ``summary.json`` and
 ``trajectory.csv`` into the output directory and exits 0. A second SIGINT/SIGTERM exits
 at once (status 130). If the orderly shutdown takes longer than ``_SHUTDOWN_BUDGET_S``,
@@ -43,7 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="output directory for summary.json and trajectory.csv "
                         "(overrides [world] out_dir)")
     parser.add_argument("--duration", type=float, metavar="S",
-                        help="scenario time to run, seconds (overrides [world] duration_s)")
+                        help="end the run by itself at this scenario time, seconds "
+                        "(overrides [world] duration_s); default: run until SIGINT/SIGTERM")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -106,7 +111,7 @@ class _signals_set:
 
 
 def run_sitl(cfg: SitlConfig, stop: threading.Event) -> int:
-    """Run the autopilot(s) and the world until the scenario ends or ``stop`` is set.
+    """Run the autopilot(s) and the world until the run's bound (if any) or ``stop``.
 
     Returns the process exit status (see the module docstring). Callable from tests
     without a subprocess: set ``stop`` from another thread to end it.
@@ -163,9 +168,15 @@ def _make_autopilots(vehicles: list[tuple[str, Any]],
 
 def _wait(world: Any, stop: threading.Event, log_interval_s: float) -> None:
     next_log = time.monotonic() + log_interval_s
-    while not stop.is_set() and not world.done.is_set():
+    said_done = False
+    while not stop.is_set() and not world.ended.is_set():
         stop.wait(0.1)
-        if time.monotonic() >= next_log:
+        if world.done.is_set() and not said_done:
+            said_done = True
+            st = world.status()
+            log.info("sitl: scenario %s complete (collisions %s); running until stopped "
+                     "(Ctrl-C or SIGTERM)", st.get("scenario"), st.get("collisions"))
+        elif time.monotonic() >= next_log and not said_done:
             next_log += log_interval_s
             _log_progress(world.status())
     if stop.is_set():

@@ -72,7 +72,13 @@ class WorldConfig(_Strict):
         The monitor's rate: truth read, clearance/collision/capture evaluated, one
         trajectory row written this often (Hz).
     duration_s : float | None
-        Scenario time at which the run ends; None = the scenario's ``duration_s``.
+        Scenario time at which the run ends (the world stops and ``apf-mav sitl``
+        exits); None = the scenario's ``duration_s``, after which the world does what
+        ``after_end`` says.
+    after_end : {"hold", "loop", "stop"}
+        After the scenario's end (no ``duration_s`` given): keep publishing the tracks
+        held at their final state with zero velocity (default; ``apf-mav sitl`` runs
+        until SIGINT/SIGTERM, like PX4's SITL), loop the scenario's motions, or stop.
     start_on : {"immediate", "armed", "key"}
         When the scenario clock starts (t = 0): at once; when every vehicle's truth says
         armed and in OFFBOARD (PX4) / GUIDED (ArduPilot); or when any sample arrives on
@@ -106,6 +112,7 @@ class WorldConfig(_Strict):
     seed: int = 0
     rate_hz: Annotated[float, Field(gt=0.0, le=1000.0)] = 50.0
     duration_s: Annotated[float, Field(gt=0.0, le=86_400.0)] | None = None
+    after_end: Literal["hold", "loop", "stop"] = "hold"
     start_on: Literal["immediate", "armed", "key"] = "immediate"
     start_delay_s: Annotated[float, Field(ge=0.0, le=3600.0)] = 0.0
     start_timeout_s: Annotated[float, Field(gt=0.0)] | None = None

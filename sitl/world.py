@@ -27,9 +27,14 @@ Start. The scenario clock's t = 0 comes per ``start_on``: ``immediate`` (at
 ``start_delay_s``. t = 0 is put on the sensor grid, so a seed gives the same messages.
 Before t = 0 the tracks are held at their t = 0 positions, zero velocity.
 
-End. At ``duration_s`` of scenario time the thread finishes (``done`` is set);
-:meth:`World.stop` (also on leaving the ``with`` block) joins it, undeclares everything
-and writes ``summary.json`` and ``trajectory.csv`` into ``out_dir``.
+End. At ``duration_s`` of scenario time the referee's run is complete (``done`` is set).
+With ``[world] duration_s`` given (a bound) or ``after_end = "stop"`` the thread then
+finishes (``ended`` is set); otherwise, like a SITL that runs until stopped, it goes on
+publishing the tracks held at their final state (``after_end = "hold"``, zero velocity)
+or looping the scenario's motions (``"loop"``) until :meth:`World.stop`. :meth:`World.stop`
+(also on leaving the ``with`` block) joins it, undeclares everything and writes
+``summary.json`` (and closes ``trajectory.csv``, whose rows are written as the monitor
+makes them, so a long run keeps no trajectory in memory) into ``out_dir``.
 """
 
 from __future__ import annotations
@@ -207,7 +212,11 @@ class World:
         self.status_key = f"{self.prefix}/world/status"
         self.start_key = f"{self.prefix}/world/start"
         self.published = 0
-        self.done = threading.Event()
+        self.done = threading.Event()   # the referee's run is complete
+        self.ended = threading.Event()  # the world's thread has finished
+        self._keep_publishing = (settings.duration_s is None
+                                 and settings.after_end in ("hold", "loop"))
+        self._trajectory_files: dict[str, Any] = {}
         self.started = threading.Event()
         self._stop = threading.Event()
         self._trigger = threading.Event()
@@ -319,7 +328,9 @@ class World:
                 self._publish_due(now)
                 self._status_due(now)
                 if self._finished and not self._pending:
-                    break  # the run is over and every sample taken has been published
+                    self._complete()
+                    if not self._keep_publishing:
+                        break  # the run is over and every sample taken has been published
                 wake = min(self._grid_mono(self._k), self._next_monitor, self._next_status,
                            self._pending[0][0] if self._pending else math.inf)
                 self._stop.wait(max(0.0, min(wake - time.monotonic(), 0.5)))
@@ -330,6 +341,15 @@ class World:
             self._finished = True
             self._publish_status(time.monotonic())
             self.done.set()
+            self.ended.set()
+
+    def _complete(self) -> None:
+        if not self.done.is_set():
+            self._publish_status(time.monotonic())
+            self.done.set()
+            if self._keep_publishing:
+                log.info("world: scenario complete; %s its tracks until stopped",
+                         "holding" if self.settings.after_end == "hold" else "looping")
 
     def _grid_mono(self, k: int) -> float:
         return self._mono0 + k / self.settings.track_rate_hz
@@ -349,6 +369,7 @@ class World:
                 log.error("world: start condition (%s) not met within %.1f s, ending",
                           s.start_on, s.start_timeout_s)
                 self._finished = True
+                self._keep_publishing = False
                 return
         if self._trigger_mono is not None and now >= self._trigger_mono + s.start_delay_s:
             # t = 0 on the sensor grid: the next sample is the scenario's first.
@@ -360,7 +381,7 @@ class World:
             log.info("world: scenario clock started, duration %.1f s", self.duration_s)
 
     def _sample_due(self, now: float) -> None:
-        if self._finished:
+        if self._finished and not self._keep_publishing:
             self._k = max(self._k, math.ceil((now - self._mono0) * self.settings.track_rate_hz))
             return
         rate = self.settings.track_rate_hz
@@ -379,8 +400,11 @@ class World:
             elif k >= self._k0:
                 t_s = (k - self._k0) / rate
                 if t_s > self.duration_s:
-                    continue
-                kin = [tr.motion.at(t_s) for tr in self.tracks]
+                    if not self._keep_publishing:
+                        continue
+                    kin = self._after_end(t_s)
+                else:
+                    kin = [tr.motion.at(t_s) for tr in self.tracks]
             else:
                 continue
             stamp = self._epoch0 + k / rate
@@ -390,6 +414,11 @@ class World:
                     due = self._grid_mono(k) + self.sensor.settings.latency_s
                     heapq.heappush(self._pending, (due, self._seq, ms))
                     self._seq += 1
+
+    def _after_end(self, t_s: float) -> list[Kinematics]:
+        if self.settings.after_end == "loop":
+            return [tr.motion.at(t_s % self.duration_s) for tr in self.tracks]
+        return [_held(tr.motion.at(self.duration_s)) for tr in self.tracks]
 
     def _publish_due(self, now: float) -> None:
         while self._pending and self._pending[0][0] <= now:
@@ -410,6 +439,7 @@ class World:
         t_s = now - t0
         truths = {name: truth_sample(f()) for name, f in self._truths.items()}
         steps = self.monitor.step(t_s, truths)
+        self._flush_trajectory()
         self._last_t_s = t_s
         period = 1.0 / self.settings.rate_hz
         self._next_monitor = max(self._next_monitor + period, now + 0.2 * period)
@@ -473,6 +503,30 @@ class World:
         duration = self._last_t_s if self.monitor.steps else 0.0
         return self.monitor.summary(self.planner_label, duration)
 
+    def _flush_trajectory(self) -> None:
+        """Append the monitor's new trajectory rows to the CSV files and drop them from
+        memory (a SITL that runs for hours must not keep its trajectory in RAM)."""
+        if not self.monitor_settings.trajectory:
+            return
+        if self.settings.out_dir is None:
+            for plan in self.plans:  # nowhere to write: keep nothing
+                del self.monitor.trajectory_rows(plan.name)[:]
+            return
+        if not self._trajectory_files:
+            out = Path(self.settings.out_dir)
+            out.mkdir(parents=True, exist_ok=True)
+            single = len(self.plans) == 1
+            for plan in self.plans:
+                name = "trajectory.csv" if single else f"trajectory_{plan.name}.csv"
+                fh = (out / name).open("w", newline="", encoding="utf-8")
+                writer = csv.writer(fh)
+                writer.writerow(self.monitor.trajectory_header())
+                self._trajectory_files[plan.name] = (fh, writer)
+        for plan in self.plans:
+            rows = self.monitor.trajectory_rows(plan.name)
+            self._trajectory_files[plan.name][1].writerows(rows)
+            del rows[:]
+
     def _write_outputs(self, summary: dict[str, Any]) -> None:
         if self.settings.out_dir is None:
             return
@@ -480,14 +534,10 @@ class World:
         out.mkdir(parents=True, exist_ok=True)
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n",
                                           encoding="utf-8")
-        if self.monitor_settings.trajectory:
-            single = len(self.plans) == 1
-            for plan in self.plans:
-                name = "trajectory.csv" if single else f"trajectory_{plan.name}.csv"
-                with (out / name).open("w", newline="", encoding="utf-8") as fh:
-                    w = csv.writer(fh)
-                    w.writerow(self.monitor.trajectory_header())
-                    w.writerows(self.monitor.trajectory_rows(plan.name))
+        self._flush_trajectory()
+        for fh, _ in self._trajectory_files.values():
+            fh.close()
+        self._trajectory_files.clear()
         log.info("world: wrote %s", out / "summary.json")
 
 

@@ -197,6 +197,42 @@ def test_sitl_runs_publishes_and_stops_cleanly_on_signal(
     assert "signal received" in proc.text()
 
 
+def test_sitl_runs_past_the_scenario_end_until_stopped(
+        tmp_path: Path, ports: tuple[int, list[int]], sitl_runs: list[SitlProcess]) -> None:
+    """No --duration: like PX4's SITL it keeps running after the scenario's 1 s; the
+    world holds the tracks at their final state (zero velocity) and the autopilot keeps
+    heartbeating, until SIGINT."""
+    zport, mports = ports
+    proc = SitlProcess(write_config(tmp_path, zport, mports, duration=1.0), tmp_path)
+    sitl_runs.append(proc)
+    wait_heartbeat(mports[0], proc)
+    end = time.monotonic() + START_TIMEOUT_S
+    while "scenario sitl_e2e complete" not in proc.text():
+        assert time.monotonic() < end and proc.proc.poll() is None, proc.text()
+        time.sleep(0.1)  # polling the log file
+    held = []
+    with open_session(loopback_settings(connect=zport)) as session, TrackSubscriber(
+            session, [key_goal("apf", "uav1")]) as sub:
+        end = time.monotonic() + START_TIMEOUT_S
+        while len(held) < 5:
+            assert time.monotonic() < end and proc.proc.poll() is None, proc.text()
+            for key, payload, recv in sub.drain():
+                held += [d.measurement for d in decode(payload, recv, source_key=key)
+                         if d.measurement is not None]
+            time.sleep(0.02)  # the subscriber's polling period
+    # the goal's state at t = 1 s: position (10, 0) + (0.5, 0) * 1 s, velocity zero
+    for m in held:
+        assert m.pos_ned_m[:2] == pytest.approx((10.5, 0.0), abs=0.3)  # 0.05 m noise
+        assert m.vel_ned_m_s[:2] == pytest.approx((0.0, 0.0), abs=0.3)
+    wait_heartbeat(mports[0], proc)  # the autopilot is still there
+    assert proc.proc.poll() is None
+    proc.proc.send_signal(signal.SIGINT)
+    rc, _ = proc.wait_exit(EXIT_BUDGET_S)
+    assert rc == 0, proc.text()
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["duration_s"] == pytest.approx(1.0, abs=0.1)  # the referee's run
+
+
 def test_sitl_ends_by_itself_at_the_duration_with_two_vehicles(
         tmp_path: Path, ports: tuple[int, list[int]], sitl_runs: list[SitlProcess]) -> None:
     zport, mports = ports
