@@ -88,7 +88,10 @@ def wrap_pi(angle_rad: float) -> float:
 def limit_velocity(vel: Vec, limits: VehicleLimits) -> Vec:
     """Clip a velocity command: horizontal norm, climb (-z) and descent (+z) limits."""
     out = vel.copy()
-    out[:2] = clip_norm(vel[:2], limits.max_speed_xy_m_s)
+    n = math.hypot(vel[0], vel[1])
+    lim = limits.max_speed_xy_m_s
+    if n > lim:
+        out[:2] *= lim / n  # (lim = 0: stopped)
     out[2] = min(max(vel[2], -limits.max_speed_up_m_s), limits.max_speed_down_m_s)
     return out
 

@@ -153,6 +153,8 @@ class ParamStore:
         self._order = list(self._specs)
         self._values = {s.name: s.default for s in self._specs.values()}
         self._lock = threading.Lock()
+        self.version = 0  # bumped by every set(): derived values may be cached on it
+        self._limits: tuple[int, VehicleLimits] | None = None
         for name, value in (overrides or {}).items():
             self.set(name, value)
 
@@ -195,6 +197,7 @@ class ParamStore:
                              f"[{spec.minimum:g}, {spec.maximum:g}]")
         with self._lock:
             self._values[name] = value
+            self.version += 1
         return value
 
     def encode(self, name: str) -> tuple[float, int]:
@@ -214,6 +217,15 @@ class ParamStore:
 
     def limits(self) -> VehicleLimits:
         """The speed/acceleration/turn limits the dynamics use, in SI units."""
+        cached = self._limits
+        if cached is not None and cached[0] == self.version:
+            return cached[1]
+        version = self.version
+        lim = self._make_limits()
+        self._limits = (version, lim)
+        return lim
+
+    def _make_limits(self) -> VehicleLimits:
         g = self.get
         names = set(self._order)
         if "MPC_XY_VEL_MAX" in names:

@@ -104,12 +104,28 @@ class AutopilotRules(ABC):
     def custom_mode(self, main: int, sub: int) -> int:
         """HEARTBEAT.custom_mode named by DO_SET_MODE's param2 (and param3 on PX4)."""
 
+    @abstractmethod
+    def mode_params(self, name: str) -> tuple[int, int]:
+        """DO_SET_MODE's (param2, param3) that name mode ``name`` (inverse of
+        :meth:`custom_mode`); ValueError for a mode the table has not."""
+
+    @abstractmethod
+    def takeoff_param7(self, alt_m: float, home_alt_amsl_m: float | None) -> float:
+        """NAV_TAKEOFF's param7 for ``alt_m`` above home, as this autopilot reads it."""
+
     def mode_name(self, custom_mode: int) -> str | None:
         """The mode with this custom_mode, or None."""
         for name, value in self.table.items():
             if value == custom_mode:
                 return name
         return None
+
+    def _custom(self, name: str) -> int:
+        try:
+            return self.table[name]
+        except KeyError:
+            raise ValueError(f"mode {name!r} is not a {self.dialect} {self.vehicle} mode; "
+                             f"known: {', '.join(sorted(self.table))}") from None
 
     def refuse_mode(self, logic: FlightLogic, name: str, now_s: float) -> int | None:
         """A MAV_RESULT if switching to ``name`` now is refused, else None."""

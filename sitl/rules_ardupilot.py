@@ -72,6 +72,13 @@ class ArduPilotRules(AutopilotRules):
         del sub
         return main
 
+    def mode_params(self, name: str) -> tuple[int, int]:
+        return self._custom(name), 0
+
+    def takeoff_param7(self, alt_m: float, home_alt_amsl_m: float | None) -> float:
+        del home_alt_amsl_m
+        return alt_m  # above home
+
     def mode_entered(self, logic: FlightLogic, name: str) -> None:
         del name
         logic.setpoint = None  # GUIDED starts from a position hold where it is

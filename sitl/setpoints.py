@@ -17,7 +17,6 @@ from apf_mav.io import modes
 from sitl.dynamics import Vec, VehicleState
 
 _TM = modes.TypeMask
-_GROUPS = (modes.POSITION_IGNORE_BITS, modes.VELOCITY_IGNORE_BITS, modes.ACCEL_IGNORE_BITS)
 _BODY = (modes.MAV_FRAME_BODY_NED, modes.MAV_FRAME_BODY_OFFSET_NED)
 
 
@@ -82,12 +81,14 @@ def parse_target(mask: int, frame: int, pos: Vec, vel: Vec, acc: Vec, yaw: float
     p = _masked(pos, mask, (_TM.IGNORE_PX, _TM.IGNORE_PY, _TM.IGNORE_PZ))
     v = _masked(vel, mask, (_TM.IGNORE_VX, _TM.IGNORE_VY, _TM.IGNORE_VZ))
     a = _masked(acc, mask, (_TM.IGNORE_AX, _TM.IGNORE_AY, _TM.IGNORE_AZ))
-    ignored = sum(bin(mask & bits).count("1") for bits in _GROUPS)
-    nan_used = sum(int(np.isnan(x).sum()) for x in (p, v, a)) > ignored
+    ignored = bin(mask & (modes.POSITION_IGNORE_BITS | modes.VELOCITY_IGNORE_BITS
+                          | modes.ACCEL_IGNORE_BITS)).count("1")
+    allv = np.concatenate((p, v, a))
+    nan_used = int(np.isnan(allv).sum()) > ignored
+    if np.isinf(allv).any():
+        return ParsedTarget(None, "infinite value in a used field", nan_used)
     if horizontal_only:
         p[2], v[2], a[:] = math.nan, math.nan, math.nan
-    if not all(np.all(np.isfinite(x) | np.isnan(x)) for x in (p, v, a)):
-        return ParsedTarget(None, "infinite value in a used field", nan_used)
     if frame in _BODY:
         p, v, a = _body_to_ned(state, p, v, a)
     elif frame == modes.MAV_FRAME_LOCAL_OFFSET_NED:

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -48,8 +49,12 @@ Vec = NDArray[np.float64]
 GRAVITY_M_S2 = 9.80665
 
 
+def _norm(v: Vec) -> float:
+    return math.sqrt(float(v @ v))
+
+
 def clip_norm(v: Vec, limit: float) -> Vec:
-    n = float(np.linalg.norm(v))
+    n = _norm(v)
     return v * (limit / n) if n > limit > 0.0 or (limit == 0.0 and n > 0.0) else v
 
 
@@ -57,7 +62,7 @@ def sqrt_controller(error: Vec, p: float, second_order_limit: float, dt: float) 
     """ArduPilot's ``sqrt_controller`` (AP_Math/control.cpp) on a vector: linear
     ``p e`` within ``limit / p^2`` of zero, ``sqrt(2 limit (|e| - limit / (2 p^2)))``
     beyond, never more than ``|e| / dt`` (it would overshoot in one step)."""
-    n = float(np.linalg.norm(error))
+    n = _norm(error)
     if n == 0.0:
         return np.zeros_like(error)
     linear = second_order_limit / (p * p)
@@ -137,12 +142,54 @@ class _LaggedVehicle(VelocityLoop, ABC):
         return v + 0.5 * (a0 + a1) * dt, v * dt + (a0 / 3.0 + a1 / 6.0) * dt * dt
 
 
+@dataclass(frozen=True, slots=True)
+class _Px4Gains:
+    p: Vec
+    i: Vec
+    d: Vec
+    acc_xy_max: float
+    tau_att_s: float
+
+    @staticmethod
+    def read(params: ParamStore) -> _Px4Gains:
+        g = params.get
+        p_xy, i_xy, d_xy = g("MPC_XY_VEL_P_ACC"), g("MPC_XY_VEL_I_ACC"), g("MPC_XY_VEL_D_ACC")
+        return _Px4Gains(np.array([p_xy, p_xy, g("MPC_Z_VEL_P_ACC")]),
+                         np.array([i_xy, i_xy, g("MPC_Z_VEL_I_ACC")]),
+                         np.array([d_xy, d_xy, 0.0]),
+                         GRAVITY_M_S2 * math.tan(math.radians(g("MPC_TILTMAX_AIR"))),
+                         1.0 / g("MC_ROLL_P"))
+
+
+@dataclass(frozen=True, slots=True)
+class _ArduCopterGains:
+    jerk_xy: float
+    jerk_z: float
+    p: Vec
+    acc_lean_max: float
+    tau_att_s: float
+
+    @staticmethod
+    def read(params: ParamStore) -> _ArduCopterGains:
+        g = params.get
+        return _ArduCopterGains(g("PSC_JERK_XY"), g("PSC_JERK_Z"),
+                                np.array([g("PSC_VELXY_P"), g("PSC_VELXY_P"), g("PSC_VELZ_P")]),
+                                GRAVITY_M_S2 * math.tan(math.radians(g("ANGLE_MAX") / 100.0)),
+                                g("ATC_INPUT_TC"))
+
+
 class Px4VelocityLoop(_LaggedVehicle):
     """PX4's multicopter velocity PID (see the module docstring)."""
 
     def __init__(self, params: ParamStore) -> None:
         super().__init__(params)
         self._int = np.zeros(3)
+        self._gains: tuple[int, _Px4Gains] | None = None
+
+    def gains(self) -> _Px4Gains:
+        if self._gains is None or self._gains[0] != self.params.version:
+            self._gains = (self.params.version, _Px4Gains.read(self.params))
+        return self._gains[1]
 
     def reset(self, vel_ned_m_s: Vec) -> None:
         del vel_ned_m_s
@@ -151,24 +198,19 @@ class Px4VelocityLoop(_LaggedVehicle):
 
     def step(self, v: Vec, v_ref: Vec, a_ff: Vec, dt: float,
              limits: VehicleLimits) -> tuple[Vec, Vec]:
-        g = self.params.get
-        p_xy, p_z = g("MPC_XY_VEL_P_ACC"), g("MPC_Z_VEL_P_ACC")
-        gain_p = np.array([p_xy, p_xy, p_z])
-        gain_i = np.array([g("MPC_XY_VEL_I_ACC"), g("MPC_XY_VEL_I_ACC"), g("MPC_Z_VEL_I_ACC")])
-        gain_d = np.array([g("MPC_XY_VEL_D_ACC"), g("MPC_XY_VEL_D_ACC"), 0.0])
+        k = self.gains()
         err = v_ref - v
-        a_sp = a_ff + gain_p * err + self._int - gain_d * self._acc
+        a_sp = a_ff + k.p * err + self._int - k.d * self._acc
         a_lim = a_sp.copy()
-        a_lim[:2] = clip_norm(a_sp[:2], GRAVITY_M_S2 * math.tan(math.radians(
-            g("MPC_TILTMAX_AIR"))))
+        a_lim[:2] = clip_norm(a_sp[:2], k.acc_xy_max)
         a_lim[2] = min(max(a_sp[2], -limits.max_accel_up_m_s2), limits.max_accel_down_m_s2)
         e_int = err.copy()
-        e_int[:2] -= (2.0 / p_xy) * (a_sp[:2] - a_lim[:2])  # tracking anti-windup
+        e_int[:2] -= (2.0 / k.p[0]) * (a_sp[:2] - a_lim[:2])  # tracking anti-windup
         if a_lim[2] != a_sp[2] and err[2] * (a_sp[2] - a_lim[2]) > 0.0:
             e_int[2] = 0.0  # saturated vertically: stop integrating that way
-        self._int = self._int + gain_i * e_int * dt
+        self._int = self._int + k.i * e_int * dt
         self._int[2] = min(max(self._int[2], -GRAVITY_M_S2), GRAVITY_M_S2)
-        return self._respond(v, a_lim, dt, 1.0 / g("MC_ROLL_P"))
+        return self._respond(v, a_lim, dt, k.tau_att_s)
 
 
 class ArduCopterVelocityLoop(_LaggedVehicle):
@@ -178,6 +220,12 @@ class ArduCopterVelocityLoop(_LaggedVehicle):
         super().__init__(params)
         self._vel_des = np.zeros(3)
         self._acc_des = np.zeros(3)
+        self._gains: tuple[int, _ArduCopterGains] | None = None
+
+    def gains(self) -> _ArduCopterGains:
+        if self._gains is None or self._gains[0] != self.params.version:
+            self._gains = (self.params.version, _ArduCopterGains.read(self.params))
+        return self._gains[1]
 
     def reset(self, vel_ned_m_s: Vec) -> None:
         self._vel_des = np.array(vel_ned_m_s, dtype=np.float64)
@@ -186,16 +234,14 @@ class ArduCopterVelocityLoop(_LaggedVehicle):
 
     def step(self, v: Vec, v_ref: Vec, a_ff: Vec, dt: float,
              limits: VehicleLimits) -> tuple[Vec, Vec]:
-        g = self.params.get
+        k = self.gains()
         self._vel_des = self._vel_des + self._acc_des * dt  # update_vel_accel
-        for axes, accel, jerk in ((slice(0, 2), limits.max_accel_xy_m_s2, g("PSC_JERK_XY")),
-                                  (slice(2, 3), limits.max_accel_up_m_s2, g("PSC_JERK_Z"))):
+        for axes, accel, jerk in ((slice(0, 2), limits.max_accel_xy_m_s2, k.jerk_xy),
+                                  (slice(2, 3), limits.max_accel_up_m_s2, k.jerk_z)):
             target = clip_norm(sqrt_controller(v_ref[axes] - self._vel_des[axes],
                                                jerk / accel, jerk, dt), accel) + a_ff[axes]
             self._acc_des[axes] = self._acc_des[axes] + clip_norm(
                 target - self._acc_des[axes], jerk * dt)  # shape_accel: jerk-limited
-        gain = np.array([g("PSC_VELXY_P"), g("PSC_VELXY_P"), g("PSC_VELZ_P")])
-        a_cmd = self._acc_des + gain * (self._vel_des - v)
-        a_cmd[:2] = clip_norm(a_cmd[:2], GRAVITY_M_S2 * math.tan(math.radians(
-            g("ANGLE_MAX") / 100.0)))
-        return self._respond(v, a_cmd, dt, g("ATC_INPUT_TC"))
+        a_cmd = self._acc_des + k.p * (self._vel_des - v)
+        a_cmd[:2] = clip_norm(a_cmd[:2], k.acc_lean_max)
+        return self._respond(v, a_cmd, dt, k.tau_att_s)

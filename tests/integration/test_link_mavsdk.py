@@ -173,8 +173,7 @@ def test_watchdog_stops_the_mock_vehicle() -> None:
     """Against the mock autopilot: the vehicle stops and ends in LOITER (hold)."""
     port = free_udp_port()
     link = mavsdk_link(port, setpoint_watchdog_s=WATCHDOG_S)
-    ap = MockAutopilot(AutopilotConfig(links=[f"udpout://127.0.0.1:{port}"],
-                                       offboard_stream_required_s=0.5)).start()
+    ap = MockAutopilot(AutopilotConfig(links=[f"udpout://127.0.0.1:{port}"])).start()
     try:
         assert link.wait_autopilot(15.0)
         assert link.arm().accepted

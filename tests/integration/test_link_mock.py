@@ -1,9 +1,10 @@
 """Both link backends against the real MockAutopilot over real UDP (PX4 SITL layout: the
 autopilot sends to the link's udpin port).
 
-Each case connects, reads telemetry, arms, enters OFFBOARD (PX4: while streaming, as PX4
-requires) or GUIDED (ArduPilot; Copter takes off first), streams a velocity and checks the
-vehicle's *true* motion (MockAutopilot.truth()) against the command.
+Each case connects, reads telemetry, arms, enters OFFBOARD (PX4: while streaming; a
+recent setpoint is what PX4 requires) or GUIDED (ArduPilot; Copter takes off first),
+streams a velocity and checks the vehicle's *true* motion (MockAutopilot.truth()) against
+the command.
 
 Tolerances: true velocity within 0.15 m/s of the command (the mock's velocity loop has a
 0.3 s time constant; streamed until it holds, up to 15 s), link telemetry position
@@ -36,8 +37,7 @@ def rig(request: pytest.FixtureRequest) -> Iterator[tuple[VehicleLink, MockAutop
     port = free_udp_port()
     link = connect_link(LinkSettings(backend=backend, url=f"udpin://127.0.0.1:{port}"))
     ap = MockAutopilot(AutopilotConfig(dialect=dialect, vehicle=vehicle,
-                                       links=[f"udpout://127.0.0.1:{port}"],
-                                       offboard_stream_required_s=0.5))
+                                       links=[f"udpout://127.0.0.1:{port}"]))
     ap.start()
     try:
         yield link, ap

@@ -40,7 +40,7 @@ def test_world_starts_when_armed_in_offboard_and_monitors_the_flight(tmp_path: P
     assert initial_position_ned(plan) == (3.0, 4.0, 0.0)
     port = free_udp_port()
     ap_cfg = AutopilotConfig.model_validate({
-        "links": [f"udpout://127.0.0.1:{port}"], "offboard_stream_required_s": 0.5})
+        "links": [f"udpout://127.0.0.1:{port}"]})
     vel = (1.0, 0.0, -0.5)   # north 1 m/s while climbing (PX4 climbs from offboard)
     with MockAutopilot(ap_cfg, initial_position_ned=initial_position_ned(plan)) as ap, \
             open_session(loopback_settings()) as session:

@@ -1,0 +1,429 @@
+"""A simulated vehicle link: the companion's link interface on the mock's own flight logic.
+
+:class:`SimulatedVehicleLink` offers what ``apf_mav.io.mavlink_link.VehicleLink`` offers
+(telemetry, setpoints, commands with futures, stats, close), with no sockets and no
+threads: time moves only when the caller calls :meth:`advance`. Behind it runs what runs
+behind the UDP mock (``sitl.autopilot.MockAutopilot``), not a copy of it:
+
+- the same :class:`~sitl.flight.FlightLogic` with the same rules classes
+  (``sitl/rules_px4.py``, ``sitl/rules_ardupilot.py``) and velocity loops
+  (``sitl/vehicle_loops.py``), stepped at ``config.rate_hz`` on the same fixed grid;
+- the same command dispatch (``sitl.commands.flight_command``) and telemetry schedule
+  (``sitl.streams.StreamSchedule``, HEARTBEAT 1 Hz, LOCAL_POSITION_NED 30 Hz, ...), so
+  the link hears mode and position as late as over UDP;
+- the same failsafes (PX4 offboard loss after COM_OF_LOSS_T, ArduPilot GUID_TIMEOUT);
+- the same link faults, seeded as the mock seeds them: each setpoint and command
+  (inbound) and each telemetry message and ACK (outbound) may be lost, delayed or
+  duplicated per ``config.faults``.
+
+The link side behaves as the pymavlink backend does: commands are COMMAND_LONGs with its
+params (PX4 DO_SET_MODE main/sub, NAV_TAKEOFF param7 AMSL), resent after
+``settings.command_timeout_s`` up to ``command_retries`` times, a second command with the
+same id supersedes the first; mode-based commands before the first HEARTBEAT resolve at
+once with ``result=None``; acceleration is never sent to an ArduPilot rover. Every
+``*_async`` future resolves on a later :meth:`advance` (or at once); the blocking forms
+advance the clock themselves until theirs resolves. Deterministic for a seed.
+"""
+
+from __future__ import annotations
+
+import math
+from concurrent.futures import Future
+from dataclasses import dataclass
+from typing import Self
+
+import numpy as np
+
+from apf_mav.io import modes
+from apf_mav.io.mavlink_link import (
+    ARM_FORCE_MAGIC,
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MODE,
+    MAV_CMD_NAV_TAKEOFF,
+    BlockingCommands,
+    CommandResult,
+    LinkSettings,
+    LinkStats,
+    Telemetry,
+    accel_allowed,
+    check_vector,
+    resolved_future,
+)
+from sitl import commands as cmd
+from sitl.autopilot_config import AutopilotConfig
+from sitl.dynamics import Vec, VehicleState
+from sitl.faults import DelayLine, FaultInjector
+from sitl.flight import FlightLogic, Truth
+from sitl.params import ParamStore
+from sitl.streams import StreamSchedule
+from sitl.telemetry import Snapshot
+
+__all__ = ["SimulatedVehicleLink"]
+
+_NAN3 = np.full(3, math.nan)
+_MAV_TYPE = {"multicopter": 2, "rover": 10}  # MAV_TYPE_QUADROTOR, MAV_TYPE_GROUND_ROVER
+
+
+@dataclass(frozen=True, slots=True)
+class _Setpoint:
+    mask: int
+    vel: Vec
+    acc: Vec
+
+
+@dataclass(frozen=True, slots=True)
+class _Command:
+    command: int
+    params: tuple[float, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class _Ack:
+    command: int
+    result: int
+
+
+@dataclass(frozen=True, slots=True)
+class _Stream:
+    name: str
+    snap: Snapshot
+
+
+@dataclass(slots=True)
+class _Pending:
+    future: Future[CommandResult]
+    params: tuple[float, ...]
+    first_s: float
+    sent_s: float
+    attempts: int
+
+
+@dataclass(slots=True)
+class _Heard:
+    """What the link side has heard (as a backend's LinkState)."""
+
+    hb_s: float | None = None
+    custom_mode: int = 0
+    mode: str = ""
+    armed: bool = False
+    autopilot: int = 0
+    pos_s: float | None = None
+    pos: Vec | None = None
+    vel: Vec | None = None
+    landed: bool | None = None
+    home_alt_m: float | None = None
+
+
+class SimulatedVehicleLink(BlockingCommands):
+    """A vehicle link to a simulated autopilot (see the module docstring).
+
+    Parameters
+    ----------
+    config
+        The autopilot (dialect, vehicle, parameters, rate, streams, dynamics, faults);
+        its ``links`` are not used.
+    initial_position_ned
+        Start position as for the mock (a multicopter above ground starts armed, holding).
+    seed
+        Seeds the gusts and the faults exactly as ``MockAutopilot(seed=...)`` does.
+    settings
+        The link's own settings (command timeout and retries, heartbeat timeout).
+    start_s
+        The clock's start value (seconds); telemetry times are on this clock.
+    """
+
+    def __init__(self, config: AutopilotConfig, *, initial_position_ned: object | None = None,
+                 seed: int = 0, settings: LinkSettings | None = None,
+                 start_s: float = 0.0) -> None:
+        self.config = config
+        self.settings = settings or LinkSettings.model_validate({})
+        self.params = ParamStore(config.dialect, config.vehicle, config.params)
+        start = VehicleState.at_rest((0.0, 0.0, 0.0) if initial_position_ned is None
+                                     else initial_position_ned)
+        self._logic = FlightLogic(config, self.params, start, seed=seed)
+        self._rules = self._logic.rules
+        fseed = (seed * 1_000_003 + config.faults.seed) & 0xFFFFFFFF
+        self._fault_up = FaultInjector(config.faults.for_inbound(), fseed)
+        self._fault_down = FaultInjector(config.faults.for_outbound(), fseed + 1)
+        self._up: DelayLine[_Setpoint | _Command] = DelayLine()
+        self._down: DelayLine[_Ack | _Stream] = DelayLine()
+        self._streams = StreamSchedule(config.initial_stream_rates_hz(), config.rate_hz)
+        self._dt = 1.0 / config.rate_hz
+        self._t0 = start_s
+        self._now = start_s
+        self._ticks = 0
+        self._heard = _Heard()
+        self._pending: dict[int, _Pending] = {}
+        self._counts = dict.fromkeys(("sent", "received", "setpoints_sent", "heartbeats_sent",
+                                      "commands_sent", "command_timeouts"), 0)
+        self._closed = False
+        self.statustexts: list[tuple[float, str]] = []  # (time, text), the last 100
+
+    # ------------------------------------------------------------------ the clock
+    @property
+    def now_s(self) -> float:
+        return self._now
+
+    def advance(self, dt_s: float) -> None:
+        """Move the clock by ``dt_s`` seconds: deliver what falls due, in time order, and
+        step the vehicle on its physics grid."""
+        if not (math.isfinite(dt_s) and dt_s >= 0.0):
+            raise ValueError(f"advance: dt_s must be finite and >= 0, got {dt_s!r}")
+        target = self._now + dt_s
+        while True:
+            t_tick = self._t0 + (self._ticks + 1) * self._dt
+            t_next = min(t_tick, self._up.next_due_s() or math.inf,
+                         self._down.next_due_s() or math.inf)
+            if t_next > target + 1e-12:
+                break
+            self._now = max(self._now, t_next)
+            self._deliver_up()
+            self._deliver_down()
+            if t_tick <= self._now + 1e-12:
+                self._tick()
+        self._now = target
+
+    def _tick(self) -> None:
+        self._ticks += 1
+        tick_s = self._t0 + self._ticks * self._dt
+        self._logic.step(self._dt, tick_s - self._t0)
+        for _, text in self._logic.statustexts:
+            self.statustexts.append((tick_s, text))
+        self._logic.statustexts.clear()
+        del self.statustexts[:-100]
+        due = self._streams.due(tick_s - self._t0)
+        if due:
+            snap = self._snapshot(tick_s - self._t0)
+            for name in due:
+                self._downlink(_Stream(name, snap))
+        self._poll_commands()
+
+    def _snapshot(self, time_s: float) -> Snapshot:
+        lg, s = self._logic, self._logic.state
+        return Snapshot(time_s, self._rules.autopilot_id, lg.vehicle, lg.mode, lg.custom_mode,
+                        lg.behaviour, self._rules.manual_input(lg.mode), lg.armed,
+                        lg.landed_state(), s.pos_ned_m.copy(), s.vel_ned_m_s.copy(),
+                        s.acc_ned_m_s2.copy(), s.yaw_rad)
+
+    # ------------------------------------------------------------------ the wire
+    def _uplink(self, item: _Setpoint | _Command) -> None:
+        self._counts["sent"] += 1
+        for when in self._fault_up.deliveries(self._now):
+            self._up.push(when, item)
+        self._deliver_up()
+
+    def _downlink(self, item: _Ack | _Stream) -> None:
+        for when in self._fault_down.deliveries(self._now):
+            self._down.push(when, item)
+
+    def _deliver_up(self) -> None:
+        t = self._now - self._t0
+        for item in self._up.pop_due(self._now):
+            if isinstance(item, _Setpoint):
+                self._logic.position_target(item.mask, modes.MAV_FRAME_LOCAL_NED, _NAN3,
+                                            item.vel, item.acc, 0.0, t)
+            else:
+                self._downlink(_Ack(item.command, cmd.flight_command(
+                    self._logic, item.command, item.params, t)))
+
+    def _deliver_down(self) -> None:
+        for item in self._down.pop_due(self._now):
+            self._counts["received"] += 1
+            if isinstance(item, _Ack):
+                self._on_ack(item)
+            else:
+                self._hear(item.name, item.snap)
+
+    def _hear(self, name: str, s: Snapshot) -> None:
+        h = self._heard
+        if name == "HEARTBEAT":
+            h.hb_s, h.custom_mode, h.mode, h.armed = self._now, s.custom_mode, s.mode, s.armed
+            h.autopilot = s.autopilot_id
+        elif name == "LOCAL_POSITION_NED":
+            h.pos_s, h.pos, h.vel = self._now, s.pos_ned_m, s.vel_ned_m_s
+        elif name == "EXTENDED_SYS_STATE":
+            h.landed = s.landed_state == 1  # MAV_LANDED_STATE_ON_GROUND
+        elif name == "HOME_POSITION":
+            h.home_alt_m = self.config.home.alt_m
+
+    # ------------------------------------------------------------------ telemetry
+    def telemetry(self) -> Telemetry | None:
+        h = self._heard
+        if h.hb_s is None or h.pos_s is None or h.pos is None or h.vel is None:
+            return None
+        return Telemetry(
+            time_s=h.pos_s, pos_ned_m=h.pos.copy(), vel_ned_m_s=h.vel.copy(), armed=h.armed,
+            mode=h.mode, custom_mode=h.custom_mode, landed=h.landed,
+            dialect=self._rules.dialect,  # type: ignore[arg-type]
+            vehicle=self._rules.vehicle,  # type: ignore[arg-type]
+            mav_type=_MAV_TYPE[self._rules.vehicle], sysid=self.settings.target_sysid,
+            compid=self.settings.target_compid, heartbeat_age_s=self._now - h.hb_s,
+            position_age_s=self._now - h.pos_s, home_alt_amsl_m=h.home_alt_m)
+
+    def wait_autopilot(self, timeout_s: float) -> bool:
+        """Advance the clock until a heartbeat and a position are heard (or timeout_s)."""
+        end = self._now + timeout_s
+        while self.telemetry() is None and self._now < end:
+            self.advance(min(self._dt, end - self._now))
+        return self.telemetry() is not None
+
+    def autopilot_alive(self) -> bool:
+        hb = self._heard.hb_s
+        return hb is not None and self._now - hb < self.settings.heartbeat_timeout_s
+
+    def truth(self) -> Truth:
+        """The simulated vehicle's true state (time since the start of the clock)."""
+        return self._logic.truth(self._now - self._t0)
+
+    def failsafe_events(self) -> list[tuple[float, str, str]]:
+        return list(self._logic.failsafe_events)
+
+    # ------------------------------------------------------------------ setpoints
+    def send_velocity(self, vel_ned_m_s: np.ndarray, acc_ned_m_s2: np.ndarray | None = None,
+                      ) -> None:
+        vel = check_vector("vel_ned_m_s", vel_ned_m_s)
+        acc = None if acc_ned_m_s2 is None else check_vector("acc_ned_m_s2", acc_ned_m_s2)
+        if acc is not None and accel_allowed(self._rules.dialect, self._rules.vehicle):
+            sp = _Setpoint(modes.MASK_VELOCITY_ACCEL, vel, acc)
+        else:
+            sp = _Setpoint(modes.MASK_VELOCITY, vel, np.zeros(3))
+        self._counts["setpoints_sent"] += 1
+        self._uplink(sp)
+
+    def stop_setpoints(self) -> None:
+        """Nothing to stop: like the pymavlink backend, a setpoint leaves only when sent."""
+
+    def send_heartbeat(self, state_ok: bool) -> None:
+        del state_ok  # the autopilot reads no companion heartbeat
+        self._counts["sent"] += 1
+        self._counts["heartbeats_sent"] += 1
+
+    # ------------------------------------------------------------------ commands
+    def send_command_async(self, command: int, params: tuple[float, ...] = (),
+                           ) -> Future[CommandResult]:
+        if len(params) > 7 or not all(isinstance(x, int | float) for x in params):
+            raise ValueError(f"COMMAND_LONG takes up to 7 numeric params, got {params!r}")
+        if self._closed:
+            return resolved_future(CommandResult(command, None, 0, 0.0, "link closed"))
+        full = tuple(float(x) for x in params) + (0.0,) * (7 - len(params))
+        old = self._pending.pop(command, None)
+        if old is not None:
+            old.future.set_result(CommandResult(command, None, old.attempts,
+                                                self._now - old.first_s, "superseded"))
+        fut: Future[CommandResult] = Future()
+        self._pending[command] = _Pending(fut, full, self._now, self._now, 1)
+        self._counts["commands_sent"] += 1
+        self._uplink(_Command(command, full))
+        return fut
+
+    def _on_ack(self, ack: _Ack) -> None:
+        p = self._pending.pop(ack.command, None)
+        if p is not None:
+            p.future.set_result(CommandResult(ack.command, ack.result, p.attempts,
+                                              self._now - p.first_s))
+
+    def _poll_commands(self) -> None:
+        for command, p in list(self._pending.items()):
+            if self._now - p.sent_s < self.settings.command_timeout_s:
+                continue
+            if p.attempts > self.settings.command_retries:
+                del self._pending[command]
+                self._counts["command_timeouts"] += 1
+                p.future.set_result(CommandResult(command, None, p.attempts,
+                                                  self._now - p.first_s, "no ACK"))
+                continue
+            p.attempts += 1
+            p.sent_s = self._now
+            self._uplink(_Command(command, p.params))
+
+    def _dialect_known(self) -> bool:
+        return self._heard.hb_s is not None
+
+    def _unknown(self) -> Future[CommandResult]:
+        return resolved_future(CommandResult(MAV_CMD_DO_SET_MODE, None, 0, 0.0,
+                                             "autopilot dialect not known yet"))
+
+    def set_mode_async(self, name: str) -> Future[CommandResult]:
+        if not self._dialect_known():
+            return self._unknown()
+        main, sub = self._rules.mode_params(name)
+        return self.send_command_async(
+            MAV_CMD_DO_SET_MODE, (float(modes.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), main, sub))
+
+    def arm_async(self, force: bool = False) -> Future[CommandResult]:
+        return self.send_command_async(MAV_CMD_COMPONENT_ARM_DISARM,
+                                       (1.0, ARM_FORCE_MAGIC if force else 0.0))
+
+    def disarm_async(self, force: bool = False) -> Future[CommandResult]:
+        return self.send_command_async(MAV_CMD_COMPONENT_ARM_DISARM,
+                                       (0.0, ARM_FORCE_MAGIC if force else 0.0))
+
+    def takeoff_async(self, alt_m: float) -> Future[CommandResult]:
+        if not (math.isfinite(alt_m) and alt_m > 0.0):
+            raise ValueError(f"takeoff altitude must be finite and > 0 m, got {alt_m}")
+        p7 = self._rules.takeoff_param7(float(alt_m), self._heard.home_alt_m)
+        return self.send_command_async(MAV_CMD_NAV_TAKEOFF,
+                                       (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, p7))
+
+    def land_async(self) -> Future[CommandResult]:
+        """The LAND mode; a rover holds instead (as the pymavlink backend does)."""
+        if self._rules.vehicle == "rover":
+            return self.offboard_stop_async()
+        return self.set_mode_async("LAND")
+
+    def offboard_start_async(self) -> Future[CommandResult]:
+        return self.set_mode_async(self._rules.offboard_mode)
+
+    def offboard_stop_async(self) -> Future[CommandResult]:
+        return self.set_mode_async(modes.HOLD_MODE[(self._rules.dialect, self._rules.vehicle)])
+
+    def _run_until_done(self, fut: Future[CommandResult]) -> CommandResult:
+        while not fut.done():
+            self.advance(self._dt)
+        return fut.result()
+
+    def command(self, command: int, params: tuple[float, ...] = ()) -> CommandResult:
+        return self._run_until_done(self.send_command_async(command, params))
+
+    def arm(self, force: bool = False) -> CommandResult:
+        return self._run_until_done(self.arm_async(force))
+
+    def disarm(self, force: bool = False) -> CommandResult:
+        return self._run_until_done(self.disarm_async(force))
+
+    def set_mode(self, name: str) -> CommandResult:
+        return self._run_until_done(self.set_mode_async(name))
+
+    def takeoff(self, alt_m: float) -> CommandResult:
+        return self._run_until_done(self.takeoff_async(alt_m))
+
+    def land(self) -> CommandResult:
+        return self._run_until_done(self.land_async())
+
+    def offboard_start(self) -> CommandResult:
+        return self._run_until_done(self.offboard_start_async())
+
+    def offboard_stop(self) -> CommandResult:
+        return self._run_until_done(self.offboard_stop_async())
+
+    # ------------------------------------------------------------------ the rest
+    @property
+    def stats(self) -> LinkStats:
+        c = self._counts
+        return LinkStats(sent=c["sent"], received=c["received"],
+                         setpoints_sent=c["setpoints_sent"], heartbeats_sent=c["heartbeats_sent"],
+                         commands_sent=c["commands_sent"], command_timeouts=c["command_timeouts"])
+
+    def close(self) -> None:
+        """Resolve what is pending with "link closed"; later commands resolve at once."""
+        self._closed = True
+        for command, p in list(self._pending.items()):
+            p.future.set_result(CommandResult(command, None, p.attempts,
+                                              self._now - p.first_s, "link closed"))
+        self._pending.clear()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
