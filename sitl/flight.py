@@ -257,6 +257,7 @@ class FlightLogic:
         self.last_setpoint_s = now_s
         if self.rules.follows_targets(self.mode):
             self.setpoint = parsed.setpoint
+            self.rules.target_taken(self)
         return None
 
     # ------------------------------------------------------------------ stepping

@@ -161,6 +161,10 @@ class AutopilotRules(ABC):
         del mode
         return True
 
+    def target_taken(self, logic: FlightLogic) -> None:
+        """Side effects of a setpoint becoming the target."""
+        del logic
+
     def leaves_ground_on_velocity(self) -> bool:
         """Whether a climbing velocity setpoint takes a landed multicopter off."""
         return True

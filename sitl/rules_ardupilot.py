@@ -3,7 +3,9 @@
 - No setpoint stream is needed before GUIDED; a target is followed only in GUIDED
   (entering GUIDED starts from a position hold where the vehicle is).
 - Copter takes off only on MAV_CMD_NAV_TAKEOFF in GUIDED, armed, landed (param7 =
-  altitude above home); velocity setpoints never lift it. Arming is refused in LAND/RTL.
+  altitude above home); velocity setpoints never lift it, and a target that arrives
+  during the takeoff ends it (mode_guided.cpp: ``set_velaccel`` switches the submode
+  from TakeOff at once). Arming is refused in LAND/RTL.
 - Velocity/acceleration targets older than ``GUID_TIMEOUT`` are zeroed
   (ArduCopter/mode_guided.cpp ``velaccel_control_run``: "set velocity to zero ... if no
   updates received"): the vehicle stops and stays in GUIDED; Rover says "target not
@@ -115,6 +117,11 @@ class ArduPilotRules(AutopilotRules):
 
     def follows_targets(self, mode: str) -> bool:
         return mode == "GUIDED"
+
+    def target_taken(self, logic: FlightLogic) -> None:
+        """A target ends a GUIDED takeoff: ``ModeGuided::set_velaccel`` (and the position
+        setters) leave SubMode::TakeOff for the target's submode at once."""
+        logic.takeoff_alt_m = None
 
     def leaves_ground_on_velocity(self) -> bool:
         return False
