@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import math
 from concurrent.futures import Future
-from dataclasses import dataclass
 from typing import Self
 
 import numpy as np
@@ -51,10 +50,11 @@ from apf_mav.io.mavlink_link import (
 )
 from sitl import commands as cmd
 from sitl.autopilot_config import AutopilotConfig
-from sitl.dynamics import Vec, VehicleState
+from sitl.dynamics import VehicleState
 from sitl.faults import DelayLine, FaultInjector
 from sitl.flight import FlightLogic, Truth
 from sitl.params import ParamStore
+from sitl.simlink_parts import Ack, Command, Heard, Pending, Setpoint, Stream
 from sitl.streams import StreamSchedule
 from sitl.telemetry import Snapshot
 
@@ -62,56 +62,6 @@ __all__ = ["SimulatedVehicleLink"]
 
 _NAN3 = np.full(3, math.nan)
 _MAV_TYPE = {"multicopter": 2, "rover": 10}  # MAV_TYPE_QUADROTOR, MAV_TYPE_GROUND_ROVER
-
-
-@dataclass(frozen=True, slots=True)
-class _Setpoint:
-    mask: int
-    vel: Vec
-    acc: Vec
-
-
-@dataclass(frozen=True, slots=True)
-class _Command:
-    command: int
-    params: tuple[float, ...]
-
-
-@dataclass(frozen=True, slots=True)
-class _Ack:
-    command: int
-    result: int
-
-
-@dataclass(frozen=True, slots=True)
-class _Stream:
-    name: str
-    snap: Snapshot
-
-
-@dataclass(slots=True)
-class _Pending:
-    future: Future[CommandResult]
-    params: tuple[float, ...]
-    first_s: float
-    sent_s: float
-    attempts: int
-
-
-@dataclass(slots=True)
-class _Heard:
-    """What the link side has heard (as a backend's LinkState)."""
-
-    hb_s: float | None = None
-    custom_mode: int = 0
-    mode: str = ""
-    armed: bool = False
-    autopilot: int = 0
-    pos_s: float | None = None
-    pos: Vec | None = None
-    vel: Vec | None = None
-    landed: bool | None = None
-    home_alt_m: float | None = None
 
 
 class SimulatedVehicleLink(BlockingCommands):
@@ -145,15 +95,15 @@ class SimulatedVehicleLink(BlockingCommands):
         fseed = (seed * 1_000_003 + config.faults.seed) & 0xFFFFFFFF
         self._fault_up = FaultInjector(config.faults.for_inbound(), fseed)
         self._fault_down = FaultInjector(config.faults.for_outbound(), fseed + 1)
-        self._up: DelayLine[_Setpoint | _Command] = DelayLine()
-        self._down: DelayLine[_Ack | _Stream] = DelayLine()
+        self._up: DelayLine[Setpoint | Command] = DelayLine()
+        self._down: DelayLine[Ack | Stream] = DelayLine()
         self._streams = StreamSchedule(config.initial_stream_rates_hz(), config.rate_hz)
         self._dt = 1.0 / config.rate_hz
         self._t0 = start_s
         self._now = start_s
         self._ticks = 0
-        self._heard = _Heard()
-        self._pending: dict[int, _Pending] = {}
+        self._heard = Heard()
+        self._pending: dict[int, Pending] = {}
         self._counts = dict.fromkeys(("sent", "received", "setpoints_sent", "heartbeats_sent",
                                       "commands_sent", "command_timeouts"), 0)
         self._closed = False
@@ -195,7 +145,7 @@ class SimulatedVehicleLink(BlockingCommands):
         if due:
             snap = self._snapshot(tick_s - self._t0)
             for name in due:
-                self._downlink(_Stream(name, snap))
+                self._downlink(Stream(name, snap))
         self._poll_commands()
 
     def _snapshot(self, time_s: float) -> Snapshot:
@@ -206,30 +156,30 @@ class SimulatedVehicleLink(BlockingCommands):
                         s.acc_ned_m_s2.copy(), s.yaw_rad)
 
     # ------------------------------------------------------------------ the wire
-    def _uplink(self, item: _Setpoint | _Command) -> None:
+    def _uplink(self, item: Setpoint | Command) -> None:
         self._counts["sent"] += 1
         for when in self._fault_up.deliveries(self._now):
             self._up.push(when, item)
         self._deliver_up()
 
-    def _downlink(self, item: _Ack | _Stream) -> None:
+    def _downlink(self, item: Ack | Stream) -> None:
         for when in self._fault_down.deliveries(self._now):
             self._down.push(when, item)
 
     def _deliver_up(self) -> None:
         t = self._now - self._t0
         for item in self._up.pop_due(self._now):
-            if isinstance(item, _Setpoint):
+            if isinstance(item, Setpoint):
                 self._logic.position_target(item.mask, modes.MAV_FRAME_LOCAL_NED, _NAN3,
                                             item.vel, item.acc, 0.0, t)
             else:
-                self._downlink(_Ack(item.command, cmd.flight_command(
+                self._downlink(Ack(item.command, cmd.flight_command(
                     self._logic, item.command, item.params, t)))
 
     def _deliver_down(self) -> None:
         for item in self._down.pop_due(self._now):
             self._counts["received"] += 1
-            if isinstance(item, _Ack):
+            if isinstance(item, Ack):
                 self._on_ack(item)
             else:
                 self._hear(item.name, item.snap)
@@ -284,9 +234,9 @@ class SimulatedVehicleLink(BlockingCommands):
         vel = check_vector("vel_ned_m_s", vel_ned_m_s)
         acc = None if acc_ned_m_s2 is None else check_vector("acc_ned_m_s2", acc_ned_m_s2)
         if acc is not None and accel_allowed(self._rules.dialect, self._rules.vehicle):
-            sp = _Setpoint(modes.MASK_VELOCITY_ACCEL, vel, acc)
+            sp = Setpoint(modes.MASK_VELOCITY_ACCEL, vel, acc)
         else:
-            sp = _Setpoint(modes.MASK_VELOCITY, vel, np.zeros(3))
+            sp = Setpoint(modes.MASK_VELOCITY, vel, np.zeros(3))
         self._counts["setpoints_sent"] += 1
         self._uplink(sp)
 
@@ -311,12 +261,12 @@ class SimulatedVehicleLink(BlockingCommands):
             old.future.set_result(CommandResult(command, None, old.attempts,
                                                 self._now - old.first_s, "superseded"))
         fut: Future[CommandResult] = Future()
-        self._pending[command] = _Pending(fut, full, self._now, self._now, 1)
+        self._pending[command] = Pending(fut, full, self._now, self._now, 1)
         self._counts["commands_sent"] += 1
-        self._uplink(_Command(command, full))
+        self._uplink(Command(command, full))
         return fut
 
-    def _on_ack(self, ack: _Ack) -> None:
+    def _on_ack(self, ack: Ack) -> None:
         p = self._pending.pop(ack.command, None)
         if p is not None:
             p.future.set_result(CommandResult(ack.command, ack.result, p.attempts,
@@ -334,7 +284,7 @@ class SimulatedVehicleLink(BlockingCommands):
                 continue
             p.attempts += 1
             p.sent_s = self._now
-            self._uplink(_Command(command, p.params))
+            self._uplink(Command(command, p.params))
 
     def _dialect_known(self) -> bool:
         return self._heard.hb_s is not None
