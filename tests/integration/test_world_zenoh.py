@@ -149,7 +149,8 @@ def start_world_on_key(world: World, rx: Receiver, session: Any) -> None:
 def test_estimates_converge_on_the_world_truth(sessions: Any, tmp_path: Path) -> None:
     sub_session, w_session, zs = sessions
     sc = moving_scenario(duration_s=5.0)
-    cfg = WorldConfig(zenoh=zs, vehicle="uav1", track_rate_hz=20.0, position_std_m=0.1,
+    cfg = WorldConfig(zenoh=zs, after_end="stop", vehicle="uav1", track_rate_hz=20.0,
+                      position_std_m=0.1,
                       velocity_std_m_s=0.1, dropout_probability=0.1, latency_ms=50.0,
                       seed=11, start_on="key", out_dir=str(tmp_path))
     rx = Receiver(sub_session, "uav1")
@@ -192,7 +193,8 @@ def test_noise_dropout_and_latency_on_the_wire(sessions: Any, tmp_path: Path) ->
     sub_session, w_session, zs = sessions
     sc = moving_scenario(duration_s=6.0)
     std_p, std_v, p_drop, latency = 0.2, 0.15, 0.3, 0.12
-    cfg = WorldConfig(zenoh=zs, vehicle="uav1", track_rate_hz=25.0, position_std_m=std_p,
+    cfg = WorldConfig(zenoh=zs, after_end="stop", vehicle="uav1", track_rate_hz=25.0,
+                      position_std_m=std_p,
                       velocity_std_m_s=std_v, dropout_probability=p_drop,
                       latency_ms=latency * 1000.0, seed=5, start_on="key",
                       plane_z_ned_m=-4.0, out_dir=str(tmp_path))
@@ -253,7 +255,7 @@ def test_monitor_in_the_loop_matches_hand_clearance(sessions: Any, tmp_path: Pat
     data["obstacles"] = data["obstacles"][:1]
     data["goal"] = {"motion": "waypoints", "waypoints": [[0.0, 1.0]], "speed_m_s": 1.0}
     sc = Scenario.from_dict(data)
-    cfg = WorldConfig(zenoh=zs, rate_hz=50.0, out_dir=str(tmp_path), seed=1,
+    cfg = WorldConfig(zenoh=zs, after_end="stop", rate_hz=50.0, out_dir=str(tmp_path), seed=1,
                       status_rate_hz=5.0)
     statuses: list[dict[str, Any]] = []
     with status_sub, World(sc, w_session, ParkedVehicle((0.0, 1.0, -2.0)).truth, cfg,
