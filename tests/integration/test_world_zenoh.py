@@ -329,3 +329,37 @@ def test_same_seed_same_messages(sessions: Any) -> None:
     second = run_once(sessions, seed=42)
     assert len(first) > 20
     assert first == second
+
+
+@pytest.mark.parametrize("after_end", ["hold", "loop"])
+def test_after_the_scenario_end_the_world_holds_or_loops(sessions: Any,
+                                                          after_end: str) -> None:
+    """A 1 s scenario, then: hold publishes the goal at its t = 1 s position with zero
+    velocity; loop publishes the scenario again from t = 0 (its stamps keep growing)."""
+    sub_session, w_session, zs = sessions
+    sc = moving_scenario(duration_s=1.0)
+    cfg = WorldConfig(zenoh=zs, after_end=after_end, position_std_m=0.0,  # type: ignore[arg-type]
+                      velocity_std_m_s=0.0, start_on="key", status_rate_hz=0.0)
+    rx = Receiver(sub_session, "uav1", estimate=False)
+    with World(sc, w_session, ParkedVehicle((0.0, 0.0, 0.0)).truth, cfg) as world:
+        start_world_on_key(world, rx, sub_session)
+        run_until(world.done.is_set, rx)
+        n_done = len(rx.messages)
+        t0 = world.t0_epoch_s
+        assert t0 is not None
+        run_until(lambda: len(rx.messages) > n_done + 3 * 30, rx)  # 1.5 s more at 20 Hz
+        assert not world.ended.is_set()  # still running: stop() ends it
+    goals = [m for _, m, _ in rx.messages[n_done:]
+             if m.track_id == "goal" and m.stamp_s - t0 > 1.0 + 1e-6]  # after the end
+    assert len(goals) >= 20
+    end = sc.goal.at(1.0).pos
+    if after_end == "hold":
+        for m in goals:
+            np.testing.assert_allclose(m.pos_ned_m[:2], end, atol=1e-6)
+            np.testing.assert_allclose(m.vel_ned_m_s[:2], 0.0, atol=1e-9)
+    else:
+        for m in goals:
+            t = (m.stamp_s - t0) % 1.0
+            np.testing.assert_allclose(m.pos_ned_m[:2], sc.goal.at(t).pos, atol=1e-3)
+        assert any((m.stamp_s - t0) % 1.0 < 0.5 for m in goals)  # back at the start
+    assert world.ended.is_set()
