@@ -54,11 +54,21 @@ from sitl.dynamics import VehicleState
 from sitl.faults import DelayLine, FaultInjector
 from sitl.flight import FlightLogic, Truth
 from sitl.params import ParamStore
-from sitl.simlink_parts import Ack, Command, Heard, Pending, Setpoint, Stream
+from sitl.simlink_parts import (
+    Ack,
+    Command,
+    Heard,
+    MonotonicClock,
+    MovableClock,
+    OwnClock,
+    PendingCommands,
+    Setpoint,
+    Stream,
+)
 from sitl.streams import StreamSchedule
 from sitl.telemetry import Snapshot
 
-__all__ = ["SimulatedVehicleLink"]
+__all__ = ["MonotonicClock", "MovableClock", "SimulatedVehicleLink"]
 
 _NAN3 = np.full(3, math.nan)
 _MAV_TYPE = {"multicopter": 2, "rover": 10}  # MAV_TYPE_QUADROTOR, MAV_TYPE_GROUND_ROVER
@@ -79,12 +89,18 @@ class SimulatedVehicleLink(BlockingCommands):
     settings
         The link's own settings (command timeout and retries, heartbeat timeout).
     start_s
-        The clock's start value (seconds); telemetry times are on this clock.
+        The own clock's start value (seconds), when no ``clock`` is given.
+    clock
+        An injected clock (``monotonic()`` seconds, e.g. the companion's ``ManualClock``)
+        that its owner moves: :meth:`advance` then steps the vehicle up to the clock's
+        reading (``dt_s`` is the owner's step, for the record), and the blocking forms
+        move it with its ``advance(dt_s)`` if it has one. Without one the link keeps its
+        own clock, moved by :meth:`advance`. Telemetry times are on this clock.
     """
 
     def __init__(self, config: AutopilotConfig, *, initial_position_ned: object | None = None,
                  seed: int = 0, settings: LinkSettings | None = None,
-                 start_s: float = 0.0) -> None:
+                 start_s: float = 0.0, clock: MonotonicClock | None = None) -> None:
         self.config = config
         self.settings = settings or LinkSettings.model_validate({})
         self.params = ParamStore(config.dialect, config.vehicle, config.params)
@@ -99,11 +115,14 @@ class SimulatedVehicleLink(BlockingCommands):
         self._down: DelayLine[Ack | Stream] = DelayLine()
         self._streams = StreamSchedule(config.initial_stream_rates_hz(), config.rate_hz)
         self._dt = 1.0 / config.rate_hz
-        self._t0 = start_s
-        self._now = start_s
+        own = OwnClock(start_s)
+        self._own_clock = own if clock is None else None
+        self._clock: MonotonicClock = own if clock is None else clock
+        self._t0 = self._clock.monotonic()
+        self._now = self._t0
         self._ticks = 0
         self._heard = Heard()
-        self._pending: dict[int, Pending] = {}
+        self._commands = PendingCommands()
         self._counts = dict.fromkeys(("sent", "received", "setpoints_sent", "heartbeats_sent",
                                       "commands_sent", "command_timeouts"), 0)
         self._closed = False
@@ -115,18 +134,36 @@ class SimulatedVehicleLink(BlockingCommands):
         return self._now
 
     def advance(self, dt_s: float) -> None:
-        """Move the clock by ``dt_s`` seconds: deliver what falls due, in time order, and
+        """Move the own clock by ``dt_s`` seconds (an injected clock has been moved by its
+        owner), then deliver what falls due up to the clock's time, in time order, and
         step the vehicle on its physics grid."""
         if not (math.isfinite(dt_s) and dt_s >= 0.0):
             raise ValueError(f"advance: dt_s must be finite and >= 0, got {dt_s!r}")
-        target = self._now + dt_s
+        if self._own_clock is not None:
+            self._own_clock.advance(dt_s)
+        self._run_to(self._clock.monotonic())
+
+    def _step_clock(self) -> None:
+        """One physics step of time, for the blocking forms (they move the clock)."""
+        if self._own_clock is not None:
+            self.advance(self._dt)
+        elif isinstance(self._clock, MovableClock):
+            self._clock.advance(self._dt)
+            self._run_to(self._clock.monotonic())
+        else:
+            raise RuntimeError("the blocking forms need a clock they can move; with this "
+                               "clock use the *_async forms and advance()")
+
+    def _run_to(self, target: float) -> None:
+        if target < self._now:
+            raise ValueError(f"the clock went back: {target} < {self._now}")
         while True:
             t_tick = self._t0 + (self._ticks + 1) * self._dt
             t_next = min(t_tick, self._up.next_due_s() or math.inf,
                          self._down.next_due_s() or math.inf)
             if t_next > target + 1e-12:
                 break
-            self._now = max(self._now, t_next)
+            self._now = max(self._now, min(t_next, target))
             self._deliver_up()
             self._deliver_down()
             if t_tick <= self._now + 1e-12:
@@ -180,7 +217,7 @@ class SimulatedVehicleLink(BlockingCommands):
         for item in self._down.pop_due(self._now):
             self._counts["received"] += 1
             if isinstance(item, Ack):
-                self._on_ack(item)
+                self._commands.on_ack(item, self._now)
             else:
                 self._hear(item.name, item.snap)
 
@@ -214,7 +251,7 @@ class SimulatedVehicleLink(BlockingCommands):
         """Advance the clock until a heartbeat and a position are heard (or timeout_s)."""
         end = self._now + timeout_s
         while self.telemetry() is None and self._now < end:
-            self.advance(min(self._dt, end - self._now))
+            self._step_clock()
         return self.telemetry() is not None
 
     def autopilot_alive(self) -> bool:
@@ -256,35 +293,17 @@ class SimulatedVehicleLink(BlockingCommands):
         if self._closed:
             return resolved_future(CommandResult(command, None, 0, 0.0, "link closed"))
         full = tuple(float(x) for x in params) + (0.0,) * (7 - len(params))
-        old = self._pending.pop(command, None)
-        if old is not None:
-            old.future.set_result(CommandResult(command, None, old.attempts,
-                                                self._now - old.first_s, "superseded"))
-        fut: Future[CommandResult] = Future()
-        self._pending[command] = Pending(fut, full, self._now, self._now, 1)
+        fut = self._commands.submit(command, full, self._now)
         self._counts["commands_sent"] += 1
         self._uplink(Command(command, full))
         return fut
 
-    def _on_ack(self, ack: Ack) -> None:
-        p = self._pending.pop(ack.command, None)
-        if p is not None:
-            p.future.set_result(CommandResult(ack.command, ack.result, p.attempts,
-                                              self._now - p.first_s))
-
     def _poll_commands(self) -> None:
-        for command, p in list(self._pending.items()):
-            if self._now - p.sent_s < self.settings.command_timeout_s:
-                continue
-            if p.attempts > self.settings.command_retries:
-                del self._pending[command]
-                self._counts["command_timeouts"] += 1
-                p.future.set_result(CommandResult(command, None, p.attempts,
-                                                  self._now - p.first_s, "no ACK"))
-                continue
-            p.attempts += 1
-            p.sent_s = self._now
-            self._uplink(Command(command, p.params))
+        resend, timeouts = self._commands.poll(self._now, self.settings.command_timeout_s,
+                                               self.settings.command_retries)
+        self._counts["command_timeouts"] += timeouts
+        for c in resend:
+            self._uplink(c)
 
     def _dialect_known(self) -> bool:
         return self._heard.hb_s is not None
@@ -329,12 +348,13 @@ class SimulatedVehicleLink(BlockingCommands):
 
     def _run_until_done(self, fut: Future[CommandResult]) -> CommandResult:
         while not fut.done():
-            self.advance(self._dt)
+            self._step_clock()
         return fut.result()
 
     def command(self, command: int, params: tuple[float, ...] = ()) -> CommandResult:
         return self._run_until_done(self.send_command_async(command, params))
 
+    # the blocking forms (BlockingCommands') wait on these futures: move the clock for them
     def arm(self, force: bool = False) -> CommandResult:
         return self._run_until_done(self.arm_async(force))
 
@@ -367,10 +387,7 @@ class SimulatedVehicleLink(BlockingCommands):
     def close(self) -> None:
         """Resolve what is pending with "link closed"; later commands resolve at once."""
         self._closed = True
-        for command, p in list(self._pending.items()):
-            p.future.set_result(CommandResult(command, None, p.attempts,
-                                              self._now - p.first_s, "link closed"))
-        self._pending.clear()
+        self._commands.close(self._now)
 
     def __enter__(self) -> Self:
         return self

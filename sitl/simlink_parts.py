@@ -1,9 +1,10 @@
-"""The simulated link's messages and the link side's memory (``sitl/simlink.py``)."""
+"""The simulated link's messages, the link side's memory and its clocks (``sitl/simlink.py``)."""
 
 from __future__ import annotations
 
 from concurrent.futures import Future
 from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
 
 from apf_mav.io.mavlink_link import CommandResult
 from sitl.dynamics import Vec
@@ -44,6 +45,53 @@ class Pending:
     attempts: int
 
 
+class PendingCommands:
+    """The link side's outstanding commands, one per command id (the pymavlink backend's
+    rules: resent after the timeout up to the retries, superseded by the same id)."""
+
+    def __init__(self) -> None:
+        self._pending: dict[int, Pending] = {}
+
+    def submit(self, command: int, params: tuple[float, ...], now_s: float,
+               ) -> Future[CommandResult]:
+        old = self._pending.pop(command, None)
+        if old is not None:
+            old.future.set_result(CommandResult(command, None, old.attempts,
+                                                now_s - old.first_s, "superseded"))
+        fut: Future[CommandResult] = Future()
+        self._pending[command] = Pending(fut, params, now_s, now_s, 1)
+        return fut
+
+    def on_ack(self, ack: Ack, now_s: float) -> None:
+        p = self._pending.pop(ack.command, None)
+        if p is not None:
+            p.future.set_result(CommandResult(ack.command, ack.result, p.attempts,
+                                              now_s - p.first_s))
+
+    def poll(self, now_s: float, timeout_s: float, retries: int) -> tuple[list[Command], int]:
+        """(commands to send again, commands that timed out for good)."""
+        resend, timeouts = [], 0
+        for command, p in list(self._pending.items()):
+            if now_s - p.sent_s < timeout_s:
+                continue
+            if p.attempts > retries:
+                del self._pending[command]
+                timeouts += 1
+                p.future.set_result(CommandResult(command, None, p.attempts,
+                                                  now_s - p.first_s, "no ACK"))
+                continue
+            p.attempts += 1
+            p.sent_s = now_s
+            resend.append(Command(command, p.params))
+        return resend, timeouts
+
+    def close(self, now_s: float) -> None:
+        for command, p in self._pending.items():
+            p.future.set_result(CommandResult(command, None, p.attempts, now_s - p.first_s,
+                                              "link closed"))
+        self._pending.clear()
+
+
 @dataclass(slots=True)
 class Heard:
     """What the link side has heard (as a backend's LinkState)."""
@@ -58,3 +106,31 @@ class Heard:
     vel: Vec | None = None
     landed: bool | None = None
     home_alt_m: float | None = None
+
+
+class MonotonicClock(Protocol):
+    """Any clock with monotonic seconds (the companion's ``Clock`` is one)."""
+
+    def monotonic(self) -> float: ...
+
+
+@runtime_checkable
+class MovableClock(Protocol):
+    """A clock that can be moved (the companion's ``ManualClock`` is one)."""
+
+    def monotonic(self) -> float: ...
+
+    def advance(self, dt_s: float) -> None: ...
+
+
+class OwnClock:
+    """The link's own clock when none is injected."""
+
+    def __init__(self, start_s: float) -> None:
+        self._t = float(start_s)
+
+    def monotonic(self) -> float:
+        return self._t
+
+    def advance(self, dt_s: float) -> None:
+        self._t += dt_s

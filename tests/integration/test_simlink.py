@@ -192,3 +192,32 @@ def test_deterministic_for_a_seed_and_faster_than_real_time() -> None:
     assert ra == rb
     assert not np.array_equal(a, c)  # other gusts, other faults
     assert speed >= 20.0
+
+
+class _Clock:
+    """A manual clock its owner moves (the companion's ManualClock has this shape)."""
+
+    def __init__(self) -> None:
+        self.t = 1000.0
+
+    def monotonic(self) -> float:
+        return self.t
+
+    def advance(self, dt_s: float) -> None:
+        self.t += dt_s
+
+
+def test_on_an_injected_clock_the_owner_moves_time() -> None:
+    clock = _Clock()
+    link = SimulatedVehicleLink(AutopilotConfig(), clock=clock)
+    link.advance(0.0)  # nothing moves until the owner moves the clock
+    assert link.telemetry() is None and link.now_s == 1000.0
+    for _ in range(20):  # the owner's loop: move the clock, then step the link by as much
+        clock.advance(0.05)
+        link.advance(0.05)
+    tel = link.telemetry()
+    assert tel is not None and tel.mode == "POSCTL"
+    assert 1000.0 < tel.time_s <= clock.t and tel.position_age_s < 0.05  # 30 Hz stream
+    assert link.arm().accepted  # a blocking form moves the (movable) clock itself
+    assert clock.t > 1001.0 and link.now_s == clock.t
+    assert link.truth().armed
