@@ -9,12 +9,15 @@ names the key, never a silently ignored setting. ``sitl/config.py`` nests
 
 from __future__ import annotations
 
+import logging
 import math
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from sitl.params import ParamStore
+
+log = logging.getLogger(__name__)
 
 # Telemetry streams the autopilot can produce, and their default rates (Hz).
 DEFAULT_STREAM_RATES_HZ: dict[str, float] = {
@@ -176,12 +179,12 @@ class AutopilotConfig(_Strict):
 
     @model_validator(mode="before")
     @classmethod
-    def _refuse_removed_keys(cls, data: object) -> object:
+    def _drop_removed_keys(cls, data: object) -> object:
         if isinstance(data, dict) and "offboard_stream_required_s" in data:
-            raise ValueError(
-                "offboard_stream_required_s was removed: like PX4 (offboardCheck.cpp), the "
-                "mock accepts OFFBOARD while the newest setpoint is younger than "
-                "COM_OF_LOSS_T; set params.COM_OF_LOSS_T instead")
+            data = {k: v for k, v in data.items() if k != "offboard_stream_required_s"}
+            log.warning("autopilot: offboard_stream_required_s is no longer used: like PX4 "
+                        "(offboardCheck.cpp) the mock accepts OFFBOARD while the newest "
+                        "setpoint is younger than COM_OF_LOSS_T; remove the key")
         return data
 
     @field_validator("links")

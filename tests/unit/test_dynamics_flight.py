@@ -297,3 +297,15 @@ def test_setpoint_counters_flag_nan_in_used_fields() -> None:
     lg.position_target(modes.MASK_VELOCITY, 1, NAN3, np.array([math.inf, 0.0, 0.0]),
                        NAN3, 0.0, 0.2)
     assert lg.setpoints_rejected == 1 and lg.last_reject_reason is not None
+
+
+def test_the_removed_stream_time_key_is_ignored_with_a_warning(
+        caplog: pytest.LogCaptureFixture) -> None:
+    with caplog.at_level("WARNING"):
+        cfg = AutopilotConfig.model_validate({"offboard_stream_required_s": 1.0})
+    assert "offboard_stream_required_s is no longer used" in caplog.text
+    lg = FlightLogic(cfg, ParamStore("px4", "multicopter"), VehicleState.at_rest())
+    lg.arm(True, False, 0.0)
+    lg.position_target(modes.MASK_VELOCITY, modes.MAV_FRAME_LOCAL_NED, NAN3, np.zeros(3),
+                       NAN3, 0.0, 0.0)
+    assert lg.set_mode("OFFBOARD", 0.0) == ACCEPTED  # no streaming time asked
