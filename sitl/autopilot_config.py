@@ -96,12 +96,14 @@ class DynamicsConfig(_Strict):
     the parameters (MPC_XY_VEL_MAX, MPC_XY_VEL_P_ACC, WPNAV_ACCEL, PSC_JERK_XY, ...) so a
     client can read and change them.
 
-    ``model``: a multicopter's velocity response: ``autopilot`` (default) models the
-    autopilot's own loop (PX4's velocity PID, ArduCopter's jerk-limited shaping;
-    ``sitl/vehicle_loops.py``); ``first_order`` is a first-order lag with
-    ``velocity_time_constant_s`` and the acceleration limits, which rovers always use."""
+    ``model``: a multicopter's velocity response: ``first_order`` (default) is a
+    first-order lag with ``velocity_time_constant_s`` and the acceleration limits (rovers
+    always use it); ``autopilot`` models the autopilot's own loop from its source (PX4's
+    velocity PID, ArduCopter's jerk-limited shaping; ``sitl/vehicle_loops.py``), slower
+    than the default (63 % of a step in 0.66-1.8 s, not 0.3 s): the default stays the
+    first-order lag until the companion's safety margins are set from those responses."""
 
-    model: Literal["autopilot", "first_order"] = "autopilot"
+    model: Literal["autopilot", "first_order"] = "first_order"
     velocity_time_constant_s: PosFloat = 0.3
     rover_model: Literal["holonomic", "heading_speed"] = "heading_speed"
     position_gain_1_s: PosFloat = 1.0

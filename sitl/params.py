@@ -56,8 +56,9 @@ _PX4_MC = (
     _f("MPC_XY_VEL_MAX", 12.0, 0.0, 20.0, "m/s", "horizontal speed limit"),
     _f("MPC_Z_VEL_MAX_UP", 3.0, 0.5, 8.0, "m/s", "climb speed limit"),
     _f("MPC_Z_VEL_MAX_DN", 1.5, 0.5, 4.0, "m/s", "descent speed limit"),
-    _f("MPC_ACC_HOR", 3.0, 2.0, 15.0, "m/s^2", "horizontal acceleration of the auto modes "
-       "(takeoff, hold, land, return); OFFBOARD is limited by MPC_TILTMAX_AIR only"),
+    _f("MPC_ACC_HOR_MAX", 5.0, 2.0, 15.0, "m/s^2", "horizontal acceleration limit of the "
+       "mock's guidance and first-order model; PX4's OFFBOARD velocity loop "
+       "(dynamics.model = autopilot) is limited by MPC_TILTMAX_AIR only"),
     _f("MPC_TILTMAX_AIR", 45.0, 20.0, 89.0, "deg", "maximum tilt: limits the horizontal "
        "acceleration of the velocity loop to g tan(tilt)"),
     _f("MPC_XY_VEL_P_ACC", 1.8, 1.2, 5.0, "1/s", "horizontal velocity loop P gain"),
@@ -117,9 +118,10 @@ def param_specs(dialect: str, vehicle: str) -> tuple[ParamSpec, ...]:
 class VehicleLimits:
     """Limits in SI units, derived from the parameters (ArduPilot's cm become m).
 
-    ``max_accel_xy_m_s2`` is the acceleration the autopilot's own guidance (takeoff, hold,
-    land, return) plans with: PX4 ``MPC_ACC_HOR``, ArduPilot ``WPNAV_ACCEL`` (which also
-    shapes ArduCopter's GUIDED velocity targets), the rovers' acceleration limit."""
+    ``max_accel_xy_m_s2`` is the acceleration the mock's guidance (takeoff, hold, land,
+    return) plans with and the first-order model clips to: PX4 ``MPC_ACC_HOR_MAX``,
+    ArduPilot ``WPNAV_ACCEL`` (which also shapes ArduCopter's GUIDED velocity targets), the
+    rovers' acceleration limit."""
 
     max_speed_xy_m_s: float
     max_speed_up_m_s: float
@@ -230,7 +232,7 @@ class ParamStore:
         names = set(self._order)
         if "MPC_XY_VEL_MAX" in names:
             return VehicleLimits(g("MPC_XY_VEL_MAX"), g("MPC_Z_VEL_MAX_UP"),
-                                 g("MPC_Z_VEL_MAX_DN"), g("MPC_ACC_HOR"),
+                                 g("MPC_Z_VEL_MAX_DN"), g("MPC_ACC_HOR_MAX"),
                                  g("MPC_ACC_UP_MAX"), g("MPC_ACC_DOWN_MAX"),
                                  g("MPC_TKO_SPEED"), g("MPC_LAND_SPEED"), math.pi,
                                  g("RTL_RETURN_ALT"))

@@ -30,8 +30,9 @@ vehicle tracks the desired velocity with the desired acceleration as feed-forwar
 Step response: 1 m/s 63 % at 0.72 s, 3 m/s at 1.05 s, 6 m/s at 1.77 s (the 2.5 m/s^2
 limit), no overshoot.
 
-:class:`FirstOrderLoop` is the mock's earlier model (``dv/dt = (v_ref - v) / tau``,
-acceleration clipped), kept for ``dynamics.model = "first_order"`` and for the rover.
+The autopilot loops run with ``[autopilot.dynamics] model = "autopilot"``. The default,
+:class:`FirstOrderLoop` (``dv/dt = (v_ref - v) / tau``, tau 0.3 s, acceleration clipped;
+also the rovers'), is faster than both: 63 % at 0.30 s for 1 m/s, 0.40 s for 3 m/s.
 """
 
 from __future__ import annotations

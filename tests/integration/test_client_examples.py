@@ -12,7 +12,8 @@
   takeoff, a velocity stream with a 1 Hz GCS heartbeat, LAND, ``motors_disarmed_wait``)
   against the ArduCopter rules.
 
-The mock runs its default parameters and its autopilot-specific velocity loops.
+The mock runs its default parameters and the autopilots' own velocity loops
+(``dynamics.model = "autopilot"``).
 Assertions are outcomes of the commands: altitudes reached (the takeoff altitude within
 0.15 m), climbs and turns in the direction and of the size commanded (within the stated
 lag allowances), landed and disarmed at the end.
@@ -63,7 +64,8 @@ def _until(pred: Callable[[], Any], timeout_s: float, what: str) -> Any:
 @pytest.fixture
 def px4_and_url() -> Iterator[tuple[MockAutopilot, str]]:
     port = free_udp_port()
-    ap = MockAutopilot(AutopilotConfig(links=[f"udpout://127.0.0.1:{port}"])).start()
+    ap = MockAutopilot(AutopilotConfig.model_validate({
+        "links": [f"udpout://127.0.0.1:{port}"], "dynamics": {"model": "autopilot"}})).start()
     try:
         yield ap, f"udpin://0.0.0.0:{port}"
         assert ap.running and ap.error is None
@@ -214,7 +216,9 @@ def _offb_ctrl_body(ap: MockAutopilot, offboard: Offboard) -> None:
 def test_pymavlink_gcs_loop_flies_the_arducopter() -> None:
     """The loop pymavlink users write: heartbeat out at 1 Hz, commands, read until."""
     port = free_udp_port()
-    cfg = AutopilotConfig(dialect="ardupilot", links=[f"udpout://127.0.0.1:{port}"])
+    cfg = AutopilotConfig.model_validate({"dialect": "ardupilot",
+                                          "links": [f"udpout://127.0.0.1:{port}"],
+                                          "dynamics": {"model": "autopilot"}})
     with MockAutopilot(cfg) as ap:
         master = mavutil.mavlink_connection(f"udpin:0.0.0.0:{port}", source_system=255)
         try:

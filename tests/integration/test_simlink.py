@@ -39,6 +39,7 @@ def _config(dialect: str, port: int | None = None) -> AutopilotConfig:
     return AutopilotConfig.model_validate({
         "dialect": dialect, "links": [f"udpout://127.0.0.1:{port or 14540}"],
         "stream_rates_hz": {"HEARTBEAT": 10.0, "EXTENDED_SYS_STATE": 10.0},
+        "dynamics": {"model": "autopilot"},
         "params": {"COM_OF_LOSS_T": 0.5} if dialect == "px4" else {"GUID_TIMEOUT": 1.0}})
 
 
@@ -173,7 +174,7 @@ def test_deterministic_for_a_seed_and_faster_than_real_time() -> None:
     cfg = AutopilotConfig.model_validate({
         "faults": {"seed": 4, "both": {"loss_probability": 0.1, "delay_ms": 30.0,
                                        "jitter_ms": 20.0}},
-        "dynamics": {"wind": {"enabled": True}}})
+        "dynamics": {"model": "autopilot", "wind": {"enabled": True}}})
 
     def run(seed: int) -> tuple[np.ndarray, list[str], float]:
         link = SimulatedVehicleLink(cfg, seed=seed)
