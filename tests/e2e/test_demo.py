@@ -1,10 +1,11 @@
 """``apf-mav demo`` end to end: real processes (``apf-mav sitl`` and ``apf-mav run``), real
 Zenoh on loopback and real MAVLink over UDP. The paper's two moving obstacles (Fig. 12),
 shortened to 10 s of scenario time (11 s with faults): the goal is captured with zero
-collisions with both MAVLink backends (pymavlink on a PX4 multicopter, MAVSDK on an
-ArduPilot rover), and again with 10 % loss and 50 ms delay injected on the MAVLink link
-(both directions). Three vehicles with their own companions cross without an
-inter-vehicle collision, as peers and as clients of one Zenoh router."""
+collisions with both MAVLink backends (pymavlink on a PX4 multicopter and on an
+ArduCopter: GUIDED takeoff, then velocity targets; MAVSDK on an ArduPilot rover), and
+again with 10 % loss and 50 ms delay injected on the MAVLink link (both directions). Three
+vehicles with their own companions cross without an inter-vehicle collision, as peers
+and as clients of one Zenoh router."""
 
 from __future__ import annotations
 
@@ -26,6 +27,7 @@ DURATION_S = "10"
 # a PX4 multicopter also flies in tests/e2e/test_failsafe.py.
 MATRIX = [
     ("pymavlink", "px4", "multicopter", 0.0, 0.0),
+    ("pymavlink", "ardupilot", "multicopter", 0.0, 0.0),  # issue 9: Fig. 12 on ArduCopter
     ("mavsdk", "ardupilot", "rover", 0.0, 0.0),
     ("pymavlink", "px4", "multicopter", 0.1, 50.0),
     ("mavsdk", "ardupilot", "rover", 0.1, 50.0),
