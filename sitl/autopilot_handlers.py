@@ -73,9 +73,12 @@ class HandlersMixin:
             result = self._streams.set_interval(cmd.as_int(p[0]), p[1], now)
         elif command in (cmd.MAV_CMD_REQUEST_MESSAGE, cmd.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
                          cmd.MAV_CMD_GET_HOME_POSITION):
-            msg_id = {cmd.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: tm.AUTOPILOT_VERSION_ID,
-                      cmd.MAV_CMD_GET_HOME_POSITION: tm.STREAM_IDS["HOME_POSITION"]}.get(
-                          command, cmd.as_int(p[0]))
+            if command == cmd.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+                msg_id = tm.AUTOPILOT_VERSION_ID
+            elif command == cmd.MAV_CMD_GET_HOME_POSITION:
+                msg_id = tm.STREAM_IDS["HOME_POSITION"]
+            else:
+                msg_id = cmd.as_int(p[0])
             follow_up = "AUTOPILOT_VERSION" if msg_id == tm.AUTOPILOT_VERSION_ID \
                 else tm.STREAM_NAMES.get(msg_id)
             result = ACCEPTED if follow_up else DENIED

@@ -2,27 +2,26 @@
 
 Shared by the UDP mock (:mod:`sitl.autopilot`) and the simulated link
 (:mod:`sitl.simlink`), so both answer a command with the same MAV_RESULT. The numbers are
-pymavlink's (common.xml).
+``apf_mav.io.mavlink.protocol``'s.
 """
 
 from __future__ import annotations
 
 import math
 
-from pymavlink.dialects.v20 import common as mavlink
-
+from apf_mav.io.mavlink.protocol import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MavCmd
 from sitl.flight import FORCE_DISARM_MAGIC, FlightLogic
 from sitl.rules import UNSUPPORTED, AutopilotRules
 
-MAV_CMD_NAV_RETURN_TO_LAUNCH = mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
-MAV_CMD_NAV_LAND = mavlink.MAV_CMD_NAV_LAND
-MAV_CMD_NAV_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
-MAV_CMD_DO_SET_MODE = mavlink.MAV_CMD_DO_SET_MODE
-MAV_CMD_COMPONENT_ARM_DISARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
-MAV_CMD_GET_HOME_POSITION = mavlink.MAV_CMD_GET_HOME_POSITION
-MAV_CMD_SET_MESSAGE_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
-MAV_CMD_REQUEST_MESSAGE = mavlink.MAV_CMD_REQUEST_MESSAGE
-MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
+MAV_CMD_NAV_RETURN_TO_LAUNCH = MavCmd.NAV_RETURN_TO_LAUNCH
+MAV_CMD_NAV_LAND = MavCmd.NAV_LAND
+MAV_CMD_NAV_TAKEOFF = MavCmd.NAV_TAKEOFF
+MAV_CMD_DO_SET_MODE = MavCmd.DO_SET_MODE
+MAV_CMD_COMPONENT_ARM_DISARM = MavCmd.COMPONENT_ARM_DISARM
+MAV_CMD_GET_HOME_POSITION = MavCmd.GET_HOME_POSITION
+MAV_CMD_SET_MESSAGE_INTERVAL = MavCmd.SET_MESSAGE_INTERVAL
+MAV_CMD_REQUEST_MESSAGE = MavCmd.REQUEST_MESSAGE
+MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = MavCmd.REQUEST_AUTOPILOT_CAPABILITIES
 
 
 def as_int(value: float) -> int:
@@ -32,7 +31,7 @@ def as_int(value: float) -> int:
 def mode_from_params(rules: AutopilotRules, base: float, main: float,
                      sub: float) -> str | None:
     """The mode DO_SET_MODE's params name (param1 must carry CUSTOM_MODE_ENABLED)."""
-    if not math.isfinite(base) or not int(base) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+    if not math.isfinite(base) or not int(base) & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
         return None
     return rules.mode_name(rules.custom_mode(as_int(main), as_int(sub)))
 

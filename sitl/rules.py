@@ -9,7 +9,8 @@ PX4 and ArduPilot do differently is asked of an :class:`AutopilotRules` object:
 change the :class:`FlightLogic` they are given, so one object serves the mock autopilot
 over UDP and the simulated link (``sitl/simlink.py``) alike.
 
-MAV_RESULT, MAV_LANDED_STATE and MAV_SEVERITY values are pymavlink's (common.xml).
+MAV_RESULT and MAV_LANDED_STATE come from ``apf_mav.io.mavlink.protocol``, MAV_SEVERITY
+from pymavlink (common.xml).
 """
 
 from __future__ import annotations
@@ -21,23 +22,23 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from apf_mav.io import modes
+from apf_mav.io.mavlink import protocol as modes
 from sitl.params import ParamStore
 from sitl.vehicle_loops import VelocityLoop
 
 if TYPE_CHECKING:
     from sitl.flight import FlightLogic
 
-ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
-TEMPORARILY_REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-DENIED = mavlink.MAV_RESULT_DENIED
-UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
-FAILED = mavlink.MAV_RESULT_FAILED
+ACCEPTED = modes.MavResult.ACCEPTED
+TEMPORARILY_REJECTED = modes.MavResult.TEMPORARILY_REJECTED
+DENIED = modes.MavResult.DENIED
+UNSUPPORTED = modes.MavResult.UNSUPPORTED
+FAILED = modes.MavResult.FAILED
 
-LANDED_ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
-LANDED_IN_AIR = mavlink.MAV_LANDED_STATE_IN_AIR
-LANDED_TAKEOFF = mavlink.MAV_LANDED_STATE_TAKEOFF
-LANDED_LANDING = mavlink.MAV_LANDED_STATE_LANDING
+LANDED_ON_GROUND = modes.LandedState.ON_GROUND
+LANDED_IN_AIR = modes.LandedState.IN_AIR
+LANDED_TAKEOFF = modes.LandedState.TAKEOFF
+LANDED_LANDING = modes.LandedState.LANDING
 
 SEV_CRITICAL = mavlink.MAV_SEVERITY_CRITICAL
 SEV_WARNING = mavlink.MAV_SEVERITY_WARNING
@@ -104,28 +105,12 @@ class AutopilotRules(ABC):
     def custom_mode(self, main: int, sub: int) -> int:
         """HEARTBEAT.custom_mode named by DO_SET_MODE's param2 (and param3 on PX4)."""
 
-    @abstractmethod
-    def mode_params(self, name: str) -> tuple[int, int]:
-        """DO_SET_MODE's (param2, param3) that name mode ``name`` (inverse of
-        :meth:`custom_mode`); ValueError for a mode the table has not."""
-
-    @abstractmethod
-    def takeoff_param7(self, alt_m: float, home_alt_amsl_m: float | None) -> float:
-        """NAV_TAKEOFF's param7 for ``alt_m`` above home, as this autopilot reads it."""
-
     def mode_name(self, custom_mode: int) -> str | None:
         """The mode with this custom_mode, or None."""
         for name, value in self.table.items():
             if value == custom_mode:
                 return name
         return None
-
-    def _custom(self, name: str) -> int:
-        try:
-            return self.table[name]
-        except KeyError:
-            raise ValueError(f"mode {name!r} is not a {self.dialect} {self.vehicle} mode; "
-                             f"known: {', '.join(sorted(self.table))}") from None
 
     def refuse_mode(self, logic: FlightLogic, name: str, now_s: float) -> int | None:
         """A MAV_RESULT if switching to ``name`` now is refused, else None."""

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from apf_mav.io import modes
+from apf_mav.io.mavlink import protocol as modes
 from sitl.params import ParamStore
 from sitl.rules import (
     ACCEPTED,
@@ -73,13 +73,6 @@ class ArduPilotRules(AutopilotRules):
     def custom_mode(self, main: int, sub: int) -> int:
         del sub
         return main
-
-    def mode_params(self, name: str) -> tuple[int, int]:
-        return self._custom(name), 0
-
-    def takeoff_param7(self, alt_m: float, home_alt_amsl_m: float | None) -> float:
-        del home_alt_amsl_m
-        return alt_m  # above home
 
     def mode_entered(self, logic: FlightLogic, name: str) -> None:
         del name

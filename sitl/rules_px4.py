@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from apf_mav.io import modes
+from apf_mav.io.mavlink import protocol as modes
 from sitl.params import ParamStore
 from sitl.rules import (
     ACCEPTED,
@@ -78,13 +78,6 @@ class Px4Rules(AutopilotRules):
 
     def custom_mode(self, main: int, sub: int) -> int:
         return modes.px4_custom_mode(main, sub)
-
-    def mode_params(self, name: str) -> tuple[int, int]:
-        return modes.px4_decode(self._custom(name))
-
-    def takeoff_param7(self, alt_m: float, home_alt_amsl_m: float | None) -> float:
-        """AMSL: home altitude + alt_m; NaN (MIS_TAKEOFF_ALT) while home is unknown."""
-        return math.nan if home_alt_amsl_m is None else home_alt_amsl_m + alt_m
 
     def offboard_signal_ok(self, logic: FlightLogic, now_s: float) -> bool:
         """offboardCheck.cpp: the newest setpoint is younger than COM_OF_LOSS_T."""

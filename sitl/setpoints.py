@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from apf_mav.io import modes
+from apf_mav.io.mavlink import protocol as modes
 from sitl.dynamics import Vec, VehicleState
 
 _TM = modes.TypeMask

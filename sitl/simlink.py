@@ -1,6 +1,6 @@
 """A simulated vehicle link: the companion's link interface on the mock's own flight logic.
 
-:class:`SimulatedVehicleLink` offers what ``apf_mav.io.mavlink_link.VehicleLink`` offers
+:class:`SimulatedVehicleLink` is an ``apf_mav.io.mavlink.VehicleLink``: it offers
 (telemetry, setpoints, commands with futures, stats, close), with no sockets and no
 threads: time moves only when the caller calls :meth:`advance`. Behind it runs what runs
 behind the UDP mock (``sitl.autopilot.MockAutopilot``), not a copy of it:
@@ -33,18 +33,20 @@ from typing import Self
 
 import numpy as np
 
-from apf_mav.io import modes
-from apf_mav.io.mavlink_link import (
+from apf_mav.io.mavlink import protocol as modes
+from apf_mav.io.mavlink.interfaces import VehicleLink
+from apf_mav.io.mavlink.protocol import (
     ARM_FORCE_MAGIC,
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
     MAV_CMD_NAV_TAKEOFF,
-    BlockingCommands,
+    accel_allowed,
+)
+from apf_mav.io.mavlink.settings import LinkSettings
+from apf_mav.io.mavlink.types import (
     CommandResult,
-    LinkSettings,
     LinkStats,
     Telemetry,
-    accel_allowed,
     check_vector,
     resolved_future,
 )
@@ -74,7 +76,7 @@ _NAN3 = np.full(3, math.nan)
 _MAV_TYPE = {"multicopter": 2, "rover": 10}  # MAV_TYPE_QUADROTOR, MAV_TYPE_GROUND_ROVER
 
 
-class SimulatedVehicleLink(BlockingCommands):
+class SimulatedVehicleLink(VehicleLink):
     """A vehicle link to a simulated autopilot (see the module docstring).
 
     Parameters
@@ -226,10 +228,11 @@ class SimulatedVehicleLink(BlockingCommands):
         if name == "HEARTBEAT":
             h.hb_s, h.custom_mode, h.mode, h.armed = self._now, s.custom_mode, s.mode, s.armed
             h.autopilot = s.autopilot_id
-        elif name == "LOCAL_POSITION_NED":
-            h.pos_s, h.pos, h.vel = self._now, s.pos_ned_m, s.vel_ned_m_s
+        elif name == "LOCAL_POSITION_NED":  # time_s: when the autopilot took the sample
+            h.pos_s, h.boot_s, h.pos, h.vel = (min(self._t0 + s.time_s, self._now), s.time_s,
+                                               s.pos_ned_m, s.vel_ned_m_s)
         elif name == "EXTENDED_SYS_STATE":
-            h.landed = s.landed_state == 1  # MAV_LANDED_STATE_ON_GROUND
+            h.landed = modes.landed_of(s.landed_state)
         elif name == "HOME_POSITION":
             h.home_alt_m = self.config.home.alt_m
 
@@ -245,7 +248,8 @@ class SimulatedVehicleLink(BlockingCommands):
             vehicle=self._rules.vehicle,  # type: ignore[arg-type]
             mav_type=_MAV_TYPE[self._rules.vehicle], sysid=self.settings.target_sysid,
             compid=self.settings.target_compid, heartbeat_age_s=self._now - h.hb_s,
-            position_age_s=self._now - h.pos_s, home_alt_amsl_m=h.home_alt_m)
+            position_age_s=self._now - h.pos_s, home_alt_amsl_m=h.home_alt_m,
+            autopilot_time_s=h.boot_s)
 
     def wait_autopilot(self, timeout_s: float) -> bool:
         """Advance the clock until a heartbeat and a position are heard (or timeout_s)."""
@@ -315,9 +319,8 @@ class SimulatedVehicleLink(BlockingCommands):
     def set_mode_async(self, name: str) -> Future[CommandResult]:
         if not self._dialect_known():
             return self._unknown()
-        main, sub = self._rules.mode_params(name)
-        return self.send_command_async(
-            MAV_CMD_DO_SET_MODE, (float(modes.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), main, sub))
+        return self.send_command_async(MAV_CMD_DO_SET_MODE, modes.mode_params(
+            self._rules.dialect, self._rules.vehicle, name))
 
     def arm_async(self, force: bool = False) -> Future[CommandResult]:
         return self.send_command_async(MAV_CMD_COMPONENT_ARM_DISARM,
@@ -328,11 +331,8 @@ class SimulatedVehicleLink(BlockingCommands):
                                        (0.0, ARM_FORCE_MAGIC if force else 0.0))
 
     def takeoff_async(self, alt_m: float) -> Future[CommandResult]:
-        if not (math.isfinite(alt_m) and alt_m > 0.0):
-            raise ValueError(f"takeoff altitude must be finite and > 0 m, got {alt_m}")
-        p7 = self._rules.takeoff_param7(float(alt_m), self._heard.home_alt_m)
-        return self.send_command_async(MAV_CMD_NAV_TAKEOFF,
-                                       (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, p7))
+        return self.send_command_async(MAV_CMD_NAV_TAKEOFF, modes.takeoff_params(
+            self._rules.dialect, float(alt_m), self._heard.home_alt_m))
 
     def land_async(self) -> Future[CommandResult]:
         """The LAND mode; a rover holds instead (as the pymavlink backend does)."""

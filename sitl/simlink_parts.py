@@ -6,7 +6,7 @@ from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
-from apf_mav.io.mavlink_link import CommandResult
+from apf_mav.io.mavlink.types import CommandResult
 from sitl.dynamics import Vec
 from sitl.telemetry import Snapshot
 
@@ -102,6 +102,7 @@ class Heard:
     armed: bool = False
     autopilot: int = 0
     pos_s: float | None = None
+    boot_s: float | None = None
     pos: Vec | None = None
     vel: Vec | None = None
     landed: bool | None = None

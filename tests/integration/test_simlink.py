@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 from conftest import free_udp_port
 
-from apf_mav.io.mavlink_link import CommandResult, LinkSettings, connect_link
+from apf_mav.io.mavlink import CommandResult, LinkSettings, connect_link
 from sitl.autopilot import MockAutopilot
 from sitl.autopilot_config import AutopilotConfig
 from sitl.simlink import SimulatedVehicleLink
