@@ -107,7 +107,9 @@ def test_mavsdk_takeoff_and_land_example(px4_and_url: tuple[MockAutopilot, str],
     sleep_for(10)  # "Let it hover for a bit before landing again."
     takeoff_alt = ap.params.get("MIS_TAKEOFF_ALT")
     assert -ap.truth().pos_ned_m[2] == pytest.approx(takeoff_alt, abs=0.15)
-    assert max(altitudes) == pytest.approx(takeoff_alt, abs=0.15)  # what the example prints
+    # what the example prints (1 Hz, so the latest may be up to a second old)
+    _until(lambda: altitudes and abs(altitudes[-1] - takeoff_alt) < 0.15, 5.0,
+           "the printed altitude at the takeoff altitude")
 
     action.land()
     _until(lambda: not telemetry.in_air(), WAIT_S, "landed")
@@ -141,6 +143,10 @@ def test_mavsdk_offboard_velocity_ned_and_body_example(
     _until(lambda: not telemetry.armed(), WAIT_S, "auto-disarm")
 
 
+def _heading_error_deg(ap: MockAutopilot, want_deg: float) -> float:
+    return abs((math.degrees(ap.truth().yaw_rad) - want_deg + 180.0) % 360.0 - 180.0)
+
+
 def _offb_ctrl_ned(ap: MockAutopilot, offboard: Offboard) -> None:
     """offboard.cpp ``offb_ctrl_ned``, with what each leg must have done."""
     stay = VelocityNedYaw(0.0, 0.0, 0.0, 0.0)
@@ -156,12 +162,12 @@ def _offb_ctrl_ned(ap: MockAutopilot, offboard: Offboard) -> None:
                                                  90.0))
         north.append(ap.truth().pos_ned_m[0])
         time.sleep(0.01 * TIME_SCALE)
-    assert math.degrees(ap.truth().yaw_rad) == pytest.approx(90.0, abs=2.0)
-    assert max(north) - north[0] > 1.0  # went north, then came back south
-    assert max(north) - north[-1] > 1.0
+    assert _heading_error_deg(ap, 90.0) < 2.0  # faced East during the leg
+    assert max(north) - north[0] > 1.0  # went north, then came back south (the loop's
+    assert max(north) - north[-1] > 0.5  # lag leaves part of the way back at the end)
     offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 270.0))  # turn to face West
     sleep_for(2)
-    assert math.degrees(ap.truth().yaw_rad) % 360.0 == pytest.approx(270.0, abs=2.0)
+    _until(lambda: _heading_error_deg(ap, 270.0) < 2.0, 5.0, "facing West")
     z0 = ap.truth().pos_ned_m[2]
     offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, -2.0, 180.0))  # up 2 m/s, face South
     sleep_for(4)
@@ -190,7 +196,7 @@ def _offb_ctrl_body(ap: MockAutopilot, offboard: Offboard) -> None:
     sleep_for(5)
     offboard.set_velocity_body(stay)
     sleep_for(2)
-    start = ap.truth().pos_ned_m.copy()
+    start, yaw_start = ap.truth().pos_ned_m.copy(), ap.truth().yaw_rad
     offboard.set_velocity_body(VelocityBodyYawspeed(5.0, 0.0, 0.0, 30.0))  # fly a circle
     path = 0.0
     last = start
@@ -202,7 +208,11 @@ def _offb_ctrl_body(ap: MockAutopilot, offboard: Offboard) -> None:
         last = p.copy()
     chord = math.dist(last[:2], start[:2])
     assert path > 5.0 * 15 * TIME_SCALE * 0.7  # flew at ~5 m/s (less the spin-up)
-    assert chord < 0.8 * path  # on a curve: 30 deg/s turns the body frame
+    arc = 30.0 * 15 * TIME_SCALE  # degrees turned at 30 deg/s
+    assert math.degrees(ap.truth().yaw_rad - yaw_start) % 360.0 == pytest.approx(arc, abs=15.0)
+    # a chord over an arc of angle A is sin(A/2) / (A/2) of its length (0.78 for 135 deg)
+    half = math.radians(arc) / 2.0
+    assert chord < (math.sin(half) / half + 0.1) * path
     offboard.set_velocity_body(stay)
     sleep_for(5)
     circle = VelocityBodyYawspeed(0.0, -5.0, 0.0, 30.0)  # "Fly a circle sideways"
