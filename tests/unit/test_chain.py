@@ -52,10 +52,11 @@ def fig12_chain(dialect: str, vehicle_type: str, backend: str = "pymavlink",
     return chain, monitor
 
 
-# the demo's matrix (MAVSDK sends no acceleration feed-forward: moving interval 0.6 s);
-# an ArduPilot copter still collides in Fig. 12 (a known limitation, docs/companion.md)
+# the demo's matrix (MAVSDK sends no acceleration feed-forward: moving interval 0.6 s),
+# and the ArduPilot copter (a GUIDED target ends its takeoff, as on the real one)
 MATRIX = [("px4", "multicopter", "pymavlink"), ("px4", "multicopter", "mavsdk"),
-          ("ardupilot", "rover", "pymavlink"), ("px4", "rover", "pymavlink")]
+          ("ardupilot", "rover", "pymavlink"), ("px4", "rover", "pymavlink"),
+          ("ardupilot", "multicopter", "pymavlink")]
 
 
 @pytest.mark.parametrize(("dialect", "vehicle_type", "backend"), MATRIX,
