@@ -46,6 +46,16 @@ Motions, each giving position, velocity and acceleration at time t (seconds from
   Acceleration is zero on legs (the corners are velocity steps).
 - ``circle``: ``center``, ``radius_m``, ``angular_rate_rad_s``, ``phase_rad``: circular
   motion in the x-y plane at the centre's height.
+- ``piecewise_acceleration``: ``position``, ``velocity``, ``segments`` (a list of
+  ``{duration_s, acceleration}``): constant acceleration over each segment in turn, then
+  constant velocity (a goal that accelerates then brakes, or weaves with bounded
+  acceleration).
+- ``chaser`` (obstacles only): ``position``, ``velocity``, ``max_speed_m_s``,
+  ``max_accel_m_s2``: an adversary that accelerates at the robot (its velocity turned
+  towards ``max_speed_m_s`` straight at the robot, ``|a| <= max_accel_m_s2``, speed never
+  above ``max_speed_m_s``). It reacts to the robot, so it has no ``at(t)``: a run steps
+  it with ``apf_mav.sim.obstacles.ObstacleStates`` (the offline runner and the benchmark
+  do; the SITL world does not fly chasers).
 """
 
 from __future__ import annotations
@@ -59,6 +69,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from apf_mav.outcome import ObstacleShapes
 from apf_mav.paths import scenarios_dir
 
 Vector = list[float]
@@ -101,7 +112,36 @@ class Circle(_Strict):
     phase_rad: float = 0.0
 
 
-MotionSpec = Annotated[ConstantAcceleration | Waypoints | Circle, Field(discriminator="motion")]
+class Segment(_Strict):
+    duration_s: Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+    acceleration: Vector
+
+
+class PiecewiseAcceleration(_Strict):
+    motion: Literal["piecewise_acceleration"]
+    position: Vector
+    velocity: Vector | None = None
+    segments: Annotated[list[Segment], Field(min_length=1)]
+
+
+class Chaser(_Strict):
+    motion: Literal["chaser"]
+    position: Vector
+    velocity: Vector | None = None
+    max_speed_m_s: Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+    max_accel_m_s2: Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+
+    @model_validator(mode="after")
+    def _speed(self) -> Chaser:
+        if self.velocity is not None and math.hypot(*self.velocity) > self.max_speed_m_s:
+            raise ValueError(f"chaser velocity {self.velocity} is faster than its "
+                             f"max_speed_m_s = {self.max_speed_m_s}")
+        return self
+
+
+PlainMotion = ConstantAcceleration | Waypoints | Circle | PiecewiseAcceleration
+MotionSpec = Annotated[PlainMotion, Field(discriminator="motion")]
+ObstacleMotionSpec = Annotated[PlainMotion | Chaser, Field(discriminator="motion")]
 
 
 class GoalSpec(_Strict):
@@ -116,7 +156,7 @@ class GoalSpec(_Strict):
 
 class ObstacleSpec(_Strict):
     id: Annotated[str, Field(min_length=1, max_length=64)]
-    motion: MotionSpec
+    motion: ObstacleMotionSpec
     shape: Annotated[SphereShape | PolygonShape, Field(discriminator="type")] = SphereShape(
         type="sphere", radius=0.0)
 
@@ -168,10 +208,14 @@ class ScenarioFile(_Strict):
         check("robot.velocity", self.robot.velocity)
         for label, m in [("goal", self.goal.motion)] + [
                 (f"obstacles[{i}] ({o.id})", o.motion) for i, o in enumerate(self.obstacles)]:
-            if isinstance(m, ConstantAcceleration):
+            if isinstance(m, ConstantAcceleration | Chaser | PiecewiseAcceleration):
                 check(f"{label}.position", m.position)
                 check(f"{label}.velocity", m.velocity)
-                check(f"{label}.acceleration", m.acceleration)
+                if isinstance(m, ConstantAcceleration):
+                    check(f"{label}.acceleration", m.acceleration)
+                if isinstance(m, PiecewiseAcceleration):
+                    for k, seg in enumerate(m.segments):
+                        check(f"{label}.segments[{k}].acceleration", seg.acceleration)
             elif isinstance(m, Waypoints):
                 for k, w in enumerate(m.waypoints):
                     check(f"{label}.waypoints[{k}]", w)
@@ -199,11 +243,22 @@ class Kinematics:
 class Motion:
     """A deterministic trajectory: ``at(t)`` gives the kinematics t seconds from start."""
 
-    def __init__(self, spec: ConstantAcceleration | Waypoints | Circle, ndim: int) -> None:
+    def __init__(self, spec: PlainMotion | Chaser, ndim: int) -> None:
         self.spec = spec
         self.ndim = ndim
         z = np.zeros(ndim)
-        if isinstance(spec, ConstantAcceleration):
+        if isinstance(spec, PiecewiseAcceleration | Chaser):
+            self._q0 = np.asarray(spec.position, float)
+            self._v0 = np.asarray(spec.velocity, float) if spec.velocity is not None else z
+        if isinstance(spec, PiecewiseAcceleration):
+            # the state at the start of each segment: t_k, q_k, v_k
+            self._seg_t, self._seg_q, self._seg_v = [0.0], [self._q0], [self._v0]
+            for piece in spec.segments:
+                a, h = np.asarray(piece.acceleration, float), piece.duration_s
+                self._seg_q.append(self._seg_q[-1] + self._seg_v[-1] * h + 0.5 * a * h * h)
+                self._seg_v.append(self._seg_v[-1] + a * h)
+                self._seg_t.append(self._seg_t[-1] + h)
+        elif isinstance(spec, ConstantAcceleration):
             self._q0 = np.asarray(spec.position, float)
             self._v0 = np.asarray(spec.velocity, float) if spec.velocity is not None else z
             self._a = np.asarray(spec.acceleration, float) if spec.acceleration is not None else z
@@ -214,11 +269,28 @@ class Motion:
             seg = np.diff(self._pts, axis=0)
             self._len = np.linalg.norm(seg, axis=1)
             self._cum = np.concatenate([[0.0], np.cumsum(self._len)])
-        else:
+        elif isinstance(spec, Circle):
             self._c = np.asarray(spec.center, float)
+
+    @property
+    def reactive(self) -> bool:
+        """True for a motion that reacts to the robot (``chaser``): it has no ``at(t)``."""
+        return isinstance(self.spec, Chaser)
 
     def at(self, t: float) -> Kinematics:
         s = self.spec
+        if isinstance(s, Chaser):
+            raise ScenarioError("a chaser reacts to the robot and has no at(t); evaluate it "
+                                "with apf_mav.sim.obstacles.ObstacleStates")
+        if isinstance(s, PiecewiseAcceleration):
+            k = min(int(np.searchsorted(self._seg_t, t, side="right")) - 1,
+                    len(s.segments))
+            k = max(k, 0)
+            h = t - self._seg_t[k]
+            a = (np.asarray(s.segments[k].acceleration, float) if k < len(s.segments)
+                 else np.zeros(self.ndim))
+            return Kinematics(self._seg_q[k] + self._seg_v[k] * h + 0.5 * a * h * h,
+                              self._seg_v[k] + a * h, a.copy())
         if isinstance(s, ConstantAcceleration):
             return Kinematics(self._q0 + self._v0 * t + 0.5 * self._a * t * t,
                               self._v0 + self._a * t, self._a.copy())
@@ -280,6 +352,19 @@ class Scenario:
     @property
     def ndim(self) -> int:
         return self.spec.ndim
+
+    @property
+    def reactive(self) -> bool:
+        """True when an obstacle reacts to the robot (a ``chaser``)."""
+        return any(o.motion.reactive for o in self.obstacles)
+
+    def shapes(self) -> ObstacleShapes:
+        """The obstacles' shapes for :mod:`apf_mav.outcome`'s clearance."""
+        return ObstacleShapes(
+            np.array([o.shape.radius if isinstance(o.shape, SphereShape) else 0.0
+                      for o in self.obstacles], float),
+            tuple(np.asarray(o.shape.vertices, float) if isinstance(o.shape, PolygonShape)
+                  else None for o in self.obstacles))
 
     @classmethod
     def from_spec(cls, spec: ScenarioFile, source: Path | None = None) -> Scenario:

@@ -7,15 +7,10 @@ scenario only the horizontal components (north, east) = the paper's (x1, x2) cou
 multicopter flying a 2-D scenario at some altitude is compared in the horizontal plane,
 and a polygon obstacle in a 3-D scenario is a vertical prism.
 
-Definitions (the same as the offline runner's):
-
-- clearance: surface-to-surface distance between the robot's disc/sphere (radius from the
-  scenario) and an obstacle (sphere/circle or convex polygon) or another vehicle's
-  disc/sphere; negative when they overlap.
-- collisions: the number of monitor steps at which a vehicle's smallest clearance is
-  <= 0 (in contact).
-- captured: position error below the scenario's capture radius and velocity error below
-  its capture speed, held from ``time_to_capture_s`` to the end of the run.
+Every definition (clearance, contact = clearance ``<= 0``, captured, the final errors,
+the trajectory header) is :mod:`apf_mav.outcome`'s, the same code the offline runner and
+the benchmark score with; the monitor adds other vehicles as obstacles (their
+discs/spheres) in multi-vehicle runs.
 """
 
 from __future__ import annotations
@@ -27,6 +22,14 @@ from typing import Any
 
 import numpy as np
 
+from apf_mav.outcome import (
+    ObstacleShapes,
+    OutcomeTracker,
+    clearance_rows,
+    in_contact,
+    polygon_signed_distance,
+    trajectory_columns,
+)
 from apf_mav.scenario import Kinematics, Motion, ObstacleWorld, PolygonShape, Scenario
 
 # ---------------------------------------------------------------------------- geometry
@@ -34,29 +37,8 @@ from apf_mav.scenario import Kinematics, Motion, ObstacleWorld, PolygonShape, Sc
 
 def signed_distance_to_polygon(point_xy: np.ndarray, vertices_xy: np.ndarray) -> float:
     """Signed distance (m) from a point to a simple polygon's boundary: > 0 outside,
-    < 0 inside, 0 on it.
-
-    Parameters
-    ----------
-    point_xy : (2,) the point, horizontal (north, east) metres.
-    vertices_xy : (v, 2) absolute vertex positions, in order (either winding), v >= 3.
-    """
-    p = np.asarray(point_xy, float)[:2]
-    v = np.asarray(vertices_xy, float)
-    a = v
-    b = np.roll(v, -1, axis=0)
-    ab = b - a
-    ap = p - a
-    denom = np.einsum("ij,ij->i", ab, ab)
-    u = np.clip(np.einsum("ij,ij->i", ap, ab) / np.where(denom > 0.0, denom, 1.0), 0.0, 1.0)
-    closest = a + u[:, None] * ab
-    dist = float(np.min(np.linalg.norm(p - closest, axis=1)))
-    # Crossing-number inside test (ray towards +x).
-    crosses = ((a[:, 1] > p[1]) != (b[:, 1] > p[1]))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x_at = a[:, 0] + (p[1] - a[:, 1]) * ab[:, 0] / ab[:, 1]
-    inside = bool(np.count_nonzero(crosses & (p[0] < x_at)) % 2)
-    return -dist if inside else dist
+    < 0 inside, 0 on it (:func:`apf_mav.outcome.polygon_signed_distance`)."""
+    return float(polygon_signed_distance(np.asarray(point_xy, float)[:2], vertices_xy)[0])
 
 
 def obstacle_clearance(robot_pos: np.ndarray, robot_radius_m: float,
@@ -67,18 +49,21 @@ def obstacle_clearance(robot_pos: np.ndarray, robot_radius_m: float,
     obstacle: ``|q - q_o| - r - r_o``; a polygon (vertices relative to ``obstacle_pos``,
     horizontal): the signed distance to its boundary minus ``r``.
     """
-    if isinstance(obstacle.shape, PolygonShape):
-        verts = np.asarray(obstacle.shape.vertices, float) + np.asarray(obstacle_pos, float)[:2]
-        return signed_distance_to_polygon(robot_pos[:2], verts) - robot_radius_m
-    gap = float(np.linalg.norm(np.asarray(robot_pos, float) - np.asarray(obstacle_pos, float)))
-    return gap - robot_radius_m - obstacle.shape.radius
+    shape = obstacle.shape
+    shapes = (ObstacleShapes(np.zeros(1), (np.asarray(shape.vertices, float),))
+              if isinstance(shape, PolygonShape) else ObstacleShapes.spheres(
+                  np.array([shape.radius])))
+    q = np.asarray(robot_pos, float)
+    return float(clearance_rows(q[None, :], robot_radius_m,
+                                np.asarray(obstacle_pos, float).reshape(1, 1, -1), shapes)[0, 0])
 
 
 def vehicle_clearance(pos_a: np.ndarray, radius_a_m: float,
                       pos_b: np.ndarray, radius_b_m: float) -> float:
     """Surface-to-surface clearance (m) between two vehicles' discs/spheres."""
-    gap = float(np.linalg.norm(np.asarray(pos_a, float) - np.asarray(pos_b, float)))
-    return gap - radius_a_m - radius_b_m
+    shapes = ObstacleShapes.spheres(np.array([radius_b_m], float))
+    return float(clearance_rows(np.asarray(pos_a, float)[None, :], radius_a_m,
+                                np.asarray(pos_b, float).reshape(1, 1, -1), shapes)[0, 0])
 
 
 # ---------------------------------------------------------------------------- monitor
@@ -125,13 +110,7 @@ class VehicleStep:
 @dataclass(slots=True)
 class _VehicleRecord:
     plan: VehiclePlan
-    steps: int = 0
-    collisions: int = 0
-    min_clearance_m: float = math.inf
-    captured_since_s: float | None = None
-    path_length_m: float = 0.0
-    max_speed_m_s: float = 0.0
-    last_pos: np.ndarray | None = None
+    tracker: OutcomeTracker
     last: VehicleStep | None = None
     rows: list[list[float]] = field(default_factory=list)
 
@@ -151,11 +130,19 @@ class Monitor:
                  vehicle_clearance: bool = True, record_rows: bool = True) -> None:
         if not vehicles:
             raise ValueError("the monitor needs at least one vehicle")
+        if scenario.reactive:
+            raise ValueError(f"scenario {scenario.name!r} has chaser obstacles, which react to "
+                             "the robot; the SITL world does not fly them (the offline runner "
+                             "and the benchmark do)")
         self.scenario = scenario
         self.ndim = scenario.ndim
         self._vehicle_clearance = vehicle_clearance
         self._record_rows = record_rows
-        self._records = {v.name: _VehicleRecord(v) for v in vehicles}
+        spec = scenario.spec
+        self._shapes = scenario.shapes()
+        self._records = {v.name: _VehicleRecord(v, OutcomeTracker(spec.capture_radius_m,
+                                                                  spec.capture_speed_m_s))
+                         for v in vehicles}
         self.last_t_s = 0.0
         self.steps = 0
 
@@ -179,33 +166,22 @@ class Monitor:
                       all_pos: Mapping[str, np.ndarray],
                       obs_states: Sequence[Kinematics]) -> VehicleStep:
         n = self.ndim
-        spec = self.scenario.spec
         q = all_pos[rec.plan.name]
         v = np.asarray(truth.vel_ned_m_s, float)[:n]
-        a = np.asarray(truth.acc_ned_m_s2, float)[:n]
         goal = rec.plan.goal.at(t_s)
-        clear = [obstacle_clearance(q, rec.plan.radius_m, o, k.pos)
-                 for o, k in zip(self.scenario.obstacles, obs_states, strict=True)]
+        obs_pos = np.array([k.pos for k in obs_states], float).reshape(1, -1, n)
+        clear = list(clearance_rows(q, rec.plan.radius_m, obs_pos, self._shapes)[0])
         if self._vehicle_clearance:
             clear += [vehicle_clearance(q, rec.plan.radius_m, p, self._records[other].plan.radius_m)
                       for other, p in all_pos.items() if other != rec.plan.name]
         min_clear = min(clear) if clear else math.inf
-        e_q = float(np.linalg.norm(goal.pos - q))
-        e_v = float(np.linalg.norm(goal.vel - v))
-        e_a = float(np.linalg.norm(goal.acc - a))
-        captured_now = e_q < spec.capture_radius_m and e_v < spec.capture_speed_m_s
-        step = VehicleStep(q, v, goal, e_q, e_v, e_a, min_clear, min_clear <= 0.0, captured_now)
-        rec.steps += 1
-        rec.collisions += int(step.in_contact)
-        rec.min_clearance_m = min(rec.min_clearance_m, min_clear)
-        if not captured_now:
-            rec.captured_since_s = None
-        elif rec.captured_since_s is None:
-            rec.captured_since_s = t_s
-        if rec.last_pos is not None:
-            rec.path_length_m += float(np.linalg.norm(q - rec.last_pos))
-        rec.last_pos = q
-        rec.max_speed_m_s = max(rec.max_speed_m_s, float(np.linalg.norm(v)))
+        captured_now = rec.tracker.add(t_s, q, v, goal.pos, goal.vel, goal.acc, min_clear)
+        now = rec.tracker.outcome()
+        e_a = now.final_acceleration_error_m_s2
+        step = VehicleStep(q, v, goal, float(now.final_position_error_m or 0.0),
+                           float(now.final_velocity_error_m_s or 0.0),
+                           math.nan if e_a is None else e_a, min_clear,
+                           bool(in_contact(min_clear)), captured_now)
         rec.last = step
         if self._record_rows:
             rec.rows.append(self._row(t_s, truth, goal, min_clear, obs_states))
@@ -225,24 +201,11 @@ class Monitor:
     # -------------------------------------------------------------------- results
 
     def vehicle_summary(self, name: str, planner: str, duration_s: float) -> dict[str, Any]:
-        """The offline runner's summary fields for one vehicle (``shared/DESIGN.md``)."""
-        rec = self._records[name]
-        last = rec.last
-        captured = rec.captured_since_s is not None
-        return {
-            "scenario": self.scenario.name,
-            "planner": planner,
-            "duration_s": float(duration_s),
-            "collisions": int(rec.collisions),
-            "min_clearance_m": _finite_or_none(rec.min_clearance_m),
-            "captured": bool(captured),
-            "time_to_capture_s": rec.captured_since_s if captured else None,
-            "final_position_error_m": last.position_error_m if last else None,
-            "final_velocity_error_m_s": last.velocity_error_m_s if last else None,
-            "final_acceleration_error_m_s2": last.acceleration_error_m_s2 if last else None,
-            "path_length_m": float(rec.path_length_m),
-            "max_speed_m_s": float(rec.max_speed_m_s),
-        }
+        """The offline runner's summary fields for one vehicle (``shared/DESIGN.md``),
+        by :class:`apf_mav.outcome.OutcomeTracker`."""
+        out = self._records[name].tracker.outcome().summary(self.scenario.name, planner)
+        out["duration_s"] = float(duration_s)
+        return out
 
     def summary(self, planner: str, duration_s: float) -> dict[str, Any]:
         """``summary.json``: the offline runner's fields.
@@ -280,14 +243,10 @@ class Monitor:
         }
 
     def trajectory_header(self) -> list[str]:
-        """The header of ``trajectory.csv`` (``shared/DESIGN.md``). The world cannot see
-        the companion's force or repulsion count: those columns hold ``nan``."""
-        cols = ["t", "robot_x", "robot_y", "robot_z", "robot_vx", "robot_vy", "robot_vz",
-                "goal_x", "goal_y", "goal_z", "goal_vx", "goal_vy", "goal_vz",
-                "force_x", "force_y", "force_z", "min_clearance_m", "repulsing"]
-        for k in range(len(self.scenario.obstacles)):
-            cols += [f"obs{k + 1}_x", f"obs{k + 1}_y", f"obs{k + 1}_z"]
-        return cols
+        """The header of ``trajectory.csv`` (:func:`apf_mav.outcome.trajectory_columns`).
+        The world cannot see the companion's force or repulsion count: those columns hold
+        ``nan``."""
+        return list(trajectory_columns(len(self.scenario.obstacles)))
 
     def trajectory_rows(self, name: str) -> list[list[float]]:
         return self._records[name].rows
@@ -298,7 +257,3 @@ def _pad3(x: np.ndarray) -> list[float]:
     for i, xi in enumerate(np.asarray(x, float)[:3]):
         out[i] = float(xi)
     return out
-
-
-def _finite_or_none(x: float) -> float | None:
-    return float(x) if math.isfinite(x) else None

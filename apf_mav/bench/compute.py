@@ -15,6 +15,11 @@ loaded machine still finishes.
   track (``TrackTable.ingest``: the Kalman predict to the stamp, gate and update).
 - **decode** (``decode_us``): one v1 track message (sphere, velocity, acceleration,
   stds) through ``apf_mav.io.codec.decode``, which validates it into a ``Measurement``.
+- **naive** (``naive``): the same three cases written from scratch
+  (:mod:`apf_mav.bench.naive`: filterpy per track, the field in plain numpy, a pymavlink
+  encode), timed in the same run right after each of the project's cases, and
+  ``ratio_p50``: every project p50 divided by its naive counterpart's (< 1 = faster than
+  the yardstick).
 """
 
 from __future__ import annotations
@@ -48,7 +53,7 @@ class TimingBudget:
     seconds: float = 2.0
 
 
-QUICK_BUDGET = TimingBudget(warmup=10, min_reps=30, max_reps=500, seconds=0.3)
+QUICK_BUDGET = TimingBudget(warmup=5, min_reps=20, max_reps=500, seconds=0.3)
 
 
 def time_calls(fn: Callable[[int], object], budget: TimingBudget) -> list[float]:
@@ -184,18 +189,54 @@ def bench_decode(budget: TimingBudget) -> dict[str, float | None]:
     return percentiles(time_calls(one, budget))
 
 
+def bench_naive_tick(n_obstacles: int, budget: TimingBudget) -> dict[str, float | None]:
+    """p50/p99 microseconds of the naive tick with ``n_obstacles`` obstacle tracks."""
+    from apf_mav.bench.naive import NaiveTick
+
+    return percentiles(time_calls(NaiveTick(n_obstacles), budget))
+
+
+def _naive_decode_payload() -> bytes:
+    from apf_mav.io.codec import encode_track
+
+    return encode_track(id="obstacle-17", role="obstacle", stamp=_T0_S,
+                        position=[12.5, -3.25, -10.0], velocity=[1.5, 0.25, 0.0],
+                        acceleration=[0.1, 0.0, 0.0], position_std=0.2, velocity_std=0.3,
+                        shape={"type": "sphere", "radius": 0.8})
+
+
+def _ratio(mine: dict[str, Any], naive: dict[str, Any]) -> float | None:
+    a, b = mine.get("p50"), naive.get("p50")
+    return float(a) / float(b) if a is not None and b else None
+
+
 def run_compute(quick: bool, notes: list[str]) -> dict[str, Any]:
-    """All compute cases; a case whose pieces are missing is null with a note."""
+    """All compute cases and their naive yardsticks (each right after the project's, so
+    both see the same machine); a case whose pieces are missing is null with a note."""
+    from apf_mav.bench.naive import naive_decode, naive_kf_update
+
     budget = QUICK_BUDGET if quick else TimingBudget()
     null = {"p50": None, "p99": None}
     ticks: dict[str, Any] = {}
+    naive_ticks: dict[str, Any] = {}
     for n in TICK_SIZES:
         ticks[str(n)] = _guard(f"tick with {n} obstacles", notes, null,
                                partial(bench_tick, n, budget))
+        naive_ticks[str(n)] = _guard(f"naive tick with {n} obstacles", notes, null,
+                                     partial(bench_naive_tick, n, budget))
+    kf = _guard("Kalman update", notes, null, lambda: bench_kf_update(budget))
+    naive_kf = _guard("naive Kalman update", notes, null,
+                      lambda: percentiles(time_calls(naive_kf_update(), budget)))
+    decode = _guard("track decode", notes, null, lambda: bench_decode(budget))
+    naive_dec = _guard("naive track decode", notes, null, lambda: percentiles(
+        time_calls(naive_decode(_naive_decode_payload()), budget)))
     return {
         "tick_us": ticks,
-        "kf_update_us": _guard("Kalman update", notes, null, lambda: bench_kf_update(budget)),
-        "decode_us": _guard("track decode", notes, null, lambda: bench_decode(budget)),
+        "kf_update_us": kf,
+        "decode_us": decode,
+        "naive": {"tick_us": naive_ticks, "kf_update_us": naive_kf, "decode_us": naive_dec},
+        "ratio_p50": {"tick": {n: _ratio(ticks[n], naive_ticks[n]) for n in ticks},
+                      "kf_update": _ratio(kf, naive_kf), "decode": _ratio(decode, naive_dec)},
     }
 
 

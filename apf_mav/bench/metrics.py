@@ -1,16 +1,9 @@
-"""Per-run metrics from a trajectory, and their aggregation per planner.
+"""Per-run metrics, and their aggregation per planner.
 
-A run's trajectory is a set of arrays, one row per planner step (the columns of
-``trajectory.csv``). The definitions follow ``summary.json`` (see DESIGN.md):
-
-- ``collisions``: steps with a negative surface-to-surface clearance;
-- ``captured``: position error below the capture radius and velocity error below the
-  capture speed, held to the end; ``time_to_capture_s`` the first time from which it holds;
-- ``final_*_error``: at the last step; the robot's acceleration is its velocity change over
-  the last step divided by dt;
-- ``path_length_m``: the sum of the step lengths;
-- ``control_effort``: sum over steps of |a_k|^2 dt (m^2/s^3), a_k = (v_k - v_{k-1}) / dt,
-  the realised acceleration, so every planner is charged the same way.
+A run is scored by :mod:`apf_mav.outcome` (the one definition of collisions, capture and
+the final errors, shared with the offline runner and the SITL world); :class:`RunMetrics`
+adds what the benchmark groups by: the mode, the family, the dimension and whether the
+safety filter's assumptions hold in that scenario (:mod:`apf_mav.bench.assumptions`).
 """
 
 from __future__ import annotations
@@ -21,28 +14,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
-@dataclass(frozen=True, slots=True)
-class Trajectory:
-    """Arrays of one run: t (k,), robot pos/vel (k, n), goal pos/vel/acc (k, n), clearance (k,)."""
-
-    t_s: np.ndarray
-    robot_pos_m: np.ndarray
-    robot_vel_m_s: np.ndarray
-    goal_pos_m: np.ndarray
-    goal_vel_m_s: np.ndarray
-    goal_acc_m_s2: np.ndarray
-    clearance_m: np.ndarray
+from apf_mav.outcome import Outcome
 
 
 @dataclass(frozen=True, slots=True)
 class RunMetrics:
-    """What one (scenario, planner) run scored."""
+    """What one (scenario, planner, mode) run scored."""
 
     scenario: str
     planner: str
+    mode: str
     family: str
     ndim: int
+    assumptions_hold: bool
+    violations: tuple[str, ...]
     collisions: int
     min_clearance_m: float
     captured: bool
@@ -56,55 +41,26 @@ class RunMetrics:
     def success(self) -> bool:
         return self.captured and self.collisions == 0
 
-
-def control_effort(t_s: np.ndarray, vel_m_s: np.ndarray) -> float:
-    """sum |(v_k - v_{k-1}) / dt_k|^2 dt_k over the run, m^2/s^3."""
-    dt = np.diff(t_s)
-    if dt.size == 0:
-        return 0.0
-    dv = np.diff(vel_m_s, axis=0)
-    ok = dt > 0.0
-    acc_sq = np.sum(dv[ok] ** 2, axis=1) / dt[ok] ** 2
-    return float(np.sum(acc_sq * dt[ok]))
-
-
-def capture_time(t_s: np.ndarray, pos_err: np.ndarray, vel_err: np.ndarray,
-                 capture_radius_m: float, capture_speed_m_s: float) -> float | None:
-    """The first time from which both errors stay under their thresholds to the end."""
-    inside = (pos_err < capture_radius_m) & (vel_err < capture_speed_m_s)
-    if inside.size == 0 or not inside[-1]:
-        return None
-    outside = np.flatnonzero(~inside)
-    first = 0 if outside.size == 0 else int(outside[-1]) + 1
-    return float(t_s[first])
+    @classmethod
+    def of(cls, outcome: Outcome, *, scenario: str, planner: str, mode: str, family: str,
+           ndim: int, assumptions_hold: bool, violations: tuple[str, ...]) -> RunMetrics:
+        """The benchmark's record of an :class:`apf_mav.outcome.Outcome`."""
+        return cls(scenario=scenario, planner=planner, mode=mode, family=family, ndim=ndim,
+                   assumptions_hold=assumptions_hold, violations=violations,
+                   collisions=outcome.collisions,
+                   min_clearance_m=(math.inf if outcome.min_clearance_m is None
+                                    else outcome.min_clearance_m),
+                   captured=outcome.captured, time_to_capture_s=outcome.time_to_capture_s,
+                   final_velocity_error_m_s=_f(outcome.final_velocity_error_m_s),
+                   final_acceleration_error_m_s2=_f(outcome.final_acceleration_error_m_s2),
+                   path_length_m=outcome.path_length_m, control_effort=outcome.control_effort)
 
 
-def summarize(traj: Trajectory, capture_radius_m: float,
-              capture_speed_m_s: float) -> dict[str, float | int | bool | None]:
-    """The summary.json quality fields plus control effort, from a trajectory."""
-    pos_err = np.linalg.norm(traj.robot_pos_m - traj.goal_pos_m, axis=1)
-    vel_err = np.linalg.norm(traj.robot_vel_m_s - traj.goal_vel_m_s, axis=1)
-    t_cap = capture_time(traj.t_s, pos_err, vel_err, capture_radius_m, capture_speed_m_s)
-    if traj.t_s.size >= 2:
-        dt = float(traj.t_s[-1] - traj.t_s[-2])
-        acc = (traj.robot_vel_m_s[-1] - traj.robot_vel_m_s[-2]) / dt
-    else:
-        acc = np.zeros(traj.robot_pos_m.shape[1])
-    clear = traj.clearance_m[np.isfinite(traj.clearance_m)]
-    return {
-        "collisions": int(np.count_nonzero(clear < 0.0)),
-        "min_clearance_m": float(np.min(clear)) if clear.size else math.inf,
-        "captured": t_cap is not None,
-        "time_to_capture_s": t_cap,
-        "final_velocity_error_m_s": float(vel_err[-1]),
-        "final_acceleration_error_m_s2": float(np.linalg.norm(acc - traj.goal_acc_m_s2[-1])),
-        "path_length_m": float(np.sum(np.linalg.norm(np.diff(traj.robot_pos_m, axis=0),
-                                                     axis=1))),
-        "control_effort": control_effort(traj.t_s, traj.robot_vel_m_s),
-    }
+def _f(x: float | None) -> float:
+    return math.nan if x is None else float(x)
 
 
-def _median(values: Sequence[float]) -> float | None:
+def _median(values: Sequence[float | None]) -> float | None:
     vals = [v for v in values if v is not None and math.isfinite(v)]
     return float(np.median(vals)) if vals else None
 
@@ -114,12 +70,16 @@ def aggregate(runs: Sequence[RunMetrics]) -> dict[str, float | int | None]:
 
     Clearances are over all runs (a run without obstacles in reach has a large finite
     clearance; an infinite one, no obstacle at all, is left out of the percentiles);
-    the capture time is the median over the captured runs only (``None`` if none).
+    the capture time is the median over the captured runs only (``None`` if none). The
+    ``assumed_*`` keys are over the runs whose scenario lies inside the safety filter's
+    assumptions (``None`` rates when there is none).
     """
     if not runs:
         raise ValueError("aggregate needs at least one run")
     clear = [r.min_clearance_m for r in runs if math.isfinite(r.min_clearance_m)]
-    out: dict[str, float | int | None] = {
+    assumed = [r for r in runs if r.assumptions_hold]
+    others = [r for r in runs if not r.assumptions_hold]
+    return {
         "success_rate": sum(r.success for r in runs) / len(runs),
         "collision_rate": sum(r.collisions > 0 for r in runs) / len(runs),
         "min_clearance_m_median": _median(clear),
@@ -132,5 +92,13 @@ def aggregate(runs: Sequence[RunMetrics]) -> dict[str, float | int | None]:
         "path_length_m_median": _median([r.path_length_m for r in runs]),
         "control_effort_median": _median([r.control_effort for r in runs]),
         "n_runs": len(runs),
+        "collision_runs": sum(r.collisions > 0 for r in runs),
+        "assumed_runs": len(assumed),
+        "assumed_collision_runs": sum(r.collisions > 0 for r in assumed),
+        "assumed_collision_rate": (sum(r.collisions > 0 for r in assumed) / len(assumed)
+                                   if assumed else None),
+        "assumed_success_rate": (sum(r.success for r in assumed) / len(assumed)
+                                 if assumed else None),
+        "violated_collision_rate": (sum(r.collisions > 0 for r in others) / len(others)
+                                    if others else None),
     }
-    return out

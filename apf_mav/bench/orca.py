@@ -6,9 +6,10 @@ two-dimensional, so ORCA runs the 2-D scenarios only. Each step:
 - the robot's *preferred velocity* is a pursuit law, ``v_pref = v_g + k_p (q_g - q)``,
   limited to the robot's maximum speed (ORCA itself only avoids; it needs a preferred
   velocity from somewhere, and this is the natural one for a moving goal);
-- every obstacle is an RVO2 agent placed at its true position with its true velocity (and
-  that velocity as its preferred one); a polygon is its circumscribed circle (RVO2's own
-  polygon obstacles are static);
+- every moving obstacle is an RVO2 agent placed at its true position with its true
+  velocity (and that velocity as its preferred one; chasers stepped towards the robot as in
+  the offline runner); a moving polygon is its circumscribed circle; a polygon that never
+  moves is an RVO2 static obstacle (its own polygon, which ORCA avoids exactly);
 - ORCA's new velocity for the robot is then limited by the same acceleration and speed
   limits as the potential-field planners, and the robot flies it for one step, exactly as
   in the offline runner (``q += v dt``).
@@ -27,7 +28,15 @@ from typing import Any
 
 import numpy as np
 
-from apf_mav.bench.metrics import Trajectory, summarize
+from apf_mav.outcome import (
+    Outcome,
+    Trajectory,
+    clearance_rows,
+    min_clearance,
+    summarize,
+)
+from apf_mav.scenario import ConstantAcceleration, PolygonShape, Waypoints
+from apf_mav.sim.obstacles import ObstacleStates
 
 
 @dataclass(frozen=True, slots=True)
@@ -60,25 +69,27 @@ def _clip(x: np.ndarray, limit: float) -> np.ndarray:
     return x * (limit / n) if n > limit else x
 
 
-def _clearance(q: np.ndarray, scenario: Any, t: float, r_rob: float) -> float:
-    from apf_mav.core import geometry
-    from apf_mav.scenario import SphereShape
+def _never_moves(spec: Any) -> bool:
+    if isinstance(spec, ConstantAcceleration):
+        return not any(spec.velocity or []) and not any(spec.acceleration or [])
+    return isinstance(spec, Waypoints) and len(spec.waypoints) == 1
 
-    best = np.inf
-    for obs in scenario.obstacles:
-        c = obs.motion.at(t).pos
-        if isinstance(obs.shape, SphereShape):
-            d = float(np.linalg.norm(q - c)) - obs.shape.radius - r_rob
-        else:
-            d = float(geometry.polygon_surface_distance(q, c, np.asarray(obs.shape.vertices),
-                                                        r_rob))
-        best = min(best, d)
-    return best
+
+def _static_polygon(scenario: Any, k: int) -> np.ndarray | None:
+    """Absolute counter-clockwise vertices of obstacle ``k`` if it is a still polygon."""
+    obs = scenario.obstacles[k]
+    if not isinstance(obs.shape, PolygonShape) or not _never_moves(obs.motion.spec):
+        return None
+    verts = np.asarray(obs.shape.vertices, float) + obs.motion.at(0.0).pos[:2]
+    x, y = verts[:, 0], verts[:, 1]
+    area2 = float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+    out: np.ndarray = verts if area2 > 0.0 else verts[::-1]
+    return out
 
 
 def run_orca(scenario: Any, params: OrcaParams, max_speed_m_s: float,
-             max_accel_m_s2: float) -> dict[str, Any]:
-    """Run one 2-D scenario closed loop with ORCA; the summary fields plus control effort."""
+             max_accel_m_s2: float) -> Outcome:
+    """Run one 2-D scenario closed loop with ORCA; its outcome (:mod:`apf_mav.outcome`)."""
     import pyrvo
 
     spec = scenario.spec
@@ -93,38 +104,54 @@ def run_orca(scenario: Any, params: OrcaParams, max_speed_m_s: float,
                              params.time_horizon_s, params.time_horizon_s,
                              r_rob + params.safety_margin_m, max_speed_m_s)
     sim.add_agent(tuple(q))
-    for obs in scenario.obstacles:
-        k = obs.motion.at(0.0)
-        sim.add_agent(tuple(k.pos), params.neighbor_dist_m, params.max_neighbors,
+    states = ObstacleStates(scenario)
+    first = states.at(0.0, q)
+    agents: list[int] = []        # obstacle index of each RVO2 agent after the robot
+    for k, obs in enumerate(scenario.obstacles):
+        poly = _static_polygon(scenario, k)
+        if poly is not None:
+            sim.add_obstacle([tuple(p) for p in poly])
+            continue
+        sim.add_agent(tuple(first[k].pos), params.neighbor_dist_m, params.max_neighbors,
                       params.time_horizon_s, params.time_horizon_s, obs.radius_m, 1e3)
-    rows: dict[str, list[Any]] = {k: [] for k in ("t", "q", "v", "gq", "gv", "ga", "c")}
+        agents.append(k)
+    sim.process_obstacles()
+    shapes = scenario.shapes()
+    rows: dict[str, list[Any]] = {k: [] for k in ("t", "q", "v", "gq", "gv", "ga", "o")}
+    kin = first
     for step in range(steps + 1):
         t = step * dt
         g = scenario.goal.at(t)
+        if step:
+            kin = states.at(t, q)
         rows["t"].append(t)
         rows["q"].append(q.copy())
         rows["v"].append(v.copy())
         rows["gq"].append(g.pos)
         rows["gv"].append(g.vel)
         rows["ga"].append(g.acc)
-        rows["c"].append(_clearance(q, scenario, t, r_rob))
+        rows["o"].append(np.array([k.pos for k in kin]).reshape(len(kin), 2))
         if step == steps:
             break
         sim.set_agent_position(0, tuple(q))
         sim.set_agent_velocity(0, tuple(v))
         sim.set_agent_pref_velocity(0, tuple(_clip(g.vel + params.k_p_per_s * (g.pos - q),
                                                    max_speed_m_s)))
-        for idx, obs in enumerate(scenario.obstacles, start=1):
-            k = obs.motion.at(t)
-            sim.set_agent_position(idx, tuple(k.pos))
-            sim.set_agent_velocity(idx, tuple(k.vel))
-            sim.set_agent_pref_velocity(idx, tuple(k.vel))
+        for idx, k in enumerate(agents, start=1):
+            sim.set_agent_position(idx, tuple(kin[k].pos))
+            sim.set_agent_velocity(idx, tuple(kin[k].vel))
+            sim.set_agent_pref_velocity(idx, tuple(kin[k].vel))
         sim.do_step()
         new_v = sim.get_agent_velocity(0)
         v_orca = np.array([new_v.x, new_v.y])
         v = _clip(v + _clip(v_orca - v, max_accel_m_s2 * dt), max_speed_m_s)
         q = q + v * dt
-    traj = Trajectory(np.asarray(rows["t"]), np.asarray(rows["q"]), np.asarray(rows["v"]),
+    qs = np.asarray(rows["q"])
+    clear = min_clearance(clearance_rows(qs, r_rob, np.stack(rows["o"]), shapes))
+    traj = Trajectory(np.asarray(rows["t"]), qs, np.asarray(rows["v"]),
                       np.asarray(rows["gq"]), np.asarray(rows["gv"]), np.asarray(rows["ga"]),
-                      np.asarray(rows["c"]))
+                      clear)
     return summarize(traj, spec.capture_radius_m, spec.capture_speed_m_s)
+
+
+__all__ = ["OrcaParams", "available", "run_orca"]

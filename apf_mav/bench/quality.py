@@ -1,11 +1,11 @@
-"""The quality suite: every planner on the same generated scenarios, aggregated.
+"""The quality suite: every planner, in every mode, on the same generated scenarios.
 
-Work items are (scenario index, planner key); a worker regenerates scenario ``index`` of the
-suite from its seed (cheap and exact), runs it and returns a :class:`RunMetrics`. The three
-potential fields run through the offline runner (:func:`apf_mav.sim.runner.run_scenario`);
-ORCA through :func:`apf_mav.bench.orca.run_orca` with the same kinematics. Every run's
-metrics are computed by :func:`apf_mav.bench.metrics.summarize` from its trajectory, so
-every planner is scored by the same code.
+Work items are (scenario index, planner, mode); a worker regenerates scenario ``index`` of
+the suite from its seed (cheap and exact), labels it against the safety filter's
+assumptions (:mod:`apf_mav.bench.assumptions`), flies it in the job's mode
+(:mod:`apf_mav.bench.modes`; ORCA in the exact mode only, through
+:func:`apf_mav.bench.orca.run_orca`) and returns a :class:`RunMetrics`. Every run is
+scored by :mod:`apf_mav.outcome`, so every planner and mode is scored by the same code.
 """
 
 from __future__ import annotations
@@ -17,10 +17,10 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from apf_mav.bench import generator
-from apf_mav.bench.metrics import RunMetrics, Trajectory, aggregate, summarize
+from apf_mav.bench.assumptions import check_scenario
+from apf_mav.bench.metrics import RunMetrics, aggregate
+from apf_mav.bench.modes import Mode, runner_for
 from apf_mav.bench.params import ORCA, PAPER_TABLE, PLANNER_TABLES
 
 log = logging.getLogger(__name__)
@@ -38,21 +38,7 @@ class Job:
     index: int
     planner: str
     settings: tuple[tuple[str, Any], ...]
-
-
-def _trajectory_of(result: Any) -> Trajectory:
-    ndim = result.scenario.ndim
-    col = result.column
-    axes = "xyz"[:ndim]
-    return Trajectory(
-        t_s=col("t"),
-        robot_pos_m=np.stack([col(f"robot_{a}") for a in axes], axis=1),
-        robot_vel_m_s=np.stack([col(f"robot_v{a}") for a in axes], axis=1),
-        goal_pos_m=np.stack([col(f"goal_{a}") for a in axes], axis=1),
-        goal_vel_m_s=np.stack([col(f"goal_v{a}") for a in axes], axis=1),
-        goal_acc_m_s2=np.asarray(result.goal_acc, float),
-        clearance_m=col("min_clearance_m"),
-    )
+    mode: Mode = Mode.EXACT
 
 
 def run_job(job: Job) -> RunMetrics:
@@ -60,26 +46,22 @@ def run_job(job: Job) -> RunMetrics:
     from apf_mav.scenario import Scenario
 
     raw = generator.generate_scenario(job.seed, job.index)
-    family = generator.scenario_family(raw)
     settings = dict(job.settings)
-    if job.planner == "orca":
+    is_orca = job.planner == "orca"
+    scen = Scenario.from_dict(generator.strip_private(
+        raw, {"model": "yin2009"} if is_orca else settings))
+    label = check_scenario(scen)
+    if is_orca:
         from apf_mav.bench.orca import OrcaParams, run_orca
 
-        scen = Scenario.from_dict(generator.strip_private(raw, {"model": "yin2009"}))
-        summary = run_orca(scen, OrcaParams(**settings), generator.MAX_SPEED_M_S,
+        outcome = run_orca(scen, OrcaParams(**settings), generator.MAX_SPEED_M_S,
                            generator.MAX_ACCEL_M_S2)
     else:
-        from apf_mav.sim.runner import run_scenario
-
-        scen = Scenario.from_dict(generator.strip_private(raw, settings))
-        result = run_scenario(scen)
-        summary = summarize(_trajectory_of(result), scen.spec.capture_radius_m,
-                            scen.spec.capture_speed_m_s)
-        if bool(result.summary.get("captured")) != summary["captured"]:
-            log.warning("%s %s: runner says captured=%s, bench says %s", raw["name"],
-                        job.planner, result.summary.get("captured"), summary["captured"])
-    return RunMetrics(scenario=raw["name"], planner=job.planner, family=family,
-                      ndim=int(raw["ndim"]), **summary)
+        outcome = runner_for(job.mode).run(scen, seed=job.seed * 100_003 + job.index)
+    return RunMetrics.of(outcome, scenario=raw["name"], planner=job.planner,
+                         mode=job.mode.value, family=generator.scenario_family(raw),
+                         ndim=int(raw["ndim"]), assumptions_hold=label.holds,
+                         violations=label.violations)
 
 
 def planner_settings(name: str) -> dict[str, Any]:
@@ -92,18 +74,22 @@ def planner_settings(name: str) -> dict[str, Any]:
 
 
 def jobs_for(seed: int, indices: Iterable[int], planners: Mapping[str, Mapping[str, Any]],
-             orca_2d_only: bool = True) -> list[Job]:
-    """Every (scenario, planner) job; ORCA only on the 2-D scenarios."""
+             orca_2d_only: bool = True, mode: Mode = Mode.EXACT) -> list[Job]:
+    """Every (scenario, planner) job in ``mode``; ORCA only on the 2-D scenarios and only
+    in the exact mode (it is not the daemon's planner)."""
     out = []
     for index in indices:
         ndim = None
         for name, settings in planners.items():
-            if name == "orca" and orca_2d_only:
-                if ndim is None:
-                    ndim = int(generator.generate_scenario(seed, index)["ndim"])
-                if ndim != 2:
+            if name == "orca":
+                if mode is not Mode.EXACT:
                     continue
-            out.append(Job(seed, index, name, tuple(sorted(settings.items()))))
+                if orca_2d_only:
+                    if ndim is None:
+                        ndim = int(generator.generate_scenario(seed, index)["ndim"])
+                    if ndim != 2:
+                        continue
+            out.append(Job(seed, index, name, tuple(sorted(settings.items())), mode))
     return out
 
 
@@ -113,7 +99,7 @@ def run_jobs(jobs: Sequence[Job], workers: int) -> list[RunMetrics]:
         return [run_job(j) for j in jobs]
     ctx = multiprocessing.get_context("fork" if os.name == "posix" else "spawn")
     with ctx.Pool(workers) as pool:
-        return pool.map(run_job, jobs, chunksize=max(1, len(jobs) // (workers * 8)))
+        return pool.map(run_job, jobs, chunksize=max(1, len(jobs) // (workers * 16)))
 
 
 def default_workers() -> int:
@@ -130,3 +116,20 @@ def aggregate_by(runs: Sequence[RunMetrics], key: str) -> dict[str, dict[str, di
     groups = sorted({str(getattr(r, key)) for r in runs})
     return {g: aggregate_by_planner([r for r in runs if str(getattr(r, key)) == g])
             for g in groups}
+
+
+def suite_labels(runs: Sequence[RunMetrics]) -> dict[str, dict[str, Any]]:
+    """Per family: scenarios, how many lie inside the filter's assumptions, and how many
+    break each assumption (from the runs' labels, one count per scenario)."""
+    seen: dict[str, RunMetrics] = {}
+    for r in runs:
+        seen.setdefault(r.scenario, r)
+    out: dict[str, dict[str, Any]] = {}
+    for r in seen.values():
+        fam = out.setdefault(r.family, {"scenarios": 0, "assumptions_hold": 0,
+                                        "violations": {"fast": 0, "accel": 0, "spawn": 0}})
+        fam["scenarios"] += 1
+        fam["assumptions_hold"] += int(r.assumptions_hold)
+        for v in r.violations:
+            fam["violations"][v] += 1
+    return dict(sorted(out.items()))

@@ -1,4 +1,4 @@
-"""``bench.json`` as the README's markdown tables (quality, compute, latency)."""
+"""``bench.json`` as markdown tables: quality per mode and family, compute, latency."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ from typing import Any
 _QUALITY_COLUMNS = (
     ("success_rate", "success", "pct"),
     ("collision_rate", "collision", "pct"),
+    ("assumed_collision_rate", "collision, assumptions hold", "pct"),
     ("min_clearance_m_median", "clearance med (m)", ".2f"),
     ("min_clearance_m_p5", "clearance p5 (m)", ".2f"),
     ("time_to_capture_s_median", "capture time med (s)", ".1f"),
@@ -39,6 +40,32 @@ def quality_table(quality: Mapping[str, Mapping[str, Any]]) -> str:
     return "\n".join([head, rule, *rows])
 
 
+def _pct0(x: Any) -> str:
+    return "–" if x is None else f"{100.0 * float(x):.0f} %"
+
+
+def family_table(by_family: Mapping[str, Mapping[str, Mapping[str, Any]]],
+                 families: Mapping[str, Mapping[str, Any]]) -> str:
+    """Success / collision per family and planner; the first column says how many of the
+    family's scenarios lie inside the safety filter's assumptions."""
+    planners = list(dict.fromkeys(p for per in by_family.values() for p in per))
+    head = ("| family (scenarios; inside the filter's assumptions) | "
+            + " | ".join(f"`{p}`" for p in planners) + " |")
+    rule = "| --- |" + " ---: |" * len(planners)
+    rows = []
+    for fam, per in by_family.items():
+        lab = families.get(fam, {})
+        broken = [k for k, n in lab.get("violations", {}).items() if n]
+        inside = f"{lab.get('assumptions_hold', '?')}"
+        if broken:
+            inside += f", breaks: {', '.join(broken)}"
+        cells = [f"{_pct0(per[p]['success_rate'])} / {_pct0(per[p]['collision_rate'])}"
+                 if p in per else "–" for p in planners]
+        rows.append(f"| {fam} ({lab.get('scenarios', '?')}; {inside}) | "
+                    + " | ".join(cells) + " |")
+    return "\n".join([head, rule, *rows])
+
+
 def _pq(block: Mapping[str, Any] | None, kind: str = ".1f") -> tuple[str, str]:
     if not block:
         return "–", "–"
@@ -46,16 +73,24 @@ def _pq(block: Mapping[str, Any] | None, kind: str = ".1f") -> tuple[str, str]:
 
 
 def compute_table(compute: Mapping[str, Any]) -> str:
-    """Tick cost per obstacle count, the Kalman update and the decode, p50 / p99 (µs)."""
-    lines = ["| what | p50 (µs) | p99 (µs) |", "| --- | ---: | ---: |"]
+    """Tick cost per obstacle count, the Kalman update and the decode, p50 / p99 (µs),
+    beside the naive yardstick measured in the same run and the p50 ratio."""
+    naive = compute.get("naive", {})
+    ratio = compute.get("ratio_p50", {})
+    lines = ["| what | p50 (µs) | p99 (µs) | naive p50 (µs) | naive p99 (µs) | ratio p50 |",
+             "| --- | ---: | ---: | ---: | ---: | ---: |"]
     for size, block in compute.get("tick_us", {}).items():
         p50, p99 = _pq(block)
+        n50, n99 = _pq(naive.get("tick_us", {}).get(size))
+        r = ratio.get("tick", {}).get(size)
         lines.append(f"| full tick, {size} obstacle{'s' if size != '1' else ''} "
-                     f"| {p50} | {p99} |")
+                     f"| {p50} | {p99} | {n50} | {n99} | {_fmt(r, '.2f')} |")
     for key, label in (("kf_update_us", "Kalman predict + update, one track"),
                        ("decode_us", "decode + validate, one track message")):
         p50, p99 = _pq(compute.get(key))
-        lines.append(f"| {label} | {p50} | {p99} |")
+        n50, n99 = _pq(naive.get(key))
+        r = ratio.get(key.removesuffix("_us"))
+        lines.append(f"| {label} | {p50} | {p99} | {n50} | {n99} | {_fmt(r, '.2f')} |")
     return "\n".join(lines)
 
 
@@ -77,12 +112,26 @@ def machine_line(machine: Mapping[str, Any]) -> str:
             f"{machine.get('python')}, numpy {machine.get('numpy')}, {machine.get('date')}")
 
 
-def render_table(data: Mapping[str, Any]) -> str:
-    """All three tables and the machine line, markdown."""
+def modes_section(data: Mapping[str, Any]) -> list[str]:
+    """For each mode: its planner table and family table, or why it did not run."""
     cfg = data.get("config", {})
-    parts = [f"Quality ({cfg.get('scenarios')} scenarios, seed {cfg.get('seed')}):", "",
-             quality_table(data["quality"]), "", "Compute:", "",
-             compute_table(data["compute"]), "", "Daemon:", "", latency_table(data), "",
+    families = data.get("suite", {}).get("families", {})
+    parts: list[str] = []
+    for name, block in data.get("modes", {}).items():
+        if not block.get("ran"):
+            parts += [f"Mode {name}: not run ({block.get('detail')}).", ""]
+            continue
+        parts += [f"Mode {name} ({block.get('detail')}); {cfg.get('scenarios')} scenarios, "
+                  f"seed {cfg.get('seed')}:", "", quality_table(block["quality"]), "",
+                  f"Mode {name}, success / collision by family:", "",
+                  family_table(block["quality_by_family"], families), ""]
+    return parts
+
+
+def render_table(data: Mapping[str, Any]) -> str:
+    """Every table and the machine line, markdown."""
+    parts = [*modes_section(data), "Compute:", "", compute_table(data["compute"]), "",
+             "Daemon:", "", latency_table(data), "",
              f"Machine: {machine_line(data.get('machine', {}))}"]
     notes = data.get("notes") or []
     if notes:

@@ -18,12 +18,15 @@ from pathlib import Path
 from typing import Any
 
 from apf_mav.bench import orca, quality
+from apf_mav.bench.families import FAMILIES
+from apf_mav.bench.generator import TUNING_SEED
 from apf_mav.bench.params import ORCA, PLANNER_TABLES
 
 log = logging.getLogger(__name__)
 
-TUNE_SEED = 1001
-TUNE_SCENARIOS = 32
+#: The tuning suite: its own seed (never the reported suite's), every family.
+TUNE_SEED = TUNING_SEED
+TUNE_SCENARIOS = 3 * len(FAMILIES)
 ATT_SCALES = (0.5, 1.0, 2.0, 4.0)
 REP_SCALES = (1.0, 2.0, 4.0)
 RHOS = (3.0, 5.0)
@@ -104,7 +107,7 @@ def run_tuning(out_dir: Path, quick: bool = False, workers: int | None = None) -
     Round 1 is read back from ``DIR/tune.json`` when it is there (same seed and size), so
     an interrupted search resumes with round 2. Writes ``tune.json``; prints the winners.
     """
-    count = 12 if quick else TUNE_SCENARIOS
+    count = len(FAMILIES) if quick else TUNE_SCENARIOS
     n_workers = workers or quality.default_workers()
     path = out_dir / "tune.json"
     previous: dict[str, Any] = {}

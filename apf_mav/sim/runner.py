@@ -4,7 +4,12 @@ Each moving interval ``dt`` (Yin et al. 2009, section 3): the planner sees the r
 position and velocity, the goal's and the obstacles' true kinematics at ``t``, and gives a
 velocity setpoint; the robot then moves with exactly that velocity for ``dt``:
 ``q <- q + v_cmd dt``, ``v <- v_cmd``. Rows are recorded at ``t = 0, dt, ..., N dt`` with
-``N = round(duration / dt)`` (the state at ``t`` and the force computed there).
+``N = round(duration / dt)`` (the state at ``t`` and the force computed there). Chasers
+(obstacles that react to the robot) are stepped by :class:`apf_mav.sim.obstacles.ObstacleStates`.
+
+The ``min_clearance_m`` column and ``summary.json`` are the referee's, computed by
+:mod:`apf_mav.outcome` from the true states (the same code as the SITL world's monitor and
+the benchmark).
 
 :func:`run_scenario` is pure (no files, no clock, deterministic) and returns a
 :class:`RunResult`; :func:`write_outputs` writes ``summary.json``, ``trajectory.csv`` and
@@ -24,19 +29,19 @@ import numpy as np
 from apf_mav.core.params import MODELS, PlannerConfig
 from apf_mav.core.planner import Obstacles, Planner, PlanStep, RobotState, TargetState
 from apf_mav.core.presets import PRESETS
-from apf_mav.scenario import PolygonShape, Scenario, ScenarioError
-
-BASE_COLUMNS = (
-    "t", "robot_x", "robot_y", "robot_z", "robot_vx", "robot_vy", "robot_vz",
-    "goal_x", "goal_y", "goal_z", "goal_vx", "goal_vy", "goal_vz",
-    "force_x", "force_y", "force_z", "min_clearance_m", "repulsing",
+from apf_mav.outcome import (
+    TRAJECTORY_BASE_COLUMNS,
+    Trajectory,
+    clearance_rows,
+    min_clearance,
+    summarize,
+    trajectory_columns,
 )
+from apf_mav.scenario import Kinematics, PolygonShape, Scenario, ScenarioError
+from apf_mav.sim.obstacles import ObstacleStates
 
-
-def trajectory_columns(n_obstacles: int) -> tuple[str, ...]:
-    """DESIGN.md's trajectory.csv header for ``n_obstacles`` obstacles."""
-    extra = tuple(f"obs{k}_{ax}" for k in range(1, n_obstacles + 1) for ax in "xyz")
-    return BASE_COLUMNS + extra
+#: DESIGN.md's trajectory.csv columns (defined once, in :mod:`apf_mav.outcome`).
+BASE_COLUMNS = TRAJECTORY_BASE_COLUMNS
 
 
 @dataclass(frozen=True, slots=True)
@@ -108,12 +113,11 @@ def planner_config(scenario: Scenario, planner_name: str | None = None) -> Plann
         raise ScenarioError(f"{where}[planner]: {exc}") from None
 
 
-def _obstacles_at(scenario: Scenario, t: float, radii: np.ndarray,
+def _obstacles_at(scenario: Scenario, kin: list[Kinematics], radii: np.ndarray,
                   polygons: tuple[np.ndarray | None, ...] | None) -> Obstacles:
     n = scenario.ndim
     if not scenario.obstacles:
         return Obstacles.empty(n)
-    kin = [o.motion.at(t) for o in scenario.obstacles]
     return Obstacles(np.array([k.pos for k in kin]), np.array([k.vel for k in kin]),
                      np.array([k.acc for k in kin]), radii, polygons,
                      tuple(o.id for o in scenario.obstacles))
@@ -147,11 +151,12 @@ def run_scenario(scenario: Scenario, planner_name: str | None = None) -> RunResu
     radii, polygons = _shapes(scenario)
     q = np.asarray(spec.robot.position, float)
     v = np.asarray(spec.robot.velocity, float) if spec.robot.velocity else np.zeros_like(q)
+    states = ObstacleStates(scenario)
     records: list[tuple[float, np.ndarray, np.ndarray, Any, Obstacles, PlanStep]] = []
     for step_idx in range(n_steps + 1):
         t = step_idx * dt
         g = scenario.goal.at(t)
-        obs = _obstacles_at(scenario, t, radii, polygons)
+        obs = _obstacles_at(scenario, states.at(t, q), radii, polygons)
         out = planner.step(RobotState(q, v), TargetState(g.pos, g.vel, g.acc), obs, t, dt)
         records.append((t, q, v, g, obs, out))
         q, v = q + out.vel_cmd_m_s * dt, out.vel_cmd_m_s
@@ -159,18 +164,22 @@ def run_scenario(scenario: Scenario, planner_name: str | None = None) -> RunResu
 
 
 def _assemble(scenario: Scenario, config: PlannerConfig, records: list[Any]) -> RunResult:
-    m = len(scenario.obstacles)
+    m, n = len(scenario.obstacles), scenario.ndim
     t = np.array([r[0] for r in records])
-    pos = _pad3(np.array([r[1] for r in records]))
+    q = np.array([r[1] for r in records])
+    obs_pos = (np.stack([r[4].pos_m for r in records]) if m else np.zeros((len(t), 0, n)))
+    # the referee's clearance from the true states (apf_mav.outcome), not the planner's
+    clear = min_clearance(clearance_rows(q, scenario.spec.robot.radius_m, obs_pos,
+                                         scenario.shapes()))
+    pos = _pad3(q)
     vel = _pad3(np.array([r[2] for r in records]))
     gpos = _pad3(np.array([r[3].pos for r in records]))
     gvel = _pad3(np.array([r[3].vel for r in records]))
     force = _pad3(np.array([r[5].force_n for r in records]))
-    clear = np.array([r[5].min_clearance_m for r in records])
     rep = np.array([r[5].repulsing for r in records], float)
     cols = [t[:, None], pos, vel, gpos, gvel, force, clear[:, None], rep[:, None]]
     if m:
-        cols.append(np.concatenate([_pad3(r[4].pos_m) for r in records]).reshape(len(t), 3 * m))
+        cols.append(_pad3(obs_pos).reshape(len(t), 3 * m))
     rows = np.hstack(cols)
     active = np.array([r[5].active for r in records], dtype=bool).reshape(len(t), m)
     robot_acc = np.array([r[5].robot_acc_m_s2 for r in records])
@@ -184,46 +193,21 @@ def _assemble(scenario: Scenario, config: PlannerConfig, records: list[Any]) -> 
     return result
 
 
-def _capture_time(t: np.ndarray, ok: np.ndarray) -> float | None:
-    """First time from which ``ok`` holds to the end, None when the last row fails."""
-    if not ok.size or not ok[-1]:
-        return None
-    fails = np.flatnonzero(~ok)
-    return float(t[0] if not fails.size else t[fails[-1] + 1])
+def trajectory_of(result: RunResult) -> Trajectory:
+    """The run's true trajectory as :mod:`apf_mav.outcome` scores it (ndim components)."""
+    n = result.scenario.ndim
+    return Trajectory(t_s=result.column("t"), robot_pos_m=result.rows[:, 1:1 + n],
+                      robot_vel_m_s=result.rows[:, 4:4 + n],
+                      goal_pos_m=result.rows[:, 7:7 + n], goal_vel_m_s=result.rows[:, 10:10 + n],
+                      goal_acc_m_s2=np.asarray(result.goal_acc, float),
+                      clearance_m=result.column("min_clearance_m"))
 
 
 def summarise(result: RunResult) -> dict[str, Any]:
-    """DESIGN.md's summary.json fields from a run's trajectory.
-
-    ``collisions``: rows with a surface clearance <= 0; ``min_clearance_m``: None without
-    obstacles; ``captured``: position error below ``capture_radius_m`` and velocity error
-    below ``capture_speed_m_s`` from ``time_to_capture_s`` to the end.
-    """
+    """DESIGN.md's summary.json fields of a run, by :func:`apf_mav.outcome.summarize`."""
     spec = result.scenario.spec
-    t = result.column("t")
-    pos = result.rows[:, 1:4]
-    vel = result.rows[:, 4:7]
-    pos_err = np.linalg.norm(result.rows[:, 7:10] - pos, axis=1)
-    vel_err = np.linalg.norm(result.rows[:, 10:13] - vel, axis=1)
-    acc_err = np.linalg.norm(result.goal_acc - result.robot_acc, axis=1)
-    clear = result.column("min_clearance_m")
-    has_obs = bool(result.scenario.obstacles)
-    capture_t = _capture_time(t, (pos_err < spec.capture_radius_m)
-                              & (vel_err < spec.capture_speed_m_s))
-    return {
-        "scenario": spec.name,
-        "planner": result.config.model,
-        "duration_s": float(t[-1]),
-        "collisions": int(np.count_nonzero(clear <= 0.0)) if has_obs else 0,
-        "min_clearance_m": float(np.min(clear)) if has_obs else None,
-        "captured": capture_t is not None,
-        "time_to_capture_s": capture_t,
-        "final_position_error_m": float(pos_err[-1]),
-        "final_velocity_error_m_s": float(vel_err[-1]),
-        "final_acceleration_error_m_s2": float(acc_err[-1]),
-        "path_length_m": float(np.sum(np.linalg.norm(np.diff(pos, axis=0), axis=1))),
-        "max_speed_m_s": float(np.max(np.linalg.norm(vel, axis=1))),
-    }
+    outcome = summarize(trajectory_of(result), spec.capture_radius_m, spec.capture_speed_m_s)
+    return outcome.summary(spec.name, result.config.model)
 
 
 def _cell(value: float, name: str) -> str:
@@ -259,4 +243,4 @@ def write_outputs(result: RunResult, out_dir: Path | str) -> dict[str, Path]:
 
 
 __all__ = ["BASE_COLUMNS", "RunResult", "planner_config", "run_scenario", "summarise",
-           "trajectory_columns", "write_csv", "write_outputs"]
+           "trajectory_columns", "trajectory_of", "write_csv", "write_outputs"]

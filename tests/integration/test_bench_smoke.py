@@ -16,7 +16,8 @@ from typing import Any
 import pytest
 
 from apf_mav.bench import generator
-from apf_mav.bench.metrics import Trajectory, summarize
+from apf_mav.bench.families import FAMILY_NAMES
+from apf_mav.bench.modes import ChainRunner
 from apf_mav.bench.report import (
     MACHINE_KEYS,
     QUALITY_KEYS,
@@ -25,6 +26,7 @@ from apf_mav.bench.report import (
     check_bench,
 )
 from apf_mav.cli import main
+from apf_mav.outcome import Trajectory, summarize
 from apf_mav.scenario import Scenario
 
 pytestmark = pytest.mark.integration
@@ -36,7 +38,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def bench_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("bench")
     rc = main(["-q", "bench", "--out", str(out), "--quick", "--scenarios", "3",
-               "--workers", "1", "--no-latency"])
+               "--workers", "1", "--no-latency", "--modes", "exact,chain"])
     assert rc == 0
     return out
 
@@ -53,23 +55,61 @@ def _finite_or_none(value: Any) -> bool:
 
 def test_every_planner_has_every_quality_key(bench: dict[str, Any]) -> None:
     for planner in ("yin2009", "ge_cui2002", "khatib1986"):
-        entry = bench["quality"][planner]
+        entry = bench["modes"]["exact"]["quality"][planner]
         assert set(QUALITY_KEYS) <= set(entry)
         assert entry["n_runs"] == 3
+        nullable = {"time_to_capture_s_median", "assumed_collision_rate",
+                    "assumed_success_rate", "violated_collision_rate"}
         for key in QUALITY_KEYS:
-            nullable = key == "time_to_capture_s_median"
-            assert _finite_or_none(entry[key]) and (nullable or entry[key] is not None), key
+            assert _finite_or_none(entry[key]) and (key in nullable or entry[key] is not None), key
         assert 0.0 <= entry["success_rate"] <= 1.0
         assert 0.0 <= entry["collision_rate"] <= 1.0
+        # the split by the filter's assumptions adds up
+        assert entry["assumed_runs"] <= entry["n_runs"]
+        assert entry["assumed_collision_runs"] <= entry["collision_runs"]
+        assert entry["collision_runs"] == round(entry["collision_rate"] * entry["n_runs"])
+
+
+def test_both_modes_are_reported(bench: dict[str, Any]) -> None:
+    modes = bench["modes"]
+    assert set(modes) == {"exact", "chain"}
+    assert modes["exact"]["ran"] and modes["exact"]["runs"] > 0
+    chain = modes["chain"]
+    if ChainRunner().status().available:
+        assert chain["ran"] and set(chain["quality"]) >= {"yin2009", "ge_cui2002"}
+        assert "orca" not in chain["quality"]           # ORCA is not the daemon's planner
+    else:
+        assert not chain["ran"] and chain["quality"] == {}
+        assert "not available" in chain["detail"]
+        assert any("mode chain" in n and "not available" in n for n in bench["notes"])
+
+
+def test_suite_labels_every_family_it_ran(bench: dict[str, Any]) -> None:
+    fams = bench["suite"]["families"]
+    # the first three scenarios are the first three families of the cycle
+    assert set(fams) == set(FAMILY_NAMES[:3])
+    assert sum(f["scenarios"] for f in fams.values()) == 3
+    assert set(bench["modes"]["exact"]["quality_by_family"]) == set(fams)
+    assert bench["suite"]["tuning_seed"] != bench["suite"]["seed"]
+    assert 0.0 < bench["suite"]["filter_assumptions"]["obstacle_accel_bound_m_s2"] < \
+        bench["suite"]["filter_assumptions"]["robot_max_accel_m_s2"]
 
 
 def test_compute_blocks_and_daemon_fields(bench: dict[str, Any]) -> None:
-    ticks = bench["compute"]["tick_us"]
-    assert sorted(ticks, key=int) == list(TICK_SIZES)
-    blocks = [*ticks.values(), bench["compute"]["kf_update_us"], bench["compute"]["decode_us"]]
-    for block in blocks:
-        assert set(block) >= {"p50", "p99"}
-        assert all(_finite_or_none(block[k]) for k in ("p50", "p99"))
+    compute = bench["compute"]
+    for part in (compute, compute["naive"]):
+        ticks = part["tick_us"]
+        assert sorted(ticks, key=int) == list(TICK_SIZES)
+        for block in [*ticks.values(), part["kf_update_us"], part["decode_us"]]:
+            assert set(block) >= {"p50", "p99"}
+            assert all(_finite_or_none(block[k]) for k in ("p50", "p99"))
+    # every figure is also a ratio to the naive yardstick of the same run
+    ratio = compute["ratio_p50"]
+    for size in TICK_SIZES:
+        mine, naive = compute["tick_us"][size]["p50"], compute["naive"]["tick_us"][size]["p50"]
+        assert ratio["tick"][size] == pytest.approx(mine / naive)
+    assert ratio["kf_update"] == pytest.approx(compute["kf_update_us"]["p50"]
+                                               / compute["naive"]["kf_update_us"]["p50"])
     # --no-latency: the daemon fields are null and a note says why
     assert bench["latency_ms"] == {"p50": None, "p99": None}
     assert bench["jitter_ms"] == {"p50": None, "p99": None}
@@ -82,6 +122,7 @@ def test_machine_and_config(bench: dict[str, Any]) -> None:
     assert isinstance(bench["machine"]["cores"], int)
     cfg = bench["config"]
     assert cfg["seed"] == 2009 and cfg["scenarios"] == 3 and cfg["quick"] is True
+    assert cfg["modes"] == ["exact", "chain"]
     assert set(cfg["planners"]) >= {"yin2009", "ge_cui2002", "khatib1986"}
 
 
@@ -98,20 +139,33 @@ def test_table_tool_renders_the_file(bench_dir: Path, capsys: pytest.CaptureFixt
         import bench_table
     finally:
         sys.path.pop(0)
+    data = json.loads((bench_dir / "bench.json").read_text(encoding="utf-8"))
     assert bench_table.main([str(bench_dir / "bench.json"), "--section", "quality"]) == 0
     out = capsys.readouterr().out
-    assert out.count("\n") == 2 + len(json.loads(
-        (bench_dir / "bench.json").read_text(encoding="utf-8"))["quality"])
+    assert out.count("\n") == 2 + len(data["modes"]["exact"]["quality"])
     assert "`yin2009`" in out
+    assert bench_table.main([str(bench_dir / "bench.json"), "--section", "families"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("\n") == 2 + len(data["suite"]["families"])
+    assert bench_table.main([str(bench_dir / "bench.json"), "--section", "compute"]) == 0
+    assert "ratio p50" in capsys.readouterr().out
+
+
+def _exact(d: dict[str, Any]) -> dict[str, Any]:
+    return d["modes"]["exact"]["quality"]
 
 
 @pytest.mark.parametrize("mutate, word", [
-    (lambda d: d["quality"]["yin2009"].pop("success_rate"), "success_rate"),
+    (lambda d: _exact(d)["yin2009"].pop("success_rate"), "success_rate"),
     (lambda d: d["compute"]["tick_us"].pop("100"), "100"),
-    (lambda d: d["quality"]["ge_cui2002"].__setitem__("path_length_m_median", None),
+    (lambda d: d["compute"]["naive"]["tick_us"].pop("10"), "naive"),
+    (lambda d: _exact(d)["ge_cui2002"].__setitem__("path_length_m_median", None),
      "path_length_m_median"),
-    (lambda d: d["quality"]["khatib1986"].__setitem__("collision_rate", 1.5),
+    (lambda d: _exact(d)["khatib1986"].__setitem__("collision_rate", 1.5),
      "collision_rate"),
+    (lambda d: _exact(d)["khatib1986"].__setitem__("assumed_collision_runs", -1),
+     "assumed_collision_runs"),
+    (lambda d: d["modes"].pop("chain"), "modes"),
     (lambda d: d.pop("machine"), "machine"),
 ])
 def test_the_layout_checker_names_what_is_wrong(bench: dict[str, Any], mutate: Any,
@@ -123,13 +177,15 @@ def test_the_layout_checker_names_what_is_wrong(bench: dict[str, Any], mutate: A
 
 
 def test_generator_is_reproducible_and_valid() -> None:
-    first = [generator.generate_scenario(7, k) for k in range(12)]
-    again = [generator.generate_scenario(7, k) for k in range(12)]
+    first = [generator.generate_scenario(7, k) for k in range(2 * len(FAMILY_NAMES))]
+    again = [generator.generate_scenario(7, k) for k in range(2 * len(FAMILY_NAMES))]
     assert first == again
     assert first[0] != generator.generate_scenario(8, 0)
+    # the cycle: any prefix of 2 N scenarios has every family twice
+    assert [generator.scenario_family(r) for r in first] == list(FAMILY_NAMES) * 2
     for raw in first:
         scen = Scenario.from_dict(generator.strip_private(raw, {"model": "yin2009"}))
-        assert 1 <= len(scen.obstacles) <= 10
+        assert 1 <= len(scen.obstacles) <= 22
         assert scen.ndim in (2, 3)
 
 
@@ -139,12 +195,12 @@ def test_aimed_obstacles_reach_the_predicted_path() -> None:
     import numpy as np
 
     checked = 0
-    for k in range(40):
+    for k in range(10 * len(FAMILY_NAMES)):
         raw = generator.generate_scenario(11, k)
         scen = Scenario.from_dict(generator.strip_private(raw, {"model": "yin2009"}))
         start = np.asarray(raw["robot"]["position"])
         for spec, obs in zip(raw["obstacles"], scen.obstacles, strict=True):
-            if spec["_kind"] == "local_minimum":
+            if spec["_kind"] not in generator.KINDS:
                 continue
             t_c, aim = spec["_aim_t_s"], np.asarray(spec["_aim_point"])
             assert np.allclose(obs.motion.at(t_c).pos, aim, atol=1e-2)
@@ -152,6 +208,8 @@ def test_aimed_obstacles_reach_the_predicted_path() -> None:
             u = np.clip((aim - start) @ (g - start) / max((g - start) @ (g - start), 1e-9),
                         0.0, 1.0)
             assert np.linalg.norm(aim - (start + u * (g - start))) <= 0.8 + 1e-3
+            # and it stays below the robot's speed limit over the run
+            assert np.linalg.norm(obs.motion.at(raw["duration_s"]).vel) < 4.0
             checked += 1
     assert checked > 100
 
@@ -166,13 +224,13 @@ def test_summarize_against_hand_values() -> None:
     traj = Trajectory(t, robot, vel, goal, np.zeros((4, 2)), np.zeros((4, 2)),
                       np.array([1.0, -0.1, 0.5, 2.0]))
     s = summarize(traj, capture_radius_m=0.5, capture_speed_m_s=0.5)
-    assert s["collisions"] == 1
-    assert s["min_clearance_m"] == pytest.approx(-0.1)
-    assert s["captured"] is True and s["time_to_capture_s"] == 2.0
-    assert s["path_length_m"] == pytest.approx(2.0)
+    assert s.collisions == 1
+    assert s.min_clearance_m == pytest.approx(-0.1)
+    assert s.captured is True and s.time_to_capture_s == 2.0
+    assert s.path_length_m == pytest.approx(2.0)
     # one velocity change of 1 m/s over 1 s: |a|^2 dt = 1
-    assert s["control_effort"] == pytest.approx(1.0)
-    assert s["final_velocity_error_m_s"] == 0.0
+    assert s.control_effort == pytest.approx(1.0)
+    assert s.final_velocity_error_m_s == 0.0
 
 
 def test_marker_latency_from_hand_made_streams() -> None:
@@ -230,30 +288,13 @@ def test_relay_forwards_both_ways_and_stamps_setpoints(udp_port: int) -> None:
 
 def test_nulls_need_a_note(bench: dict[str, Any]) -> None:
     quiet = copy.deepcopy(bench)
-    quiet["notes"] = []
+    quiet["notes"] = [n for n in bench["notes"] if not n.startswith("latency")]
     with pytest.raises(BenchFormatError, match="latency_ms"):
         check_bench(quiet)
-
-
-def test_bench_metrics_agree_with_the_runner_summary() -> None:
-    # two independent implementations of summary.json's definitions on the same runs
-    from apf_mav.bench.params import PLANNER_TABLES
-    from apf_mav.bench.quality import _trajectory_of
-    from apf_mav.sim.runner import run_scenario
-
-    for k in range(3):
-        raw = generator.generate_scenario(2009, k)
-        scen = Scenario.from_dict(generator.strip_private(raw, PLANNER_TABLES["ge_cui2002"]))
-        result = run_scenario(scen)
-        mine = summarize(_trajectory_of(result), scen.spec.capture_radius_m,
-                         scen.spec.capture_speed_m_s)
-        theirs = result.summary
-        assert mine["captured"] == theirs["captured"]
-        assert mine["collisions"] == theirs["collisions"]
-        assert mine["min_clearance_m"] == pytest.approx(theirs["min_clearance_m"], abs=1e-9)
-        assert mine["path_length_m"] == pytest.approx(theirs["path_length_m"], rel=1e-9)
-        if theirs["captured"]:
-            assert mine["time_to_capture_s"] == pytest.approx(theirs["time_to_capture_s"])
+    if not bench["modes"]["chain"]["ran"]:
+        quiet["notes"] = [n for n in bench["notes"] if "mode chain" not in n]
+        with pytest.raises(BenchFormatError, match=r"modes\.chain did not run"):
+            check_bench(quiet)
 
 
 def test_orca_sidesteps_a_head_on_obstacle_and_captures() -> None:
@@ -269,7 +310,27 @@ def test_orca_sidesteps_a_head_on_obstacle_and_captures() -> None:
         "obstacles": [{"id": "o", "motion": "constant_acceleration", "position": [16.0, 0.3],
                        "velocity": [-1.5, 0.0], "shape": {"type": "sphere", "radius": 1.0}}]})
     out = run_orca(scen, OrcaParams(), max_speed_m_s=4.0, max_accel_m_s2=4.0)
-    assert out["collisions"] == 0 and out["min_clearance_m"] > 0.0
-    assert out["captured"] is True
+    assert out.collisions == 0 and out.min_clearance_m is not None and out.min_clearance_m > 0
+    assert out.captured is True
     # it had to leave the straight line: the path is longer than the 20 m to the goal
-    assert out["path_length_m"] > 20.0
+    assert out.path_length_m > 20.0
+
+
+def test_orca_treats_a_still_polygon_as_its_own_shape() -> None:
+    # a thin still wall 0.3 m off the straight line: as a circumscribed circle (radius 3 m)
+    # it would block the way; as an RVO2 polygon ORCA passes beside it
+    pytest.importorskip("pyrvo")
+    from apf_mav.bench.orca import OrcaParams, run_orca
+
+    wall = [[-3.0, -0.1], [3.0, -0.1], [3.0, 0.1], [-3.0, 0.1]]
+    scen = Scenario.from_dict({
+        "name": "orca_wall", "ndim": 2, "duration_s": 20.0, "dt_s": 0.1,
+        "robot": {"position": [0.0, 0.0], "radius_m": 0.5},
+        "goal": {"motion": "constant_acceleration", "position": [20.0, 0.0]},
+        "obstacles": [{"id": "w", "motion": "constant_acceleration", "position": [10.0, 1.0],
+                       "shape": {"type": "polygon", "vertices": wall}}]})
+    out = run_orca(scen, OrcaParams(), max_speed_m_s=4.0, max_accel_m_s2=4.0)
+    assert out.collisions == 0 and out.captured
+    # the straight line passes 0.4 m from the wall's face (1 - 0.1 - 0.5); around the
+    # circumscribed circle (radius 3.0 m about (10, 1)) the clearance would be >= 2.5 m
+    assert out.min_clearance_m is not None and out.min_clearance_m < 1.0
