@@ -8,8 +8,12 @@
   filter) -> a simulated vehicle with the mock autopilot's velocity response and limits ->
   the next true state. Built by ``apf_mav.sim.chain`` (the tick and sitl helpers' seam);
   the bench calls ``apf_mav.sim.chain.run_chain(scenario, seed=...)`` and scores the
-  returned ``.trajectory`` (an :class:`apf_mav.outcome.Trajectory` of true states).
-  Until that function exists the mode reports itself not available, with the reason.
+  returned ``.trajectory``: an :class:`apf_mav.outcome.Trajectory` of the *true* states
+  in scenario time, one row per tick, built with
+  :func:`apf_mav.sim.obstacles.truth_trajectory` (the goal from the scenario, the
+  clearance from :mod:`apf_mav.outcome`), the planner configured from the scenario's
+  ``[planner]`` table. Until that function exists the mode reports itself not
+  available, with the reason.
 
 A mode is a :class:`ModeRunner`: ``status()`` (available or why not) and
 ``run(scenario, seed)`` returning an :class:`apf_mav.outcome.Outcome`, so both modes give

@@ -28,15 +28,9 @@ from typing import Any
 
 import numpy as np
 
-from apf_mav.outcome import (
-    Outcome,
-    Trajectory,
-    clearance_rows,
-    min_clearance,
-    summarize,
-)
+from apf_mav.outcome import Outcome, summarize
 from apf_mav.scenario import ConstantAcceleration, PolygonShape, Waypoints
-from apf_mav.sim.obstacles import ObstacleStates
+from apf_mav.sim.obstacles import ObstacleStates, truth_trajectory
 
 
 @dataclass(frozen=True, slots=True)
@@ -116,8 +110,7 @@ def run_orca(scenario: Any, params: OrcaParams, max_speed_m_s: float,
                       params.time_horizon_s, params.time_horizon_s, obs.radius_m, 1e3)
         agents.append(k)
     sim.process_obstacles()
-    shapes = scenario.shapes()
-    rows: dict[str, list[Any]] = {k: [] for k in ("t", "q", "v", "gq", "gv", "ga", "o")}
+    rows: dict[str, list[Any]] = {k: [] for k in ("t", "q", "v", "o")}
     kin = first
     for step in range(steps + 1):
         t = step * dt
@@ -127,9 +120,6 @@ def run_orca(scenario: Any, params: OrcaParams, max_speed_m_s: float,
         rows["t"].append(t)
         rows["q"].append(q.copy())
         rows["v"].append(v.copy())
-        rows["gq"].append(g.pos)
-        rows["gv"].append(g.vel)
-        rows["ga"].append(g.acc)
         rows["o"].append(np.array([k.pos for k in kin]).reshape(len(kin), 2))
         if step == steps:
             break
@@ -146,11 +136,8 @@ def run_orca(scenario: Any, params: OrcaParams, max_speed_m_s: float,
         v_orca = np.array([new_v.x, new_v.y])
         v = _clip(v + _clip(v_orca - v, max_accel_m_s2 * dt), max_speed_m_s)
         q = q + v * dt
-    qs = np.asarray(rows["q"])
-    clear = min_clearance(clearance_rows(qs, r_rob, np.stack(rows["o"]), shapes))
-    traj = Trajectory(np.asarray(rows["t"]), qs, np.asarray(rows["v"]),
-                      np.asarray(rows["gq"]), np.asarray(rows["gv"]), np.asarray(rows["ga"]),
-                      clear)
+    traj = truth_trajectory(scenario, np.asarray(rows["t"]), np.asarray(rows["q"]),
+                            np.asarray(rows["v"]), np.stack(rows["o"]))
     return summarize(traj, spec.capture_radius_m, spec.capture_speed_m_s)
 
 

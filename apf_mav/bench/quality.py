@@ -133,3 +133,21 @@ def suite_labels(runs: Sequence[RunMetrics]) -> dict[str, dict[str, Any]]:
         for v in r.violations:
             fam["violations"][v] += 1
     return dict(sorted(out.items()))
+
+
+def scenario_labels(runs: Sequence[RunMetrics]) -> dict[str, dict[str, Any]]:
+    """Per scenario: family, dimension and the filter-assumption label."""
+    out: dict[str, dict[str, Any]] = {}
+    for r in runs:
+        out.setdefault(r.scenario, {"family": r.family, "ndim": r.ndim,
+                                    "assumptions_hold": r.assumptions_hold,
+                                    "violations": list(r.violations)})
+    return dict(sorted(out.items()))
+
+
+def assumed_collisions(runs: Sequence[RunMetrics]) -> list[dict[str, Any]]:
+    """Every run that collided although its scenario lies inside the filter's assumptions
+    (each one wants an explanation)."""
+    return [{"scenario": r.scenario, "planner": r.planner, "family": r.family,
+             "collisions": r.collisions, "min_clearance_m": r.min_clearance_m}
+            for r in runs if r.assumptions_hold and r.collisions > 0]

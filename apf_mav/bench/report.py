@@ -7,10 +7,14 @@ not be measured, with a line in ``notes`` saying why)::
          "available": bool, "ran": bool, "detail": str, "runs": int, "seconds": float,
          "quality": {"<planner>": QUALITY},                 # {} when the mode did not run
          "quality_by_family": {"<family>": {"<planner>": QUALITY}},
-         "quality_by_ndim": {"2" | "3": {"<planner>": QUALITY}}}},
+         "quality_by_ndim": {"2" | "3": {"<planner>": QUALITY}},
+         "assumed_collisions": [{"scenario", "planner", "family", "collisions",
+                                 "min_clearance_m"}, ...]}},  # inside the assumptions
      "suite": {"seed", "scenarios", "tuning_seed", "filter_assumptions": {...},
                "families": {"<family>": {"scenarios", "assumptions_hold",
-                                         "violations": {"fast", "accel", "spawn"}}}},
+                                         "violations": {"fast", "accel", "spawn"}}},
+               "labels": {"<scenario>": {"family", "ndim", "assumptions_hold",
+                                         "violations": [...]}}},
      "compute": {"tick_us": {"1": {"p50", "p99"}, "10": ..., "100": ..., "1000": ...},
                  "kf_update_us": {"p50", "p99"}, "decode_us": {"p50", "p99"},
                  "naive": {"tick_us": {...same sizes...}, "kf_update_us", "decode_us"},

@@ -44,13 +44,14 @@ def _planners(notes: list[str]) -> tuple[dict[str, dict[str, Any]], dict[str, An
                       "scenarios": "2-D only (RVO2 is 2-D); exact mode only"}
 
 
-def _mode_block(mode: Mode, runs: list[RunMetrics], status: Any, ran: bool,
+def _mode_block(runs: list[RunMetrics], status: Any, ran: bool,
                 seconds: float) -> dict[str, Any]:
     return {"available": status.available, "ran": ran, "detail": status.detail,
             "runs": len(runs), "seconds": round(seconds, 1),
             "quality": quality.aggregate_by_planner(runs),
             "quality_by_family": quality.aggregate_by(runs, "family"),
-            "quality_by_ndim": quality.aggregate_by(runs, "ndim")}
+            "quality_by_ndim": quality.aggregate_by(runs, "ndim"),
+            "assumed_collisions": quality.assumed_collisions(runs)}
 
 
 def _quality(options: BenchOptions, notes: list[str]) -> tuple[dict[str, Any], dict[str, Any],
@@ -77,7 +78,7 @@ def _quality(options: BenchOptions, notes: list[str]) -> tuple[dict[str, Any], d
             notes.append(f"quality: mode {mode.value} {status.detail}")
         else:
             notes.append(f"quality: mode {mode.value} not requested in this run")
-        blocks[mode.value] = _mode_block(mode, runs, status, bool(runs),
+        blocks[mode.value] = _mode_block(runs, status, bool(runs),
                                          time.perf_counter() - t0)
         every += runs
     info = {"planners": planners, "orca": orca_info, "workers": workers,
@@ -108,6 +109,7 @@ def run_bench(options: BenchOptions) -> dict[str, Any]:
         "suite": {"seed": options.seed, "scenarios": options.scenarios,
                   "tuning_seed": generator.TUNING_SEED,
                   "families": quality.suite_labels(exact or runs),
+                  "labels": quality.scenario_labels(exact or runs),
                   "filter_assumptions": asdict(FILTER_ASSUMPTIONS)},
         "compute": compute,
         "latency_ms": latency["latency_ms"],

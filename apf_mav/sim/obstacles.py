@@ -8,6 +8,9 @@ previous call to ``t`` in substeps of at most :data:`SUBSTEP_S` towards that pos
 robot; the acceleration turns the velocity towards it, ``a = (v_des - v) / h`` clipped to
 ``|a| <= max_accel`` (so the speed never exceeds ``max_speed`` and the acceleration bound
 holds exactly). Deterministic: the same calls give the same states.
+
+:func:`truth_trajectory` turns a run's true states into what :mod:`apf_mav.outcome`
+scores.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from apf_mav.outcome import Trajectory, clearance_rows, min_clearance
 from apf_mav.scenario import Chaser, Kinematics, Scenario
 
 #: The longest integration substep of a chaser (s).
@@ -79,3 +83,25 @@ class ObstacleStates:
             out.append(Kinematics(ch.pos.copy(), ch.vel.copy(), ch.accel(target, SUBSTEP_S)))
         self._t = max(self._t, t_s)
         return out
+
+
+def truth_trajectory(scenario: Scenario, t_s: np.ndarray, robot_pos_m: np.ndarray,
+                     robot_vel_m_s: np.ndarray, obstacle_pos_m: np.ndarray) -> Trajectory:
+    """The :class:`apf_mav.outcome.Trajectory` of a run from its true states.
+
+    ``t_s`` (k,) scenario times; ``robot_pos_m``/``robot_vel_m_s`` (k, n) the robot's true
+    state; ``obstacle_pos_m`` (k, m, n) the obstacles' true positions (for chasers, the
+    ones the run flew). The goal's kinematics come from the scenario, the clearance from
+    :func:`apf_mav.outcome.clearance_rows`: what any way of flying a scenario (the offline
+    runner, ORCA, the daemon's chain) hands to :func:`apf_mav.outcome.summarize`.
+    """
+    t = np.asarray(t_s, float).reshape(-1)
+    q = np.asarray(robot_pos_m, float).reshape(t.size, -1)
+    goal = [scenario.goal.at(float(x)) for x in t]
+    obs = np.asarray(obstacle_pos_m, float).reshape(t.size, len(scenario.obstacles), q.shape[1])
+    clear = min_clearance(clearance_rows(q, scenario.spec.robot.radius_m, obs,
+                                         scenario.shapes()))
+    return Trajectory(t, q, np.asarray(robot_vel_m_s, float).reshape(q.shape),
+                      np.array([g.pos for g in goal]).reshape(q.shape),
+                      np.array([g.vel for g in goal]).reshape(q.shape),
+                      np.array([g.acc for g in goal]).reshape(q.shape), clear)
