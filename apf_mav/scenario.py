@@ -51,11 +51,12 @@ Motions, each giving position, velocity and acceleration at time t (seconds from
   constant velocity (a goal that accelerates then brakes, or weaves with bounded
   acceleration).
 - ``chaser`` (obstacles only): ``position``, ``velocity``, ``max_speed_m_s``,
-  ``max_accel_m_s2``: an adversary that accelerates at the robot (its velocity turned
-  towards ``max_speed_m_s`` straight at the robot, ``|a| <= max_accel_m_s2``, speed never
-  above ``max_speed_m_s``). It reacts to the robot, so it has no ``at(t)``: a run steps
-  it with ``apf_mav.sim.obstacles.ObstacleStates`` (the offline runner and the benchmark
-  do; the SITL world does not fly chasers).
+  ``max_accel_m_s2``, ``chase_s`` (optional): an adversary that accelerates at the robot
+  (its velocity turned towards ``max_speed_m_s`` straight at the robot,
+  ``|a| <= max_accel_m_s2``, speed never above ``max_speed_m_s``), for ``chase_s``
+  seconds (for ever if not given), then brakes to rest. It reacts to the robot, so it has
+  no ``at(t)``: a run steps it with ``apf_mav.sim.obstacles.ObstacleStates`` (the offline
+  runner and the benchmark do; the SITL world does not fly chasers).
 """
 
 from __future__ import annotations
@@ -130,6 +131,7 @@ class Chaser(_Strict):
     velocity: Vector | None = None
     max_speed_m_s: Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
     max_accel_m_s2: Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+    chase_s: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] | None = None
 
     @model_validator(mode="after")
     def _speed(self) -> Chaser:

@@ -234,7 +234,8 @@ def crowd(rng: np.random.Generator, robot: np.ndarray) -> tuple[Goal, Obstacles]
 
 
 def chaser(rng: np.random.Generator, robot: np.ndarray) -> tuple[Goal, Obstacles]:
-    """1-3 adversaries accelerating at the robot, |a| <= A_o, slower than the robot."""
+    """1-3 adversaries accelerating at the robot, |a| <= A_o, slower than the robot, for
+    6-12 s (then they brake to rest: a capture is possible afterwards)."""
     ndim = robot.size
     g0 = _start(rng, robot, 10.0, 16.0)
     goal = slow_goal(rng, g0, 0.4)
@@ -247,7 +248,8 @@ def chaser(rng: np.random.Generator, robot: np.ndarray) -> tuple[Goal, Obstacles
         v0 = unit(rng, ndim) * rng.uniform(0.0, 1.0)
         motion = {"motion": "chaser", "position": lst(p0), "velocity": lst(v0),
                   "max_speed_m_s": round(rng.uniform(1.5, 3.0), 3),
-                  "max_accel_m_s2": round(a_o * rng.uniform(0.6, 1.0), 4)}
+                  "max_accel_m_s2": round(a_o * rng.uniform(0.6, 1.0), 4),
+                  "chase_s": round(rng.uniform(6.0, 12.0), 2)}
         obs = obstacle(len(out) + 1, motion, sphere(rng.uniform(0.3, 1.0)), "chaser")
         if clear_of(obs, [robot], ROBOT_RADIUS_M + 4.0) and clear_of(obs, [g0], 1.0):
             out.append(obs)
@@ -300,7 +302,7 @@ FAMILIES: tuple[Family, ...] = (
     Family("circle", "circle goal, 1-10 aimed obstacles", 0.35, circle),
     Family("static_block", "still obstacles on the path", 0.35, static_block),
     Family("wall", "a long wall across the path", 0.0, wall),
-    Family("chaser", "1-3 chasers, |a| <= A_o", 0.35, chaser),
+    Family("chaser", "1-3 chasers for 6-12 s, |a| <= A_o", 0.35, chaser),
     Family("waypoints", "waypoint goal, 1-10 aimed obstacles", 0.35, waypoints),
     Family("cup", "non-convex cup of 3 walls", 0.0, cup),
     Family("crowd", "8-20 slow obstacles in a corridor", 0.0, crowd),

@@ -5,9 +5,10 @@ reacts to the robot, so a run steps it: :meth:`ObstacleStates.at` is called once
 step, in time order, with the robot's position, and integrates each chaser from the
 previous call to ``t`` in substeps of at most :data:`SUBSTEP_S` towards that position
 (held over the interval). The law: the desired velocity is ``max_speed`` straight at the
-robot; the acceleration turns the velocity towards it, ``a = (v_des - v) / h`` clipped to
-``|a| <= max_accel`` (so the speed never exceeds ``max_speed`` and the acceleration bound
-holds exactly). Deterministic: the same calls give the same states.
+robot (zero once its ``chase_s`` is over: it brakes to rest); the acceleration turns the
+velocity towards it, ``a = (v_des - v) / h`` clipped to ``|a| <= max_accel`` (so the
+speed never exceeds ``max_speed`` and the acceleration bound holds exactly).
+Deterministic: the same calls give the same states.
 
 :func:`truth_trajectory` turns a run's true states into what :mod:`apf_mav.outcome`
 scores.
@@ -32,10 +33,14 @@ class _ChaserState:
     pos: np.ndarray
     vel: np.ndarray
 
+    elapsed_s: float = 0.0
+
     def accel(self, target: np.ndarray, h: float) -> np.ndarray:
         gap = target - self.pos
         dist = float(np.linalg.norm(gap))
-        v_des = gap * (self.spec.max_speed_m_s / dist) if dist > 1e-9 else np.zeros_like(gap)
+        chasing = self.spec.chase_s is None or self.elapsed_s < self.spec.chase_s
+        v_des = (gap * (self.spec.max_speed_m_s / dist) if dist > 1e-9 and chasing
+                 else np.zeros_like(gap))
         dv = v_des - self.vel
         need = float(np.linalg.norm(dv))
         limit = self.spec.max_accel_m_s2
@@ -50,6 +55,7 @@ class _ChaserState:
             a = self.accel(target, h)
             self.pos = self.pos + self.vel * h + 0.5 * a * h * h
             self.vel = self.vel + a * h
+            self.elapsed_s += h
 
 
 class ObstacleStates:

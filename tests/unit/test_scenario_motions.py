@@ -117,3 +117,16 @@ def test_the_runner_flies_chasers_and_the_world_refuses_them() -> None:
     assert gap[10] < gap[0] and np.all(np.isfinite(r.rows[:, :16]))
     with pytest.raises(ValueError, match="chaser"):
         Monitor(scen, [VehiclePlan("v", np.zeros(2), scen.goal, 0.5)])
+
+
+def test_a_chaser_gives_up_after_chase_s_and_brakes_to_rest() -> None:
+    spec = _chaser([10.0, 0.0], vmax=2.0, amax=1.0)
+    spec["chase_s"] = 3.0
+    states = ObstacleStates(scenario([spec]))
+    robot = np.zeros(2)
+    # 3 s at 1 m/s^2 towards the robot: v = -2 (capped at 2 m/s after 2 s)
+    assert states.at(3.0, robot)[0].vel == pytest.approx([-2.0, 0.0])
+    # then it brakes at 1 m/s^2: at rest 2 s later, and stays there
+    k5 = states.at(5.0, robot)[0]
+    assert k5.vel == pytest.approx([0.0, 0.0], abs=1e-9)
+    assert states.at(9.0, robot)[0].pos == pytest.approx(k5.pos)
