@@ -6,18 +6,14 @@
 - :attr:`Mode.CHAIN`: the daemon's own path, offline and faster than real time: the
   world's noisy, dropped-out tracks -> the track table's Kalman estimates -> planner (and
   filter) -> a simulated vehicle with the mock autopilot's velocity response and limits ->
-  the next true state. Built by ``apf_mav.sim.chain`` (the tick and sitl helpers' seam);
-  the bench calls ``apf_mav.sim.chain.run_chain(scenario, seed=...)`` and scores the
-  returned ``.trajectory``: an :class:`apf_mav.outcome.Trajectory` of the *true* states
-  in scenario time, one row per tick, built with
-  :func:`apf_mav.sim.obstacles.truth_trajectory` (the goal from the scenario, the
-  clearance from :mod:`apf_mav.outcome`), the planner configured from the scenario's
-  ``[planner]`` table. Until that function exists the mode reports itself not
-  available, with the reason.
+  the next true state (:mod:`apf_mav.bench.chain_mode`, on ``apf_mav.sim.chain``). It
+  needs the simulated vehicle link ``sitl.simlink.SimulatedVehicleLink``; until that is
+  there the mode reports itself not available, with the reason. It does not fly chasers
+  (``supports``).
 
-A mode is a :class:`ModeRunner`: ``status()`` (available or why not) and
-``run(scenario, seed)`` returning an :class:`apf_mav.outcome.Outcome`, so both modes give
-the very same per-run metrics. :func:`runner_for` picks the runner for a :class:`Mode`.
+A mode is a :class:`ModeRunner`: ``status()`` (available or why not), ``supports(scenario)``
+and ``run(scenario, seed)`` returning an :class:`apf_mav.outcome.Outcome`, so both modes
+give the very same per-run metrics. :func:`runner_for` picks the runner for a :class:`Mode`.
 """
 
 from __future__ import annotations
@@ -26,7 +22,7 @@ import enum
 from dataclasses import dataclass
 from typing import Protocol
 
-from apf_mav.outcome import Outcome, Trajectory, summarize
+from apf_mav.outcome import Outcome, summarize
 from apf_mav.scenario import Scenario
 
 
@@ -52,6 +48,8 @@ class ModeRunner(Protocol):
 
     def status(self) -> ModeStatus: ...
 
+    def supports(self, scenario: Scenario) -> bool: ...
+
     def run(self, scenario: Scenario, seed: int) -> Outcome: ...
 
 
@@ -63,6 +61,9 @@ class ExactRunner:
     def status(self) -> ModeStatus:
         return ModeStatus(True, "exact obstacle and goal states; kinematic robot "
                                 "(q += v_cmd dt); apf_mav.sim.runner")
+
+    def supports(self, scenario: Scenario) -> bool:
+        return True
 
     def run(self, scenario: Scenario, seed: int) -> Outcome:
         from apf_mav.sim.runner import run_scenario, trajectory_of
@@ -79,21 +80,28 @@ class ChainRunner:
 
     def status(self) -> ModeStatus:
         try:
-            from apf_mav.sim.chain import run_chain  # noqa: F401
+            from apf_mav.bench.chain_mode import CHAIN_SENSOR, default_link_factory
         except ImportError as exc:
-            return ModeStatus(False, "not available: apf_mav.sim.chain.run_chain is not on "
-                                     f"this branch yet ({exc})")
-        return ModeStatus(True, "world tracks with noise and dropout -> TrackTable Kalman "
-                                "estimates -> planner -> simulated vehicle (the mock's "
-                                "velocity response); apf_mav.sim.chain")
+            return ModeStatus(False, f"not available: apf_mav.sim.chain is missing ({exc})")
+        factory, what = default_link_factory()
+        if factory is None:
+            return ModeStatus(False, f"not available: {what}")
+        return ModeStatus(True, "world tracks "
+                                f"({CHAIN_SENSOR.position_std_m} m noise, "
+                                f"{CHAIN_SENSOR.dropout_probability:.0%} dropout, "
+                                f"{CHAIN_SENSOR.latency_s * 1000:.0f} ms) -> TrackTable "
+                                f"Kalman estimates -> the companion's tick -> {what}; "
+                                "apf_mav.sim.chain")
+
+    def supports(self, scenario: Scenario) -> bool:
+        from apf_mav.bench.chain_mode import supports
+
+        return supports(scenario)
 
     def run(self, scenario: Scenario, seed: int) -> Outcome:
-        from apf_mav.sim.chain import run_chain
+        from apf_mav.bench.chain_mode import run_chain_mode
 
-        result = run_chain(scenario, seed=seed)
-        traj: Trajectory = result.trajectory
-        spec = scenario.spec
-        return summarize(traj, spec.capture_radius_m, spec.capture_speed_m_s)
+        return run_chain_mode(scenario, seed)
 
 
 def runner_for(mode: Mode) -> ModeRunner:

@@ -76,9 +76,13 @@ def planner_settings(name: str) -> dict[str, Any]:
 def jobs_for(seed: int, indices: Iterable[int], planners: Mapping[str, Mapping[str, Any]],
              orca_2d_only: bool = True, mode: Mode = Mode.EXACT) -> list[Job]:
     """Every (scenario, planner) job in ``mode``; ORCA only on the 2-D scenarios and only
-    in the exact mode (it is not the daemon's planner)."""
+    in the exact mode (it is not the daemon's planner); a scenario the mode cannot fly
+    (:meth:`ModeRunner.supports`) is left out (:func:`unsupported` lists them)."""
     out = []
+    skip = set(unsupported(seed, indices, mode)) if mode is not Mode.EXACT else set()
     for index in indices:
+        if index in skip:
+            continue
         ndim = None
         for name, settings in planners.items():
             if name == "orca":
@@ -90,6 +94,20 @@ def jobs_for(seed: int, indices: Iterable[int], planners: Mapping[str, Mapping[s
                     if ndim != 2:
                         continue
             out.append(Job(seed, index, name, tuple(sorted(settings.items())), mode))
+    return out
+
+
+def unsupported(seed: int, indices: Iterable[int], mode: Mode) -> list[int]:
+    """The scenario indices ``mode`` cannot fly."""
+    from apf_mav.scenario import Scenario
+
+    runner = runner_for(mode)
+    out = []
+    for index in indices:
+        raw = generator.generate_scenario(seed, index)
+        if not runner.supports(Scenario.from_dict(generator.strip_private(
+                raw, {"model": "yin2009"}))):
+            out.append(index)
     return out
 
 

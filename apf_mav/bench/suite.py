@@ -69,8 +69,13 @@ def _quality(options: BenchOptions, notes: list[str]) -> tuple[dict[str, Any], d
         runs: list[RunMetrics] = []
         t0 = time.perf_counter()
         if wanted and status.available:
-            jobs = quality.jobs_for(options.seed, range(options.scenarios), planners,
-                                    mode=mode)
+            indices = range(options.scenarios)
+            skipped = quality.unsupported(options.seed, indices, mode)
+            if skipped:
+                fams = sorted({generator.family_of(k) for k in skipped})
+                notes.append(f"quality: mode {mode.value} does not fly {len(skipped)} "
+                             f"scenario(s) ({', '.join(fams)})")
+            jobs = quality.jobs_for(options.seed, indices, planners, mode=mode)
             runs = quality.run_jobs(jobs, workers)
             log.info("quality %s: %d runs in %.1f s on %d worker(s)", mode.value, len(runs),
                      time.perf_counter() - t0, workers)

@@ -334,3 +334,11 @@ def test_orca_treats_a_still_polygon_as_its_own_shape() -> None:
     # the straight line passes 0.4 m from the wall's face (1 - 0.1 - 0.5); around the
     # circumscribed circle (radius 3.0 m about (10, 1)) the clearance would be >= 2.5 m
     assert out.min_clearance_m is not None and out.min_clearance_m < 1.0
+
+
+def test_an_unknown_mode_is_refused_by_name(tmp_path: Path,
+                                           capfd: pytest.CaptureFixture[str]) -> None:
+    assert main(["-q", "bench", "--out", str(tmp_path), "--modes", "exact,fast"]) == 2
+    err = capfd.readouterr().err
+    assert "unknown bench mode 'fast'" in err and "exact, chain" in err
+    assert not (tmp_path / "bench.json").exists()

@@ -41,7 +41,7 @@ def ca(pos: list[float], vel: list[float] | None = None, acc: list[float] | None
 
 def generated(seed: int, index: int) -> tuple[dict, Scenario]:
     raw = generator.generate_scenario(seed, index)
-    return raw, Scenario.from_dict(generator.strip_private(raw, {"name": "yin2009"}))
+    return raw, Scenario.from_dict(generator.strip_private(raw, {"model": "yin2009"}))
 
 
 # ------------------------------------------------------------------------ assumptions

@@ -131,7 +131,8 @@ def _unavoidable() -> Scenario:
         "name": "three_scorers", "ndim": 2, "duration_s": 12.0, "dt_s": 0.1,
         "capture_radius_m": 0.5, "capture_speed_m_s": 0.5,
         "robot": {"position": [0.0, 0.0], "radius_m": 0.5},
-        "planner": {"name": "ge_cui2002", "max_speed_m_s": 2.0, "max_accel_m_s2": 2.0},
+        "planner": {"model": "ge_cui2002",
+                    "vehicle": {"max_speed_m_s": 2.0, "max_accel_m_s2": 2.0}},
         "goal": {"motion": "constant_acceleration", "position": [3.0, 0.0]},
         "obstacles": [
             {"id": "fast", "motion": "constant_acceleration", "position": [0.0, -6.0],
