@@ -46,17 +46,12 @@ Motions, each giving position, velocity and acceleration at time t (seconds from
   Acceleration is zero on legs (the corners are velocity steps).
 - ``circle``: ``center``, ``radius_m``, ``angular_rate_rad_s``, ``phase_rad``: circular
   motion in the x-y plane at the centre's height.
-- ``piecewise_acceleration``: ``position``, ``velocity``, ``segments`` (a list of
-  ``{duration_s, acceleration}``): constant acceleration over each segment in turn, then
-  constant velocity (a goal that accelerates then brakes, or weaves with bounded
-  acceleration).
+- ``piecewise_acceleration``: ``position``, ``velocity``, ``segments`` (``{duration_s,
+  acceleration}`` each, in turn), then constant velocity.
 - ``chaser`` (obstacles only): ``position``, ``velocity``, ``max_speed_m_s``,
-  ``max_accel_m_s2``, ``chase_s`` (optional): an adversary that accelerates at the robot
-  (its velocity turned towards ``max_speed_m_s`` straight at the robot,
-  ``|a| <= max_accel_m_s2``, speed never above ``max_speed_m_s``), for ``chase_s``
-  seconds (for ever if not given), then brakes to rest. It reacts to the robot, so it has
-  no ``at(t)``: a run steps it with ``apf_mav.sim.obstacles.ObstacleStates`` (the offline
-  runner and the benchmark do; the SITL world does not fly chasers).
+  ``max_accel_m_s2``, ``chase_s`` (optional): accelerates at the robot for ``chase_s``
+  (or for ever), then brakes to rest. It has no ``at(t)`` (it reacts to the robot): runs
+  step it with ``apf_mav.sim.obstacles.ObstacleStates``; the SITL world refuses it.
 """
 
 from __future__ import annotations
@@ -253,10 +248,11 @@ class Motion:
             self._q0 = np.asarray(spec.position, float)
             self._v0 = np.asarray(spec.velocity, float) if spec.velocity is not None else z
         if isinstance(spec, PiecewiseAcceleration):
-            # the state at the start of each segment: t_k, q_k, v_k
+            # each segment's start t_k, q_k, v_k and acceleration a_k (then coasting)
             self._seg_t, self._seg_q, self._seg_v = [0.0], [self._q0], [self._v0]
-            for piece in spec.segments:
-                a, h = np.asarray(piece.acceleration, float), piece.duration_s
+            self._seg_a = [np.asarray(p.acceleration, float) for p in spec.segments] + [z]
+            for a, piece in zip(self._seg_a, spec.segments, strict=False):
+                h = piece.duration_s
                 self._seg_q.append(self._seg_q[-1] + self._seg_v[-1] * h + 0.5 * a * h * h)
                 self._seg_v.append(self._seg_v[-1] + a * h)
                 self._seg_t.append(self._seg_t[-1] + h)
@@ -275,8 +271,7 @@ class Motion:
             self._c = np.asarray(spec.center, float)
 
     @property
-    def reactive(self) -> bool:
-        """True for a motion that reacts to the robot (``chaser``): it has no ``at(t)``."""
+    def reactive(self) -> bool:  # a chaser: no at(t)
         return isinstance(self.spec, Chaser)
 
     def at(self, t: float) -> Kinematics:
@@ -285,12 +280,8 @@ class Motion:
             raise ScenarioError("a chaser reacts to the robot and has no at(t); evaluate it "
                                 "with apf_mav.sim.obstacles.ObstacleStates")
         if isinstance(s, PiecewiseAcceleration):
-            k = min(int(np.searchsorted(self._seg_t, t, side="right")) - 1,
-                    len(s.segments))
-            k = max(k, 0)
-            h = t - self._seg_t[k]
-            a = (np.asarray(s.segments[k].acceleration, float) if k < len(s.segments)
-                 else np.zeros(self.ndim))
+            k = max(int(np.searchsorted(self._seg_t, t, side="right")) - 1, 0)
+            a, h = self._seg_a[k], t - self._seg_t[k]
             return Kinematics(self._seg_q[k] + self._seg_v[k] * h + 0.5 * a * h * h,
                               self._seg_v[k] + a * h, a.copy())
         if isinstance(s, ConstantAcceleration):
@@ -356,8 +347,7 @@ class Scenario:
         return self.spec.ndim
 
     @property
-    def reactive(self) -> bool:
-        """True when an obstacle reacts to the robot (a ``chaser``)."""
+    def reactive(self) -> bool:  # an obstacle is a chaser
         return any(o.motion.reactive for o in self.obstacles)
 
     def shapes(self) -> ObstacleShapes:
