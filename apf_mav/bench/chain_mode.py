@@ -76,11 +76,11 @@ def default_link_factory() -> tuple[LinkFactory | None, str]:
     try:
         from sitl.simlink import SimulatedVehicleLink
     except ImportError as exc:
-        return None, f"sitl.simlink.SimulatedVehicleLink is not on this branch yet ({exc})"
+        return None, f"sitl.simlink.SimulatedVehicleLink cannot be imported ({exc})"
 
-    def make(_clock: Any, start_ned_m: list[float]) -> Any:
+    def make(clock: Any, start_ned_m: list[float]) -> Any:
         cfg = AutopilotConfig(dialect="px4", vehicle="multicopter")
-        return SimulatedVehicleLink(cfg, initial_position_ned=start_ned_m)
+        return SimulatedVehicleLink(cfg, initial_position_ned=start_ned_m, clock=clock)
 
     return make, "sitl.simlink.SimulatedVehicleLink (PX4 multicopter)"
 
