@@ -63,8 +63,9 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from apf_mav.core.geometry import validate_polygon
 from apf_mav.outcome import ObstacleShapes
 from apf_mav.paths import scenarios_dir
 
@@ -81,9 +82,17 @@ class SphereShape(_Strict):
 
 
 class PolygonShape(_Strict):
+    """A convex polygon (a vertical prism in 3-D), vertices relative to the position."""
+
     type: Literal["polygon"]
     vertices: Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]],
                         Field(min_length=3)]
+
+    @field_validator("vertices")
+    @classmethod
+    def _convex(cls, vertices: list[list[float]]) -> list[list[float]]:
+        validate_polygon(vertices)  # ValueError: non-convex, self-intersecting, collinear
+        return vertices
 
 
 class ConstantAcceleration(_Strict):

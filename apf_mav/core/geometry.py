@@ -1,10 +1,16 @@
-"""Closest boundary points and surface distances: spheres/circles and convex polygons.
+"""Closest boundary points, outward normals and surface distances: spheres, convex polygons.
 
 Pure numpy; 2-D and 3-D. In 3-D a polygon is a vertical prism of infinite height (its
 cross-section in the x-y plane is the polygon), so its closest point has the query's z.
 The robot is a disc/sphere of radius ``R_rob``; the surface distance is the gap between
 its surface and the obstacle's (negative when they overlap). These feed eq. (19)'s
-``q_obs`` (closest boundary point) and ``rho_obs - R_rob``.
+``q_obs`` (closest boundary point) and ``rho_obs - R_rob``, and the safety filter's
+barrier rows (:mod:`apf_mav.core.safety`), which need the outward normal: the gradient of
+the signed distance with respect to the query point (unit length; for a convex shape
+the signed distance is convex, so ``d(q + e) >= d(q) + n . e`` for every displacement).
+
+Polygon vertex lists enter through :func:`validate_polygon` (convex, simple, no repeated
+or collinear vertices); the functions here assume that.
 """
 
 from __future__ import annotations
@@ -32,11 +38,16 @@ class PolygonClosest:
         Distance from the query to the boundary, negative when the query is inside.
     inside : bool
         True when the query is strictly inside the polygon.
+    normal : array (n,)
+        Outward unit normal: the gradient of the signed distance at the query (from the
+        boundary point toward the query outside, from the query toward the boundary
+        point inside; on the boundary, the edge's outward normal). Horizontal in 3-D.
     """
 
     point: Array
     signed_dist_m: float
     inside: bool
+    normal: Array
 
 
 def closest_point_sphere(q: Array, centers: Array, radii: Array) -> tuple[Array, Array]:
@@ -149,7 +160,18 @@ def closest_point_polygon_unchecked(q: Array, pos: Array, vertices: Array) -> Po
     point = q.copy()
     point[:2] = foot[best]
     d = float(dist[best])
-    return PolygonClosest(point=point, signed_dist_m=-d if inside else d, inside=inside)
+    normal = np.zeros_like(q)
+    normal[:2] = _normal_2d(q[:2] - foot[best], d, edge[best], orient, inside)
+    return PolygonClosest(point=point, signed_dist_m=-d if inside else d, inside=inside,
+                          normal=normal)
+
+
+def _normal_2d(rel: Array, dist: float, edge: Array, orient: float, inside: bool) -> Array:
+    """Outward unit normal from the query-minus-foot vector, or the edge's on the boundary."""
+    if dist > 0.0:
+        return (-rel if inside else rel) / dist
+    out = orient * np.array([edge[1], -edge[0]])  # right of a CCW edge is outside
+    return out / float(np.linalg.norm(out))
 
 
 def polygon_surface_distance(q: Array, position: Array, vertices: Array, r_rob: float) -> float:
@@ -182,3 +204,177 @@ def is_convex(vertices: object) -> bool:
         return False
     turning = float(np.sum(np.arctan2(cross, dot)))
     return abs(abs(turning) - 2.0 * math.pi) < 1e-6
+
+
+def validate_polygon(vertices: object) -> Array:
+    """The vertex list as a float64 (v, 2) array, or ValueError saying what is wrong.
+
+    Accepted: at least 3 finite ``[x, y]`` vertices forming a convex, simple polygon of
+    either winding, with no repeated consecutive vertices and no vertex collinear with
+    its two neighbours (a degenerate corner: remove it). Refused, with the vertex named:
+    non-convex (a reflex corner), self-intersecting (the edges wind round more than
+    once), collinear (zero area, or a straight "corner"). Used where polygons enter:
+    scenario files and track messages. Returns a copy; the vertex order is kept.
+    """
+    try:
+        verts = np.array(vertices, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError("polygon vertices must be a list of [x, y] pairs of numbers, got "
+                         f"{vertices!r}") from None
+    if verts.ndim != 2 or verts.shape[1] != 2 or verts.shape[0] < 3:
+        raise ValueError(f"polygon vertices must have shape (v, 2) with v >= 3, got "
+                         f"{verts.shape}")
+    if not np.all(np.isfinite(verts)):
+        raise ValueError("polygon vertices must be finite")
+    nv = verts.shape[0]
+    _, edge = _edges(verts)
+    length = np.sqrt(np.einsum("ij,ij->i", edge, edge))
+    for k in np.flatnonzero(length == 0.0):
+        raise ValueError(f"polygon vertices {k} and {(k + 1) % nv} are the same point "
+                         f"{verts[k].tolist()}")
+    nxt = np.roll(edge, -1, axis=0)
+    cross = edge[:, 0] * nxt[:, 1] - edge[:, 1] * nxt[:, 0]  # turn at vertex k + 1
+    straight = np.abs(cross) <= 1e-9 * length * np.roll(length, -1)
+    if np.all(straight):
+        raise ValueError("polygon vertices are all collinear (zero area)")
+    for k in np.flatnonzero(straight):
+        raise ValueError(f"polygon vertex {(k + 1) % nv} {verts[(k + 1) % nv].tolist()} is "
+                         "collinear with its neighbours (a degenerate corner; remove it)")
+    sign = np.sign(cross)
+    if np.any(sign != sign[0]):
+        bad = int(np.flatnonzero(sign != np.sign(np.sum(sign)))[0])
+        raise ValueError(f"polygon is not convex: vertex {(bad + 1) % nv} "
+                         f"{verts[(bad + 1) % nv].tolist()} turns the other way")
+    turning = float(np.sum(np.arctan2(cross, np.einsum("ij,ij->i", edge, nxt))))
+    if abs(abs(turning) - 2.0 * math.pi) > 1e-6:
+        raise ValueError(f"polygon is self-intersecting: its edges wind "
+                         f"{abs(turning) / (2.0 * math.pi):.0f} times round")
+    return verts
+
+
+@dataclass(frozen=True, slots=True)
+class Boundary:
+    """Each obstacle's nearest boundary point to a query, vectorised over m obstacles.
+
+    Attributes
+    ----------
+    points : array (m, n)
+        Closest boundary points, m.
+    normals : array (m, n)
+        Outward unit normals (gradient of the signed distance at the query point).
+    clearance_m : array (m,)
+        Signed surface-to-surface gap to a robot of radius ``r_rob``, m (negative when
+        overlapping).
+    inside : array (m,) of bool
+        True where the query point is strictly inside the obstacle.
+    """
+
+    points: Array
+    normals: Array
+    clearance_m: Array
+    inside: NDArray[np.bool_]
+
+
+def obstacle_boundary(q: Array, pos: Array, radius_m: Array,
+                      polygons: tuple[Array | None, ...] | None, r_rob: float) -> Boundary:
+    """Closest points, outward normals and clearances of spheres and polygons/prisms.
+
+    Parameters
+    ----------
+    q : array (n,)
+        Query point (robot centre), m; n in {2, 3}.
+    pos : array (m, n)
+        Reference points: sphere centres, polygon origins.
+    radius_m : array (m,)
+        Sphere radii (ignored where a polygon is given).
+    polygons : None or tuple of m entries, each None (sphere) or (v, 2) convex vertices
+        relative to ``pos`` (a vertical prism in 3-D). Validated by :func:`validate_polygon`
+        where they entered.
+    r_rob : float
+        Robot radius, m.
+
+    Notes
+    -----
+    Vectorised: the spheres in one pass, all polygons' edges concatenated in another
+    (the same answers as :func:`closest_point_sphere` / :func:`closest_point_polygon`,
+    including their tie-breaking). At a sphere's centre the normal is +x.
+    """
+    q = as_vector(q, "q")
+    n = q.shape[0]
+    points, dist = closest_point_sphere(q, pos, radius_m)
+    radius = np.asarray(radius_m, dtype=np.float64).reshape(-1)
+    normals = unit_rows(relative(q[None, :], np.asarray(pos, dtype=np.float64)), dist)
+    normals[dist == 0.0, 0] = 1.0
+    clearance = dist - radius - as_radius(r_rob, "r_rob")
+    inside = dist < radius
+    idx = [] if polygons is None else [k for k, p in enumerate(polygons) if p is not None]
+    if idx and polygons is not None:
+        if n not in (2, 3):
+            raise ValueError(f"q must be 2-D or 3-D for polygons, got shape {q.shape}")
+        sel = np.asarray(idx)
+        pts2, nrm2, sd, ins = _polygons_closest(q[:2], np.asarray(pos)[sel, :2],
+                                                [np.asarray(polygons[k]) for k in idx])
+        points[sel, :2] = pts2
+        points[sel, 2:] = q[2:]
+        normals[sel] = 0.0
+        normals[sel, :2] = nrm2
+        clearance[sel] = sd - r_rob
+        inside[sel] = ins
+    return Boundary(points=points, normals=normals, clearance_m=clearance, inside=inside)
+
+
+def _polygons_closest(q2: Array, origins: Array, polys: list[Array]
+                      ) -> tuple[Array, Array, Array, NDArray[np.bool_]]:
+    """Closest points (k, 2), normals (k, 2), signed distances (k,) and inside (k,) of k
+    polygons at once, all edges concatenated (owner = polygon index)."""
+    counts = np.array([p.shape[0] for p in polys])
+    offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    start = np.concatenate([p + o for p, o in zip(polys, origins, strict=True)])
+    edge = np.concatenate([np.roll(p, -1, axis=0) - p for p in polys])
+    owner = np.repeat(np.arange(len(polys)), counts)
+    rel = q2 - start
+    len2 = np.einsum("ij,ij->i", edge, edge)
+    t = np.clip(np.einsum("ij,ij->i", rel, edge) / np.where(len2 > 0.0, len2, 1.0), 0.0, 1.0)
+    foot = start + t[:, None] * edge
+    dist = np.linalg.norm(q2 - foot, axis=1)
+    best = np.lexsort((dist, owner))[offsets]          # first nearest edge of each polygon
+    area2 = np.add.reduceat(start[:, 0] * edge[:, 1] - edge[:, 0] * start[:, 1], offsets)
+    orient = np.where(area2 >= 0.0, 1.0, -1.0)
+    cross = edge[:, 0] * rel[:, 1] - edge[:, 1] * rel[:, 0]
+    inside = np.logical_and.reduceat(orient[owner] * cross > 0.0, offsets)
+    d = dist[best]
+    diff = q2 - foot[best]
+    e = edge[best]
+    out = orient[:, None] * np.stack([e[:, 1], -e[:, 0]], axis=1)
+    out = out / np.linalg.norm(out, axis=1, keepdims=True)
+    safe = np.where(d > 0.0, d, 1.0)[:, None]
+    normal = np.where((d > 0.0)[:, None], np.where(inside[:, None], -diff, diff) / safe, out)
+    return foot[best], normal, np.where(inside, -d, d), inside
+
+
+def segment_polygon_distance(a: Array, b: Array, position: Array, vertices: Array) -> float:
+    """Distance (x-y) from the segment ``a``-``b`` to a convex polygon; 0 when they meet.
+
+    ``a``, ``b`` (n,) and ``position`` (2,) or (n,): only x, y are used (a prism in 3-D);
+    ``vertices`` (v, 2) relative to ``position``.
+    """
+    p, r = np.asarray(a, dtype=np.float64)[:2], np.asarray(b, dtype=np.float64)[:2]
+    verts = _as_polygon(vertices) + np.asarray(position, dtype=np.float64)[:2]
+    start, edge = _edges(verts)
+    if closest_point_polygon(p, np.zeros(2), verts).inside:
+        return 0.0
+    seg = r - p
+
+    def cross(u: Array, w: Array) -> Array:
+        return np.asarray(u[..., 0] * w[..., 1] - u[..., 1] * w[..., 0])
+
+    o1, o2 = cross(seg, start - p), cross(seg, start + edge - p)
+    o3, o4 = cross(edge, p - start), cross(edge, r - start)
+    proper = (o1 * o2 <= 0.0) & (o3 * o4 <= 0.0) & ~((o1 == 0) & (o2 == 0))
+    if np.any(proper):
+        return 0.0
+    ends = min(abs(closest_point_polygon(x, np.zeros(2), verts).signed_dist_m) for x in (p, r))
+    denom = float(seg @ seg)
+    s = np.clip((verts - p) @ seg / denom, 0.0, 1.0) if denom > 0.0 else np.zeros(len(verts))
+    corners = float(np.min(np.linalg.norm(verts - (p + s[:, None] * seg), axis=1)))
+    return min(ends, corners)
