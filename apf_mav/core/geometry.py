@@ -301,18 +301,36 @@ def obstacle_boundary(q: Array, pos: Array, radius_m: Array,
     """
     q = as_vector(q, "q")
     n = q.shape[0]
-    points, dist = closest_point_sphere(q, pos, radius_m)
-    radius = np.asarray(radius_m, dtype=np.float64).reshape(-1)
-    normals = unit_rows(relative(q[None, :], np.asarray(pos, dtype=np.float64)), dist)
+    c = as_rows(pos, "pos", n)
+    r = np.asarray(radius_m, dtype=np.float64).reshape(-1)
+    if r.shape[0] != c.shape[0] or not np.all(np.isfinite(r)) or np.any(r < 0.0):
+        raise ValueError(f"radius_m must be {c.shape[0]} finite values >= 0, got {radius_m!r}")
+    r_rob = as_radius(r_rob, "r_rob")
+    checked: tuple[Array | None, ...] | None = None
+    if polygons is not None:
+        if len(polygons) != c.shape[0]:
+            raise ValueError(f"polygons must have {c.shape[0]} entries, got {len(polygons)}")
+        if n not in (2, 3) and any(p is not None for p in polygons):
+            raise ValueError(f"q must be 2-D or 3-D for polygons, got shape {q.shape}")
+        checked = tuple(None if p is None else _as_polygon(p) for p in polygons)
+    return obstacle_boundary_unchecked(q, c, r, checked, r_rob)
+
+
+def obstacle_boundary_unchecked(q: Array, pos: Array, radius_m: Array,
+                                polygons: tuple[Array | None, ...] | None,
+                                r_rob: float) -> Boundary:
+    """:func:`obstacle_boundary` for trusted inputs (float64, finite, the shapes above)."""
+    d = relative(q[None, :], pos)
+    dist = norm_rows(d)
+    normals = unit_rows(d, dist)
     normals[dist == 0.0, 0] = 1.0
-    clearance = dist - radius - as_radius(r_rob, "r_rob")
-    inside = dist < radius
+    points = pos + radius_m[:, None] * normals
+    clearance = dist - radius_m - r_rob
+    inside = dist < radius_m
     idx = [] if polygons is None else [k for k, p in enumerate(polygons) if p is not None]
     if idx and polygons is not None:
-        if n not in (2, 3):
-            raise ValueError(f"q must be 2-D or 3-D for polygons, got shape {q.shape}")
         sel = np.asarray(idx)
-        pts2, nrm2, sd, ins = _polygons_closest(q[:2], np.asarray(pos)[sel, :2],
+        pts2, nrm2, sd, ins = _polygons_closest(q[:2], pos[sel, :2],
                                                 [np.asarray(polygons[k]) for k in idx])
         points[sel, :2] = pts2
         points[sel, 2:] = q[2:]

@@ -9,8 +9,10 @@ paper's policy, implemented here as a small state machine driven once per planne
     the distance to the goal fell by less than ``progress_m`` while the robot is farther
     than ``goal_radius_m`` from the goal **and** an obstacle within the influence range
     rho_0 blocks the straight line to the goal (its disc, grown by the robot radius and
-    half the standoff, meets the segment robot-goal). Lag behind a moving goal with a clear
-    line of sight is not a trap: the attractive field alone has no local minimum.
+    half the standoff, meets the segment robot-goal; a polygon (prism) is taken as the
+    polygon, not its enclosing circle: the segment passes within R_rob + standoff / 2 of
+    it). Lag behind a moving goal with a clear line of sight is not a trap: the attractive
+    field alone has no local minimum.
 ``waiting``
     "Keep the robot moving according to the total virtual force as usual and wait for the
     goal or obstacles to change their motion": the field is followed unchanged for
@@ -22,9 +24,12 @@ paper's policy, implemented here as a small state machine driven once per planne
     ``R_obs + R_rob + lm_standoff_m`` about the obstacle's centre, 45 degrees ahead of the
     robot's bearing, on the side that turns the robot toward the goal by the shorter way
     (counter-clockwise on a tie). The carrot moves with the obstacle (its velocity and
-    acceleration), so the attraction also matches the obstacle's motion. The repulsion
-    stays on. The escape ends, back to ``field``, when the line of sight to the goal is
-    clear of the obstacle, or after ``escape_timeout_s``.
+    acceleration), so the attraction also matches the obstacle's motion. Around a polygon
+    the carrot walks its wall instead: on the polygon grown by ``R_rob + standoff_m``
+    (straight offset edges, round corners), an arc length ``pi/4 (R + r_eq)`` ahead of
+    the robot's projection (``r_eq = sqrt(area / pi)``: the circle's 45 degrees for a
+    round shape). The repulsion stays on. The escape ends, back to ``field``, when the
+    line of sight to the goal is clear of the obstacle, or after ``escape_timeout_s``.
 
 Circling is done in the x-y plane (north-east); in 3-D the carrot is at the robot's own
 height (z). Times are the planner's ``t`` in seconds; the monitor is
@@ -39,6 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from apf_mav.core.geometry import closest_point_polygon_unchecked, segment_polygon_distance
 from apf_mav.core.params import LocalMinimumConfig
 from apf_mav.core.types import TargetState
 
@@ -49,13 +55,19 @@ CARROT_LEAD_RAD = math.pi / 4.0
 @dataclass(frozen=True, slots=True)
 class ObstacleView:
     """What the monitor needs of m obstacles: centres (m, n) m, velocities (m, n) m/s,
-    accelerations (m, n) m/s^2, bounding radii (m,) m and surface clearances (m,) m."""
+    accelerations (m, n) m/s^2, bounding radii (m,) m, surface clearances (m,) m and the
+    polygons (``None``, or m entries each ``None`` or (v, 2) vertices relative to
+    ``pos``, convex: as :class:`~apf_mav.core.types.Obstacles`)."""
 
     pos: np.ndarray
     vel: np.ndarray
     acc: np.ndarray
     radius_m: np.ndarray
     clearance_m: np.ndarray
+    polygons: tuple[np.ndarray | None, ...] | None = None
+
+    def polygon(self, idx: int) -> np.ndarray | None:
+        return None if self.polygons is None else self.polygons[idx]
 
 
 @dataclass(frozen=True, slots=True)
@@ -130,7 +142,7 @@ class LocalMinimumMonitor:
             self._enter(FIELD, t)
         elif self.mode == WAITING and t - self._since >= c.wait_s:
             self._blocker = blocker
-            self._side = self._choose_side(q, goal.pos_m, obstacles.pos[blocker])
+            self._side = self._choose_side(q, goal.pos_m, _centre(obstacles, blocker))
             self._enter(ESCAPE, t)
             return Guidance(ESCAPE, self._carrot(q, goal, obstacles))
         return Guidance(self.mode, goal)
@@ -168,6 +180,10 @@ class LocalMinimumMonitor:
         c = self.config
         if in_range and obs.clearance_m[idx] > self.influence_range_m:
             return False
+        verts = obs.polygon(idx)
+        if verts is not None:
+            gap = segment_polygon_distance(q, g, obs.pos[idx], verts)
+            return gap < self.robot_radius_m + 0.5 * c.standoff_m
         grown = obs.radius_m[idx] + self.robot_radius_m + 0.5 * c.standoff_m
         return bool(segment_distance(q, g, obs.pos[idx:idx + 1])[0] < grown)
 
@@ -182,6 +198,12 @@ class LocalMinimumMonitor:
 
     def _carrot(self, q: np.ndarray, goal: TargetState, obs: ObstacleView) -> TargetState:
         idx, c = self._blocker, self.config
+        verts = obs.polygon(idx)
+        if verts is not None:
+            pos = q.copy()
+            pos[:2] = wall_carrot(q[:2], obs.pos[idx][:2], verts,
+                                  self.robot_radius_m + c.standoff_m, self._side)
+            return TargetState(pos, obs.vel[idx].copy(), obs.acc[idx].copy())
         center = obs.pos[idx]
         radius = obs.radius_m[idx] + self.robot_radius_m + c.standoff_m
         rel = q[:2] - center[:2]
@@ -193,3 +215,54 @@ class LocalMinimumMonitor:
         if self.ndim == 3:
             pos[2] = q[2]
         return TargetState(pos, obs.vel[idx].copy(), obs.acc[idx].copy())
+
+
+def _centre(obs: ObstacleView, idx: int) -> np.ndarray:
+    """The obstacle's centre for choosing a side: its centroid if a polygon."""
+    verts = obs.polygon(idx)
+    if verts is None:
+        return np.asarray(obs.pos[idx])
+    out = np.array(obs.pos[idx], dtype=float)
+    out[:2] += verts.mean(axis=0)
+    return out
+
+
+def wall_carrot(q: np.ndarray, origin: np.ndarray, vertices: np.ndarray, grow_m: float,
+                side: float) -> np.ndarray:
+    """The escape carrot (x, y) on a convex polygon grown by ``grow_m``, walked from the
+    robot's projection by ``pi/4 (grow_m + sqrt(area / pi))`` counter-clockwise
+    (``side`` +1) or clockwise (-1). ``vertices`` (v, 2) relative to ``origin`` (2,)."""
+    verts = np.asarray(vertices, dtype=float) + origin
+    area2 = float(np.sum(verts[:, 0] * np.roll(verts[:, 1], -1)
+                         - np.roll(verts[:, 0], -1) * verts[:, 1]))
+    if area2 < 0.0:
+        verts = verts[::-1]                                   # counter-clockwise
+    edge = np.roll(verts, -1, axis=0) - verts
+    length = np.linalg.norm(edge, axis=1)
+    out_n = np.stack([edge[:, 1], -edge[:, 0]], axis=1) / length[:, None]  # right of CCW
+    ang_out = np.arctan2(out_n[:, 1], out_n[:, 0])
+    turn = np.mod(np.roll(ang_out, -1) - ang_out, 2.0 * math.pi)   # exterior angle at i+1
+    arc = grow_m * turn
+    starts = np.concatenate([[0.0], np.cumsum(length + arc)[:-1]])  # edge i, then arc
+    total = float(np.sum(length + arc))
+    # where the robot projects: on an edge's offset, or on a corner's arc
+    res = closest_point_polygon_unchecked(q, np.zeros(2), verts)
+    rel = res.point - verts
+    t = np.clip(np.einsum("ij,ij->i", rel, edge) / (length * length), 0.0, 1.0)
+    i = int(np.argmin(np.linalg.norm(rel - t[:, None] * edge, axis=1)))
+    if 1e-9 < t[i] < 1.0 - 1e-9:
+        s0 = starts[i] + t[i] * length[i]
+    else:                                   # a corner: the arc after edge j
+        j = (i - 1) % len(verts) if t[i] <= 1e-9 else i
+        phi = math.atan2(float(res.normal[1]), float(res.normal[0])) - ang_out[j]
+        phi = (phi + math.pi) % (2.0 * math.pi) - math.pi          # in [-pi, pi)
+        s0 = starts[j] + length[j] + grow_m * float(np.clip(phi, 0.0, turn[j]))
+    lead = CARROT_LEAD_RAD * (grow_m + math.sqrt(abs(area2) / (2.0 * math.pi)))
+    s1 = (s0 + side * lead) % total
+    i = int(np.searchsorted(starts, s1, side="right") - 1)
+    along = s1 - starts[i]
+    if along <= length[i]:
+        return np.asarray(verts[i] + edge[i] * (along / length[i]) + grow_m * out_n[i])
+    phi = ang_out[i] + (along - length[i]) / grow_m if grow_m > 0.0 else ang_out[i]
+    corner = verts[(i + 1) % len(verts)]
+    return np.asarray(corner + grow_m * np.array([math.cos(phi), math.sin(phi)]))

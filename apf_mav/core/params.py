@@ -59,8 +59,9 @@ range with its key path and the allowed range (:class:`PlannerConfigError`)::
     standoff_m = 1.0             # escape: detour point this far outside robot + obstacle
     escape_timeout_s = 30.0      # give up an escape after this long, back to the field
 
-The safety filter's section, ``[planner.safety]``, joins here once ``apf_mav.core.safety``
-exists (its ``SafetyConfig``).
+    [planner.safety]             # the safety filter on every model's command (on by default;
+    mode = "cbf"                 # "off" only to reproduce the paper): keys and meanings in
+                                 # apf_mav.core.safety_config, derivation in docs/safety.md
 """
 
 from __future__ import annotations
@@ -75,6 +76,7 @@ from apf_mav.core.baselines import GeCuiParams, KhatibParams
 from apf_mav.core.field import AttractionParams
 from apf_mav.core.numerics import DISTANCE_RANGE, EXPONENT_RANGE, GAIN_RANGE
 from apf_mav.core.repulsion import SWITCH_WIDTH_RANGE, RepulsionParams
+from apf_mav.core.safety_config import SafetyConfig, SafetyConfigError
 
 MODELS = ("yin2009", "ge_cui2002", "khatib1986")
 SCHEMES = ("explicit", "implicit")
@@ -274,6 +276,7 @@ class PlannerConfig:
     khatib1986: Khatib1986Config = field(default_factory=Khatib1986Config)
     scheme: SchemeConfig = field(default_factory=SchemeConfig)
     local_minimum: LocalMinimumConfig = field(default_factory=LocalMinimumConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
 
     @property
     def model_section(self) -> Yin2009Config | GeCui2002Config | Khatib1986Config:
@@ -298,6 +301,13 @@ class PlannerConfig:
         if self.preset is not None and self.preset not in presets.PRESETS:
             raise PlannerConfigError([("planner.preset", f"planner.preset must be one of "
                                        f"{', '.join(presets.PRESETS)}; got {self.preset!r}")])
+        s, brake = self.safety, (1.0 - self.safety.control_margin) * self.vehicle.max_accel_m_s2
+        if s.mode == "cbf" and not s.obstacle_accel_bound_m_s2 < brake:
+            path = "planner.safety.obstacle_accel_bound_m_s2"
+            raise PlannerConfigError([(path, f"{path} = {s.obstacle_accel_bound_m_s2} must be "
+                                       f"below (1 - planner.safety.control_margin) * "
+                                       f"planner.vehicle.max_accel_m_s2 = {brake:g}: the "
+                                       "robot must out-brake every obstacle")])
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> PlannerConfig:
@@ -312,6 +322,14 @@ class PlannerConfig:
         for key, value in table.items():
             if key in ("model", "preset"):
                 top[key] = value
+            elif key == "safety" and isinstance(value, Mapping):
+                try:
+                    top[key] = SafetyConfig.from_mapping(value)
+                except SafetyConfigError as exc:
+                    problems.append((exc.key_path, str(exc)))
+            elif key == "safety":
+                problems.append(("planner.safety", "planner.safety must be a table "
+                                 f"([planner.safety]); got {value!r}"))
             elif key in _SECTIONS and isinstance(value, Mapping):
                 top[key] = _section(_SECTIONS[key], value, problems)
             elif key in _SECTIONS:
@@ -331,6 +349,7 @@ class PlannerConfig:
         for name in _SECTIONS:
             sec = getattr(self, name)
             out[name] = {f.name: getattr(sec, f.name) for f in fields(sec)}
+        out["safety"] = self.safety.to_mapping()
         return out
 
 
@@ -386,5 +405,5 @@ def _unknown_top(key: str) -> tuple[str, str]:
         return path, f"{path} moved to {where}"
     if key == "implicit":
         return path, f"{path} moved to [planner.scheme]"
-    known = ["model", "preset", *(f"[planner.{s}]" for s in _SECTIONS)]
+    known = ["model", "preset", *(f"[planner.{s}]" for s in _SECTIONS), "[planner.safety]"]
     return path, f"unknown key {path}; known: {', '.join(known)}"

@@ -20,8 +20,10 @@ robot moves in every moving interval according to each velocity the algorithm gi
 4. the setpoint: ``acc_cmd = F / m`` limited to ``max_accel_m_s2``,
    ``vel_cmd = v + acc_cmd dt`` limited to ``max_speed_m_s``; ``acc_cmd`` is the
    feed-forward consistent with ``vel_cmd`` (``(vel_cmd - v) / dt``);
-5. the safety filter, last, on that acceleration command (the hook in
-   :meth:`Planner.step_trusted`; none is configured yet, ``PlanStep.safety`` is None).
+5. the safety filter (:mod:`apf_mav.core.safety`, ``[planner.safety]``), last, on that
+   acceleration command: the nearest command that keeps every obstacle's and boundary's
+   braking barrier; ``vel_cmd = v + acc_cmd dt`` again and its report is
+   ``PlanStep.safety`` (None with ``mode = "off"``, the paper's planner alone).
 
 The acceleration remembered for eq. (5) is the commanded (limited) one: equal to the
 paper's ``F_last / m`` while the limits are not reached, and the robot's true acceleration
@@ -37,14 +39,14 @@ command is checked for finiteness before it leaves.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from apf_mav.core.forces import FieldInput, build_force_model
-from apf_mav.core.geometry import closest_point_polygon_unchecked, closest_point_sphere_unchecked
+from apf_mav.core.geometry import Boundary, obstacle_boundary_unchecked
 from apf_mav.core.local_minimum import LocalMinimumMonitor, ObstacleView
 from apf_mav.core.params import PlannerConfig
+from apf_mav.core.safety import SafetyFilter
 from apf_mav.core.types import (
     Obstacles,
     PlannerError,
@@ -62,16 +64,6 @@ __all__ = [
     "RobotState",
     "TargetState",
 ]
-
-
-@dataclass(frozen=True, slots=True)
-class _Boundary:
-    """Closest boundary points (m, n), signed surface clearances (m,) and whether the
-    robot centre is inside each obstacle (m,) this tick."""
-
-    points: np.ndarray
-    clearance_m: np.ndarray
-    inside: np.ndarray
 
 
 def _clip_norm(x: np.ndarray, limit: float) -> np.ndarray:
@@ -101,6 +93,10 @@ class Planner:
         self._monitor = LocalMinimumMonitor(config.local_minimum, config.vehicle.robot_radius_m,
                                             ndim, self._model.influence_range_m)
         self._acc = np.zeros(ndim)
+        v = config.vehicle
+        self._safety = (SafetyFilter(config.safety, ndim, v.max_speed_m_s, v.max_accel_m_s2,
+                                     v.robot_radius_m)
+                        if config.safety.mode == "cbf" else None)
 
     @property
     def influence_range_m(self) -> float:
@@ -108,9 +104,12 @@ class Planner:
         return self._model.influence_range_m
 
     def reset(self) -> None:
-        """Forget the remembered acceleration and the local-minimum state."""
+        """Forget the remembered acceleration, the local-minimum state and the safety
+        filter's counters."""
         self._acc = np.zeros(self.ndim)
         self._monitor.reset()
+        if self._safety is not None:
+            self._safety.reset()
 
     def step(self, robot: RobotState, goal: TargetState, obstacles: Obstacles,
              t_s: float, dt_s: float) -> PlanStep:
@@ -137,7 +136,7 @@ class Planner:
         q, v = robot.pos_m, robot.vel_m_s
         bnd = self._boundary(q, obstacles)
         view = ObstacleView(obstacles.pos_m, obstacles.vel_m_s, obstacles.acc_m_s2,
-                            _bounding_radius(obstacles), bnd.clearance_m)
+                            _bounding_radius(obstacles), bnd.clearance_m, obstacles.polygons)
         guidance = self._monitor.update(t_s, q, goal, view)
         out = self._model.force(FieldInput(q, v, guidance.target, bnd.points,
                                            obstacles.vel_m_s, obstacles.acc_m_s2, bnd.inside),
@@ -146,11 +145,15 @@ class Planner:
         acc_cmd = _clip_norm(out.force_n / c.mass, c.max_accel_m_s2)
         vel_cmd = _clip_norm(v + acc_cmd * dt_s, c.max_speed_m_s)
         acc_cmd = _clip_norm((vel_cmd - v) / dt_s, c.max_accel_m_s2)
-        # The safety filter goes here, last, on the final acceleration command: it takes
-        # (q, v, acc_cmd, the obstacles' boundary points, normals, clearances, velocities,
-        # accelerations) and returns the filtered acc_cmd and its report; vel_cmd is then
-        # v + acc_cmd dt_s again and the report is PlanStep.safety.
         safety = None
+        if self._safety is not None and np.all(np.isfinite(acc_cmd)):
+            # last, on the final command: the track table already grew each radius by its
+            # k sigma, so no sigma here (it would count twice)
+            safety = self._safety.filter_trusted(q, v, acc_cmd, dt_s, bnd.clearance_m,
+                                                 bnd.normals, obstacles.vel_m_s,
+                                                 obstacles.acc_m_s2)
+            acc_cmd = safety.acc_m_s2
+            vel_cmd = _clip_norm(v + acc_cmd * dt_s, c.max_speed_m_s)
         if not (np.all(np.isfinite(vel_cmd)) and np.all(np.isfinite(acc_cmd))
                 and np.all(np.isfinite(out.force_n))):
             raise PlannerError("the field produced a non-finite force; inputs were "
@@ -163,23 +166,10 @@ class Planner:
                         min_clearance_m=min_clear, mode=guidance.mode,
                         converged=out.converged, active=out.active, safety=safety)
 
-    def _boundary(self, q: np.ndarray, obs: Obstacles) -> _Boundary:
-        m = len(obs)
-        r_rob = self.config.vehicle.robot_radius_m
-        if m == 0:
-            return _Boundary(np.zeros((0, self.ndim)), np.zeros(0), np.zeros(0, bool))
-        points, center_dist = closest_point_sphere_unchecked(q, obs.pos_m, obs.radius_m)
-        clearance = center_dist - obs.radius_m - r_rob
-        inside = center_dist < obs.radius_m
-        if obs.polygons is not None:
-            for idx, verts in enumerate(obs.polygons):
-                if verts is None:
-                    continue
-                closest = closest_point_polygon_unchecked(q, obs.pos_m[idx], verts)
-                points[idx] = closest.point
-                clearance[idx] = closest.signed_dist_m - r_rob
-                inside[idx] = closest.inside
-        return _Boundary(points, clearance, inside)
+    def _boundary(self, q: np.ndarray, obs: Obstacles) -> Boundary:
+        """Closest boundary points, outward normals, clearances and inside flags."""
+        return obstacle_boundary_unchecked(q, obs.pos_m, obs.radius_m, obs.polygons,
+                                           self.config.vehicle.robot_radius_m)
 
 
 def _bounding_radius(obs: Obstacles) -> np.ndarray:

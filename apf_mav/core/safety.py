@@ -61,12 +61,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from apf_mav.core.geometry import Boundary, obstacle_boundary, validate_polygon
-from apf_mav.core.safety_config import SafetyConfig
+from apf_mav.core.safety_config import SafetyConfig, SafetyConfigError
 from apf_mav.core.safety_qp import LimitBalls, solve_rows
 from apf_mav.core.safety_rows import BarrierRows, curvature_term, thresholds
 
-__all__ = ["BarrierRows", "Boundary", "SafetyConfig", "SafetyFilter", "SafetyReport",
-           "obstacle_boundary"]
+__all__ = ["BarrierRows", "Boundary", "SafetyConfig", "SafetyConfigError", "SafetyFilter",
+           "SafetyReport", "obstacle_boundary"]
 
 Array = np.ndarray
 _ROW_TOL = 1e-9
@@ -173,13 +173,17 @@ class SafetyFilter:
         self.robot_radius_m = r
         brake = (1.0 - config.control_margin) * self.max_accel_m_s2
         if config.mode == "cbf" and not config.obstacle_accel_bound_m_s2 < brake:
-            raise ValueError(
-                f"safety.obstacle_accel_bound_m_s2 = {config.obstacle_accel_bound_m_s2} must "
-                f"be below (1 - safety.control_margin) * max_accel_m_s2 = {brake:g}: the "
-                "robot must out-brake every obstacle")
+            raise SafetyConfigError(
+                "planner.safety.obstacle_accel_bound_m_s2",
+                f"planner.safety.obstacle_accel_bound_m_s2 = "
+                f"{config.obstacle_accel_bound_m_s2} must be below (1 - "
+                f"planner.safety.control_margin) * max_accel_m_s2 = {brake:g}: the robot "
+                "must out-brake every obstacle")
         if ndim == 2 and (config.altitude_floor_m is not None
                           or config.altitude_ceiling_m is not None):
-            raise ValueError("safety.altitude_floor_m / altitude_ceiling_m need ndim = 3")
+            raise SafetyConfigError("planner.safety.altitude_floor_m",
+                                    "planner.safety.altitude_floor_m / altitude_ceiling_m "
+                                    "need ndim = 3 (a 2-D plan has no altitude)")
         self._brake = brake
         self._bnd_a, self._bnd_b, self._bnd_names = self._boundaries()
         self.ticks = 0
@@ -254,6 +258,21 @@ class SafetyFilter:
         if self.config.mode == "off":
             return self._report(u0, u0, (), (), False, math.inf, "off", 0)
         return self._filter(v, u0, dt, self._rows(p, v, dt, d, nrm, vo, ao, sig))
+
+    def filter_trusted(self, pos_m: Array, vel_m_s: Array, acc_nominal_m_s2: Array,
+                       dt_s: float, distance_m: Array, normal: Array, obs_vel_m_s: Array,
+                       obs_acc_m_s2: Array | None = None,
+                       pos_sigma_m: Array | None = None) -> SafetyReport:
+        """:meth:`filter` without the input check, for inputs validated where they entered
+        (float64, finite, the shapes of :meth:`filter`, ``dt_s > 0``, sigmas >= 0): the
+        planner's :meth:`~apf_mav.core.planner.Planner.step_trusted`."""
+        self.ticks += 1
+        if self.config.mode == "off":
+            return self._report(acc_nominal_m_s2, acc_nominal_m_s2, (), (), False, math.inf,
+                                "off", 0)
+        rows = self._rows(pos_m, vel_m_s, dt_s, distance_m, normal, obs_vel_m_s,
+                          obs_acc_m_s2, pos_sigma_m)
+        return self._filter(vel_m_s, acc_nominal_m_s2, dt_s, rows)
 
     def _checked(self, pos_m: Array, vel_m_s: Array, acc_m_s2: Array, dt_s: float,
                  distance_m: Array, normal: Array, obs_vel_m_s: Array,

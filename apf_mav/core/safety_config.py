@@ -17,8 +17,10 @@ TOML keys (all optional)::
     altitude_ceiling_m = 60.0
 
 Unknown keys are refused by name; each value is range-checked and a bad one is named
-with its allowed range. ``obstacle_accel_bound_m_s2 < (1 - control_margin) max_accel``
-is checked where the vehicle's limit is known (:class:`~apf_mav.core.safety.SafetyFilter`).
+by its key path (``planner.safety.<key>``) with its allowed range
+(:class:`SafetyConfigError`, a ``ValueError``). ``obstacle_accel_bound_m_s2 <
+(1 - control_margin) max_accel_m_s2`` is checked where the vehicle's limit is known
+(``PlannerConfig`` and :class:`~apf_mav.core.safety.SafetyFilter`).
 """
 
 from __future__ import annotations
@@ -31,6 +33,16 @@ from typing import Any
 from apf_mav.core.geometry import validate_polygon
 
 MODES = ("cbf", "off")
+_PATH = "planner.safety"
+
+
+class SafetyConfigError(ValueError):
+    """A ``[planner.safety]`` value that cannot be used; ``key_path`` names it
+    (``planner.safety.<key>``, or ``planner.safety`` for the table)."""
+
+    def __init__(self, key_path: str, message: str) -> None:
+        self.key_path = key_path
+        super().__init__(message)
 
 # key -> (low, high), inclusive
 _RANGES: dict[str, tuple[float, float]] = {
@@ -45,11 +57,20 @@ _RANGES: dict[str, tuple[float, float]] = {
 
 
 def _number(key: str, value: object) -> float:
+    path = f"{_PATH}.{key}"
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f"safety.{key} must be a number; got {value!r}")
+        raise SafetyConfigError(path, f"{path} must be a number; got {value!r}")
     if not math.isfinite(value):
-        raise ValueError(f"safety.{key} must be finite; got {value!r}")
+        raise SafetyConfigError(path, f"{path} must be finite; got {value!r}")
     return float(value)
+
+
+def _geofence(value: object) -> tuple[tuple[float, float], ...]:
+    try:
+        verts = validate_polygon(value)
+    except ValueError as exc:
+        raise SafetyConfigError(f"{_PATH}.geofence", f"{_PATH}.geofence: {exc}") from None
+    return tuple((float(x), float(y)) for x, y in verts)
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,26 +96,24 @@ class SafetyConfig:
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
-            raise ValueError(f"safety.mode must be one of {', '.join(MODES)}; "
-                             f"got {self.mode!r}")
+            raise SafetyConfigError(f"{_PATH}.mode", f"{_PATH}.mode must be one of "
+                                    f"{', '.join(MODES)}; got {self.mode!r}")
         for key, (lo, hi) in _RANGES.items():
             value = _number(key, getattr(self, key))
             if not lo <= value <= hi:
-                raise ValueError(f"safety.{key} = {value!r} is out of range: allowed "
-                                 f"{lo:g} <= value <= {hi:g}")
+                raise SafetyConfigError(f"{_PATH}.{key}", f"{_PATH}.{key} = {value!r} is out "
+                                        f"of range: allowed {lo:g} <= value <= {hi:g}")
         if self.geofence:
-            try:
-                validate_polygon(self.geofence)
-            except ValueError as exc:
-                raise ValueError(f"safety.geofence: {exc}") from None
+            _geofence(self.geofence)
         for key in ("altitude_floor_m", "altitude_ceiling_m"):
             value = getattr(self, key)
             if value is not None:
                 _number(key, value)
         floor, ceiling = self.altitude_floor_m, self.altitude_ceiling_m
         if floor is not None and ceiling is not None and not floor < ceiling:
-            raise ValueError(f"safety.altitude_floor_m ({floor}) must be below "
-                             f"safety.altitude_ceiling_m ({ceiling})")
+            raise SafetyConfigError(f"{_PATH}.altitude_floor_m",
+                                    f"{_PATH}.altitude_floor_m ({floor}) must be below "
+                                    f"{_PATH}.altitude_ceiling_m ({ceiling})")
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> SafetyConfig:
@@ -105,16 +124,13 @@ class SafetyConfig:
         known = [f.name for f in fields(cls)]
         unknown = sorted(str(k) for k in data if k not in known)
         if unknown:
-            raise ValueError(f"unknown safety key(s): {', '.join(unknown)}; known keys: "
-                             f"{', '.join(known)}")
+            path = f"{_PATH}.{unknown[0]}"
+            raise SafetyConfigError(path, f"unknown key {path}; known keys in [{_PATH}]: "
+                                    f"{', '.join(known)}")
         values: dict[str, Any] = {}
         for key, value in data.items():
             if key == "geofence":
-                try:
-                    verts = validate_polygon(value)
-                except ValueError as exc:
-                    raise ValueError(f"safety.geofence: {exc}") from None
-                value = tuple((float(x), float(y)) for x, y in verts)
+                value = _geofence(value)
             elif key in _RANGES or key.startswith("altitude_"):
                 value = _number(key, value)
             values[str(key)] = value

@@ -52,7 +52,8 @@ def test_setpoints_are_finite_and_within_limits(data: st.DataObject, n: int, nam
                                                 k: float, dt: float) -> None:
     cfg = PlannerConfig.from_mapping({
         "model": name, "scheme": {"acceleration": scheme}, "yin2009": {"k": k, "j": k},
-        "vehicle": {"max_speed_m_s": vmax, "max_accel_m_s2": amax}})
+        "vehicle": {"max_speed_m_s": vmax, "max_accel_m_s2": amax},
+        "safety": {"obstacle_accel_bound_m_s2": 0.3 * amax}})  # the filter on, as by default
     planner = Planner(cfg, n)
     for step_idx in range(3):  # a few ticks: the remembered acceleration feeds back
         robot, goal, obs = data.draw(world(n))

@@ -41,9 +41,11 @@ GAINS = {"alpha_q": 2.0, "alpha_v": 4.0, "alpha_a": 6.0, "eta_1": 12.0, "eta_2":
 
 
 def cfg(r_rob: float = 1.0, **yin: float) -> PlannerConfig:
+    """The field alone: unlimited, no local-minimum monitor, no safety filter."""
     return PlannerConfig.from_mapping({
         "yin2009": {**GAINS, **yin}, "local_minimum": {"enabled": False},
-        "vehicle": {"robot_radius_m": r_rob, "max_speed_m_s": BIG, "max_accel_m_s2": BIG}})
+        "vehicle": {"robot_radius_m": r_rob, "max_speed_m_s": BIG, "max_accel_m_s2": BIG},
+        "safety": {"mode": "off"}})
 
 
 def hand_step(a_obs: tuple[float, float], **yin: float) -> np.ndarray:

@@ -36,12 +36,12 @@ BIG = 1e6  # "paper: unlimited"
 
 def config(*, model: str = "yin2009", scheme: str = "implicit",
            vehicle: dict[str, float] | None = None, **yin: float) -> PlannerConfig:
-    """Unlimited speed and acceleration, no local-minimum monitor, ``yin`` the
-    ``[planner.yin2009]`` keys."""
+    """Unlimited speed and acceleration, no local-minimum monitor, no safety filter (the
+    field alone), ``yin`` the ``[planner.yin2009]`` keys."""
     return PlannerConfig.from_mapping({
         "model": model, "yin2009": yin, "scheme": {"acceleration": scheme},
         "vehicle": {"max_speed_m_s": BIG, "max_accel_m_s2": BIG, **(vehicle or {})},
-        "local_minimum": {"enabled": False}})
+        "local_minimum": {"enabled": False}, "safety": {"mode": "off"}})
 
 
 def regulate(cfg: PlannerConfig, q0: float, steps: int) -> np.ndarray:

@@ -33,16 +33,16 @@ def test_config_defaults_and_mapping_round_trip() -> None:
 
 
 @pytest.mark.parametrize(("data", "message"), [
-    ({"gamma": 1.0}, "unknown safety key.*gamma.*known keys: mode"),
-    ({"mode": "qp"}, "safety.mode must be one of cbf, off"),
-    ({"gain_1_s": 0.0}, r"safety.gain_1_s = 0.0 is out of range: allowed 0.001 <= value"),
+    ({"gamma": 1.0}, r"unknown key planner.safety.gamma; known keys in \[planner.safety\]: mode"),
+    ({"mode": "qp"}, "planner.safety.mode must be one of cbf, off"),
+    ({"gain_1_s": 0.0}, r"planner.safety.gain_1_s = 0.0 is out of range: allowed 0.001 <= value"),
     ({"control_margin": 0.95}, "safety.control_margin .* allowed 0 <= value <= 0.9"),
     ({"latency_s": -0.1}, "safety.latency_s"),
     ({"margin_m": math.inf}, "safety.margin_m must be finite"),
     ({"k_sigma": "2"}, "safety.k_sigma must be a number"),
     ({"geofence": [[0, 0], [2, 0], [1, 0.5], [2, 2], [0, 2]]},
-     "safety.geofence: polygon is not convex"),
-    ({"geofence": [[0, 0], [1, 1]]}, "safety.geofence: polygon vertices must have shape"),
+     "planner.safety.geofence: polygon is not convex"),
+    ({"geofence": [[0, 0], [1, 1]]}, "planner.safety.geofence: polygon vertices must have shape"),
     ({"altitude_floor_m": 10, "altitude_ceiling_m": 5}, "altitude_floor_m .* must be below"),
     ({"altitude_floor_m": True}, "altitude_floor_m must be a number"),
 ])
