@@ -31,23 +31,26 @@ the signed distance of a convex set is convex, so ``d' >= d + n.(r' - r)`` and
 
 and ``H' >= target`` is the single linear row ``n.u >= mu*``, exactly: with
 ``beta = T / B``, ``K = target - C0 + beta S0``, ``z = 2|K| / (sqrt(2a') + sqrt(2a' +
-4 beta |K|))``, ``mu* = (sign(K) z^2 - S0) / B``. The target is ``(1 - lambda) H``,
-``lambda = min(1, gain dt)``; when that needs more than ``a_max`` and ``H >= 0`` it is
-relaxed to ``0`` (invariance), which full braking ``u = a_max n`` always meets for one
-obstacle when ``control_margin a_max T >= c_k`` (docs/safety.md).
+4 beta |K|))``, ``mu* = (sign(K) z^2 - S0) / B``. The row also keeps the gap's lower
+bound ``d + rate t + (mu - A) t^2 / 2 >= D`` between the ticks (``no_dip``). Targets:
+``(1 - lambda) H`` (decay, ``lambda = min(1, gain_1_s dt)``) and ``min(0, (1 - lambda) H)``
+(invariance), which full acceleration ``u = a_max n`` meets for one obstacle with H >= 0
+when ``control_margin a_max T >= c_k`` and the speed limit lets it (docs/safety.md, 3.5).
 
-Each tick solves ``min |u - u0|^2`` (``daqp``, a dual active-set QP solver; the two balls
-``|u| <= a_max`` and ``|v + u T| <= v_max`` by tangent cuts until the iterate is
-inside both):
+Each tick: the nominal ``u0`` if it keeps every row and the limits (no QP); else
+``min |u - u0|^2`` over the rows and the balls ``|u| <= a_max``, ``|v + u T| <= v_max``
+(:mod:`apf_mav.core.safety_qp`: an exact closed form when one row and the acceleration
+ball decide, else DAQP with tangent cuts of the balls), by stages, strictest first:
 
-1. ``worst_case``: each obstacle row is the stricter of the true-velocity row and the row
+1. ``worst_case``: each obstacle's row is the stricter of its true-velocity row and the row
    for the same obstacle turned straight at the robot at its current speed
-   (``rate = n.v - |v_o|``): robust to instant reversals;
-2. ``true_velocity``: the true-velocity rows alone, when (1) is infeasible;
-3. ``fallback`` (``infeasible``): the rows with slack (weight ``slack_weight``), nearest
-   to full braking ``a_max n`` away from the most threatening row (lowest ``H``).
+   (``rate = n.v - |v_o|``: robust to instant reversals), decay, then invariance;
+2. ``true_velocity``: the true-velocity rows alone, decay, then invariance;
+3. ``fallback`` (reported ``infeasible``, counted): the invariance rows with slack
+   (weight ``slack_weight``), nearest full acceleration ``a_max n`` away from the most
+   threatening row (lowest ``H``).
 
-Rows that no admissible ``u`` can violate (``mu* <= -a_max``) are dropped, so a thousand
+Rows no admissible ``u`` can violate (``mu* <= -a_max``) never enter a QP, so a thousand
 far obstacles cost vector arithmetic only. Output: always finite, ``|u| <= a_max``,
 ``|v + u T| <= max(v_max, |v| - a_max T / 2)`` (the speed limit, or the fastest allowed
 slowing when the robot is already beyond it).
@@ -63,7 +66,7 @@ import numpy as np
 from apf_mav.core.geometry import Boundary, obstacle_boundary, validate_polygon
 from apf_mav.core.safety_config import SafetyConfig, SafetyConfigError
 from apf_mav.core.safety_qp import LimitBalls, solve_rows
-from apf_mav.core.safety_rows import BarrierRows, curvature_term, thresholds
+from apf_mav.core.safety_rows import STAGE_NAMES, BarrierRows, curvature_term, thresholds
 
 __all__ = ["BarrierRows", "Boundary", "SafetyConfig", "SafetyConfigError", "SafetyFilter",
            "SafetyReport", "obstacle_boundary"]
@@ -346,18 +349,14 @@ class SafetyFilter:
         first = rows.first()
         # rows with mu <= -a_max hold for every |u| <= a_max: they never enter a QP
         if _within_limits(u0, v, dt, a_max, self.max_speed_m_s) and bool(
-                np.all(normals @ u0 >= first - _ROW_TOL)):
-            return SafetyReport(acc_m_s2=u0.copy(), active_rows=(), infeasible=False,
-                                fallback=False, min_barrier=min_barrier,
-                                boundaries_active=(), stage="nominal", modified=False,
-                                rows=int(np.count_nonzero(first > -a_max)),
-                                infeasible_ticks=self.infeasible_ticks, ticks=self.ticks)
+                (normals @ u0 >= first - _ROW_TOL).all()):
+            return self._report(u0, u0, (), (), False, min_barrier, "nominal",
+                                int(np.count_nonzero(first > -a_max)))
         balls = LimitBalls.make(v, dt, a_max, self.max_speed_m_s)
-        stages = rows.stages()
-
         def attempt(i: int) -> tuple[Array | None, Array]:
-            idx = np.flatnonzero(stages[i][1] > -a_max)
-            return solve_rows(u0, normals[idx], stages[i][1][idx], balls, None), idx
+            mu = rows.stage(i)
+            idx = np.flatnonzero(mu > -a_max)
+            return solve_rows(u0, normals[idx], mu[idx], balls, None), idx
 
         # The stages only relax from first to last, so after the first, try the last: when
         # it fails they all do (fallback); else the strictest between that succeeds.
@@ -371,7 +370,8 @@ class SafetyFilter:
         if found:
             best = min(found)
             u, idx = found[best]
-            return self._done(u, u0, rows, stages[best][1], idx, min_barrier, stages[best][0])
+            return self._done(u, u0, rows, rows.stage(best), idx, min_barrier,
+                              STAGE_NAMES[best])
         mu = rows.invariant_true()
         idx = np.flatnonzero(mu > -a_max)
         u_brake = balls.into(a_max * normals[int(np.argmin(rows.h))])
@@ -383,10 +383,10 @@ class SafetyFilter:
     def _done(self, u: Array, u0: Array, rows: BarrierRows, mu: Array, idx: Array,
               min_barrier: float, stage: str) -> SafetyReport:
         tol = 1e-6 * max(1.0, self.max_accel_m_s2)
-        binding = idx[rows.normals[idx] @ u - mu[idx] <= tol]
+        binding = idx[rows.normals[idx] @ u - mu[idx] <= tol].tolist()
         m = rows.obstacles
-        obstacles = tuple(int(i) for i in binding if i < m)
-        bounds = tuple(rows.names[int(i) - m] for i in binding if i >= m)
+        obstacles = tuple(i for i in binding if i < m)
+        bounds = tuple(rows.names[i - m] for i in binding if i >= m)
         return self._report(u, u0, obstacles, bounds, stage == "fallback", min_barrier, stage,
                             len(idx))
 
@@ -395,5 +395,5 @@ class SafetyFilter:
         return SafetyReport(acc_m_s2=np.array(u, dtype=np.float64), active_rows=active,
                             infeasible=infeasible, fallback=infeasible,
                             min_barrier=min_barrier, boundaries_active=bounds, stage=stage,
-                            modified=bool(np.any(u != u0)), rows=rows,
+                            modified=bool((u != u0).any()), rows=rows,
                             infeasible_ticks=self.infeasible_ticks, ticks=self.ticks)

@@ -6,7 +6,7 @@ TOML keys (all optional)::
     mode = "cbf"                     # "cbf" (the filter, default) | "off" (the paper's
                                      # planner alone: only to reproduce the paper)
     obstacle_accel_bound_m_s2 = 1.0  # A_o: no obstacle accelerates harder than this
-    gain_1_s = 1.0                   # gamma: barrier decay rate, lambda = min(1, gamma dt)
+    gain_1_s = 2.0                   # gamma: barrier decay rate, lambda = min(1, gamma dt)
     control_margin = 0.1             # a' = (1 - margin) a_max - A_o; a fraction in [0, 0.9]
     latency_s = 0.1                  # link + velocity-loop latency tau
     margin_m = 0.2                   # D_s: kept clear beyond the surfaces
@@ -84,7 +84,7 @@ class SafetyConfig:
 
     mode: str = "cbf"
     obstacle_accel_bound_m_s2: float = 1.0
-    gain_1_s: float = 1.0
+    gain_1_s: float = 2.0
     control_margin: float = 0.1
     latency_s: float = 0.1
     margin_m: float = 0.2

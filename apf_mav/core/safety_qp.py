@@ -125,7 +125,7 @@ def solve_rows(u_nom: Array, normals: Array, mu: Array, balls: LimitBalls,
         gap = mu - normals @ u_nom
         j = int(np.argmax(gap))
         u1 = one_row(u_nom, normals[j], float(mu[j]), balls.a_max)
-        if balls.contains(u1) and bool(np.all(normals @ u1 >= mu - _ROW_TOL)):
+        if balls.contains(u1) and bool((normals @ u1 >= mu - _ROW_TOL).all()):
             return u1
     a_max, centre, radius = balls.a_max, balls.centre, balls.radius
     # first cuts: an outer polygon of the acceleration ball, its tangents where the rows
@@ -164,7 +164,7 @@ def solve_rows(u_nom: Array, normals: Array, mu: Array, balls: LimitBalls,
     u = u_nom
     for _ in range(_MAX_CUT_ROUNDS):
         x, _, flag, _ = daqp.solve(hess, f, a, bu, bl, sense, primal_tol=1e-9)
-        if flag < 1 or not np.all(np.isfinite(x)):
+        if flag < 1 or not math.isfinite(float(x.sum())):
             return None
         u = np.asarray(x[:n], dtype=np.float64)
         norm_a = math.sqrt(float(u @ u))

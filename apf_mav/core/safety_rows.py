@@ -15,6 +15,8 @@ import numpy as np
 Array = np.ndarray
 #: Floor of the robot-centre-to-obstacle distance in the curvature bound, m.
 EPS_DIST_M = 1e-3
+#: The QP stages in order (BarrierRows.stage): strictest first.
+STAGE_NAMES = ("worst_case", "worst_case", "true_velocity", "true_velocity")
 
 
 def signed_root(s: Array, a_prime: Array) -> Array:
@@ -120,15 +122,15 @@ def no_dip(s: Array, rate: Array, acc_bound: Array | float, dt: float) -> Array:
     """The least ``n.u`` keeping the gap's lower bound ``s + rate t + (mu - A) t^2 / 2``
     >= 0 for all t in [0, T] (docs/safety.md, 3.6): the ticks alone could step over a dip.
 
-    Closing with ``s > 0``: ``mu - A = rate^2 / (2 s)`` when the stop falls within the
-    tick (``-rate T > 2 s``), else ``-2 (s + rate T) / T^2`` (the tick's end); no
-    constraint (``-inf``) when opening or already inside D (``s <= 0``: H decides).
+    With ``s > 0``: ``mu - A = rate^2 / (2 s)`` when the stop falls within the tick
+    (``-rate T > 2 s``), else ``-2 (s + rate T) / T^2`` (the tick's end; exact for an
+    opening rate too); no constraint (``-inf``) when already inside D (``s <= 0``: H
+    decides).
     """
-    closing = (rate < 0.0) & (s > 0.0)
-    safe_s = np.where(s > 0.0, s, 1.0)
-    inside = -rate * dt > 2.0 * s
-    need = np.where(inside, rate * rate / (2.0 * safe_s), -2.0 * (s + rate * dt) / (dt * dt))
-    return np.asarray(np.where(closing, acc_bound + need, -np.inf))
+    ahead = -rate * dt
+    need = np.where(ahead > 2.0 * s, rate * rate / (2.0 * np.maximum(s, 1e-300)),
+                    2.0 * (ahead - s) / (dt * dt))
+    return np.asarray(np.where(s > 0.0, acc_bound + need, -np.inf))
 
 
 @dataclass(frozen=True, slots=True)
@@ -161,10 +163,15 @@ class BarrierRows:
         """True-velocity rows for invariance only (the last stage and the fallback's)."""
         return self.both.mu(np.minimum(self.both.target[0], 0.0), 0)
 
-    def stages(self) -> tuple[tuple[str, Array], ...]:
-        """(name, mu) of each QP stage, strictest first."""
+    def stage(self, i: int) -> Array:
+        """The rows of QP stage ``i`` (names in ``STAGE_NAMES``), strictest first: the
+        stricter of true and worst case with decay, then with invariance; the true rows
+        with decay, then with invariance (each stage's rows only relax the one before)."""
+        if i == 0:
+            return self.first()
+        if i == 2:
+            return np.asarray(self.decay[0])
+        if i == 3:
+            return self.invariant_true()
         inv = self.both.invariant()
-        return (("worst_case", self.first()),
-                ("worst_case", np.maximum(inv[0], inv[1])),
-                ("true_velocity", self.decay[0]),
-                ("true_velocity", inv[0]))
+        return np.maximum(inv[0], inv[1])

@@ -125,8 +125,8 @@ def test_no_dip_is_the_least_braking_that_keeps_the_gap_within_the_tick() -> Non
         s, rate = float(rng.uniform(-0.2, 1.0)), float(rng.uniform(-4.0, 2.0))
         dt, a_o = float(rng.choice([0.05, 0.3])), 1.0
         mu = float(no_dip(np.array([s]), np.array([rate]), a_o, dt)[0])
-        if not (rate < 0.0 and s > 0.0):
-            assert mu == -np.inf
+        if s <= 0.0:
+            assert mu == -np.inf               # already inside D: the barrier decides
             continue
         eps = 1e-6 * max(1.0, abs(mu))
         assert lowest(s, rate, mu + eps - a_o, dt) >= -1e-12
