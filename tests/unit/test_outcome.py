@@ -131,7 +131,9 @@ def _unavoidable() -> Scenario:
         "name": "three_scorers", "ndim": 2, "duration_s": 12.0, "dt_s": 0.1,
         "capture_radius_m": 0.5, "capture_speed_m_s": 0.5,
         "robot": {"position": [0.0, 0.0], "radius_m": 0.5},
-        "planner": {"model": "ge_cui2002",
+        # the filter off: this run is about scoring contact, and the crosser is outside the
+        # filter's assumptions anyway (faster than the robot)
+        "planner": {"model": "ge_cui2002", "safety": {"mode": "off"},
                     "vehicle": {"max_speed_m_s": 2.0, "max_accel_m_s2": 2.0}},
         "goal": {"motion": "constant_acceleration", "position": [3.0, 0.0]},
         "obstacles": [
