@@ -28,6 +28,7 @@ from pydantic import BaseModel, Field, ValidationError, field_validator, model_v
 from apf_mav.companion.sections import (
     EngageSection,
     FailsafeSection,
+    LogSection,
     LoopSection,
     StatusSection,
     Strict,
@@ -38,8 +39,8 @@ from apf_mav.estimation.config import EstimationConfig
 from apf_mav.io.mavlink import LinkSettings
 from apf_mav.io.zenoh_io import ZenohSettings
 
-__all__ = ["CompanionConfig", "ConfigError", "EngageSection", "FailsafeSection", "LoopSection",
-           "StatusSection", "VehicleSection", "config_from_dict", "load_config"]
+__all__ = ["CompanionConfig", "ConfigError", "EngageSection", "FailsafeSection", "LogSection",
+           "LoopSection", "StatusSection", "VehicleSection", "config_from_dict", "load_config"]
 
 
 class CompanionConfig(Strict):
@@ -56,6 +57,7 @@ class CompanionConfig(Strict):
     engage: EngageSection = Field(default_factory=EngageSection)
     failsafe: FailsafeSection = Field(default_factory=FailsafeSection)
     status: StatusSection = Field(default_factory=StatusSection)
+    log: LogSection = Field(default_factory=LogSection)
 
     @field_validator("planner")
     @classmethod
@@ -134,8 +136,8 @@ def interpolate_env(data: Any, env: dict[str, str] | None = None,
 
 _SECTIONS: dict[str, type[BaseModel]] = {
     "vehicle": VehicleSection, "loop": LoopSection, "engage": EngageSection,
-    "failsafe": FailsafeSection, "status": StatusSection, "mavlink": LinkSettings,
-    "zenoh": ZenohSettings, "estimation": EstimationConfig,
+    "failsafe": FailsafeSection, "status": StatusSection, "log": LogSection,
+    "mavlink": LinkSettings, "zenoh": ZenohSettings, "estimation": EstimationConfig,
 }
 
 
@@ -215,7 +217,16 @@ def summary_lines(cfg: CompanionConfig) -> list[str]:
         f"failsafe  goal stale {cfg.failsafe.goal_stale_s:g} s, telemetry stale "
         f"{cfg.failsafe.telemetry_stale_s:g} s, brake {cfg.failsafe.brake_s:g} s then "
         f"{cfg.failsafe.after_brake}",
+        f"log       {_log_summary(cfg)}",
     ]
+
+
+def _log_summary(cfg: CompanionConfig) -> str:
+    lg = cfg.log
+    if not lg.enabled:
+        return "off"
+    return (f"MCAP into {lg.resolved_dir()}, files up to {lg.max_file_mb:g} MB, at most "
+            f"{lg.max_files} files and {lg.max_total_mb:g} MB, keeps {lg.min_free_mb:g} MB free")
 
 
 def _zenoh_summary(z: ZenohSettings) -> str:

@@ -1,5 +1,5 @@
 """The companion config's own sections: ``[vehicle]``, ``[loop]``, ``[engage]``,
-``[failsafe]``, ``[status]`` (typed, frozen, range checked, unknown keys refused).
+``[failsafe]``, ``[status]``, ``[log]`` (typed, frozen, range checked, unknown keys refused).
 
 Light on purpose (pydantic only): the engagement machine takes :class:`EngageSection` and
 :class:`FailsafeSection` as its parameters, so it imports this module, never the whole
@@ -8,6 +8,9 @@ config (which pulls in Zenoh and MAVLink settings).
 
 from __future__ import annotations
 
+import os
+from collections.abc import Mapping
+from pathlib import Path
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -127,3 +130,49 @@ class StatusSection(Strict):
     fleet_subscribe: bool = True
     fleet_rate_hz: Annotated[float, Field(ge=1.0, le=100.0)] = 10.0
     subscriber_capacity: Annotated[int, Field(ge=8, le=100_000)] = 1024
+
+
+class LogSection(Strict):
+    """``[log]``: the flight log, one MCAP file set per run (:mod:`apf_mav.log`).
+
+    On by default, as flight stacks do (PX4 logs every flight): the flight worth studying
+    is the one nobody planned to log. ``dir``: where the files go; unset, the service's
+    state directory (``$STATE_DIRECTORY/flightlogs``, systemd's ``StateDirectory=``), else
+    ``$XDG_STATE_HOME/apf-mav/flightlogs`` (``~/.local/state/apf-mav/flightlogs``).
+    A file is closed and the next one begun past ``max_file_mb``; the oldest files in
+    ``dir`` are deleted to keep at most ``max_files`` files, ``max_total_mb`` in all and
+    ``min_free_mb`` free on the disk. ``queue_ticks``: ticks buffered for the writer
+    thread (a slow disk drops ticks beyond it, counted, never stalls the loop);
+    ``flush_s``: how often the file is flushed and synced (what a power loss can cost);
+    ``scene_hz``: how often the Foxglove 3-D scene (``/viz/*``) is written (0: never;
+    every other channel has every tick).
+    """
+
+    enabled: bool = True
+    dir: Path | None = None
+    max_file_mb: Annotated[float, Field(ge=0.05, le=4096.0)] = 128.0
+    max_files: Annotated[int, Field(ge=1, le=100_000)] = 200
+    max_total_mb: Annotated[float, Field(ge=0.05, le=1_000_000.0)] = 2048.0
+    min_free_mb: Annotated[float, Field(ge=0.0, le=1_000_000.0)] = 256.0
+    queue_ticks: Annotated[int, Field(ge=16, le=1_000_000)] = 600
+    flush_s: Annotated[float, Field(ge=0.05, le=60.0)] = 1.0
+    scene_hz: Annotated[float, Field(ge=0.0, le=100.0)] = 10.0
+
+    def resolved_dir(self, env: Mapping[str, str] | None = None) -> Path:
+        """``dir``, or the default above (``env``: the environment, ``os.environ``)."""
+        if self.dir is not None:
+            return self.dir.expanduser()
+        env = os.environ if env is None else env
+        state = env.get("STATE_DIRECTORY", "").split(":")[0]
+        if state:
+            return Path(state) / "flightlogs"
+        xdg = env.get("XDG_STATE_HOME", "")
+        base = Path(xdg) if xdg else Path(env.get("HOME") or Path.home()) / ".local" / "state"
+        return base / "apf-mav" / "flightlogs"
+
+    @model_validator(mode="after")
+    def _file_fits(self) -> LogSection:
+        if self.max_file_mb > self.max_total_mb:
+            raise ValueError(f"max_file_mb ({self.max_file_mb:g}) must be at most "
+                             f"max_total_mb ({self.max_total_mb:g})")
+        return self

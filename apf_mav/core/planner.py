@@ -164,7 +164,8 @@ class Planner:
                         robot_acc_m_s2=out.robot_acc_m_s2,
                         repulsing=int(np.count_nonzero(out.active)),
                         min_clearance_m=min_clear, mode=guidance.mode,
-                        converged=out.converged, active=out.active, safety=safety)
+                        converged=out.converged, active=out.active, safety=safety,
+                        clearance_m=bnd.clearance_m)
 
     def _boundary(self, q: np.ndarray, obs: Obstacles) -> Boundary:
         """Closest boundary points, outward normals, clearances and inside flags."""

@@ -86,7 +86,8 @@ class PlanStep:
     'escape' (section 2.4); ``converged``: False when the implicit solve did not converge
     (the best iterate is used; explicit steps are always True); ``active`` (m,) bool:
     which obstacles repulse (same order as the input obstacles); ``safety``: the safety
-    filter's report (None while no filter is configured).
+    filter's report (None while no filter is configured); ``clearance_m`` (m,): each
+    obstacle's signed surface clearance (same order; its minimum is ``min_clearance_m``).
     """
 
     vel_cmd_m_s: np.ndarray
@@ -99,6 +100,7 @@ class PlanStep:
     converged: bool
     active: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     safety: Any = None
+    clearance_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def _vec(name: str, value: object, n: int) -> np.ndarray:
