@@ -5,7 +5,9 @@ exits within 2 s (``failsafe.shutdown_*``). A second signal forces the exit at o
 vehicle still gets a zero setpoint and a hold request on the way out if the companion
 owned it). Under systemd (``Type=notify``) it sends ``READY=1`` once the link and Zenoh
 are up, ``WATCHDOG=1`` from the loop while it keeps its deadlines, ``STATUS=`` with the
-engagement state and ``STOPPING=1`` (:mod:`apf_mav.ops.systemd`). Exit status: 0 clean
+engagement state and ``STOPPING=1`` (:mod:`apf_mav.ops.systemd`). With ``[log] enabled``
+(the default) every tick goes to the flight log (:mod:`apf_mav.log`), whose writer
+thread the loop never waits for; it is closed after the loop. Exit status: 0 clean
 stop; 1 a runtime failure (link or Zenoh could not be opened); 2 a config that cannot be
 used (every problem listed with its key path).
 """
@@ -14,11 +16,18 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import logging
 import signal
 import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from types import FrameType
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from apf_mav.log.writer import FlightLog
+
+log = logging.getLogger(__name__)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,10 +54,23 @@ def _signals(stop: Callable[[], None]) -> Iterator[None]:
             signal.signal(s, h)
 
 
+@contextlib.contextmanager
+def _closing_log(flightlog: FlightLog | None) -> Iterator[None]:
+    try:
+        yield
+    finally:
+        if flightlog is not None:
+            stats = flightlog.close()
+            if stats.current is None and stats.files:
+                log.info("flight log: %d ticks in %d file(s), %.2f MB, %d dropped",
+                         stats.written, stats.files, stats.bytes / 1e6, stats.dropped)
+
+
 def run(args: argparse.Namespace) -> int:
     from apf_mav.companion.config import ConfigError, load_config
     from apf_mav.companion.service import Companion
     from apf_mav.io.mavlink import LinkError
+    from apf_mav.log.writer import FlightLog
     from apf_mav.ops.systemd import Notifier
 
     try:
@@ -56,9 +78,11 @@ def run(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"apf-mav run: {exc}", file=sys.stderr)
         return 2
-    companion = Companion(cfg)
+    flightlog = FlightLog(cfg) if cfg.log.enabled else None
+    companion = Companion(cfg, recorder=flightlog)
     notifier = Notifier()  # systemd Type=notify; a no-op outside systemd
-    with _signals(companion.request_stop), contextlib.closing(notifier):
+    with _signals(companion.request_stop), contextlib.closing(notifier), \
+            _closing_log(flightlog):
         try:
             with companion:
                 notifier.ready(companion.state.value)

@@ -205,7 +205,9 @@ def _finish(opts: DemoOptions, summary_path: Path, names: list[str],
           f"; max speed {_number(summary.get('max_speed_m_s'))} m/s", file=out)
     ok = bool(summary.get("captured")) and summary.get("collisions") == 0
     print(f"result: {'goal captured, no collision' if ok else 'FAILED'}; wrote "
-          f"{summary_path} and {opts.out / 'trajectory.png'}", file=out, flush=True)
+          f"{summary_path} and {opts.out / 'trajectory.png'}; the companions' flight logs "
+          f"in {opts.out / 'flightlog'} (apf-mav log info|plot|replay FILE)", file=out,
+          flush=True)
     return summary
 
 

@@ -193,6 +193,7 @@ def companion_config(opts: DemoOptions, scenario: Scenario, name: str, index: in
                  "planner_dt_s": 0.3 if feedforward_reaches(opts) else NO_FF_PLANNER_DT_S},
         "failsafe": {"goal_stale_s": 1.0, "telemetry_stale_s": 0.5 + opts.delay_ms / 500.0},
         "status": {"rate_hz": 2.0},
+        "log": {"dir": str(opts.out / "flightlog")},  # every vehicle's, by name
     }
 
 

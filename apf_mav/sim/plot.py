@@ -14,8 +14,14 @@ change of the local-minimum mode, and the end; in the demo (which cannot see the
 companion's repulsion), t = 0, the moment of the smallest clearance (with the robot's disc)
 and the end. When everything fits, the axes are the paper's x1 in [0, 50], x2 in [0, 30].
 
+Below the x-y plane, optional time-series panels (:class:`Panel`) share the time axis,
+with the state changes as vertical lines: ``apf-mav log plot`` draws a flight log's
+distance to the goal, clearances, speed and safety-filter activity that way
+(:mod:`apf_mav.log.plot` only turns the log into columns). Values may be NaN where a row
+has none (a track not yet seen): nothing is drawn there.
+
 Matplotlib's Agg canvas on a bare ``Figure`` (no pyplot, no global state); nothing is
-shown on screen.
+shown on screen. :func:`draw` returns the axes' ranges (:class:`Extent`).
 """
 
 from __future__ import annotations
@@ -54,6 +60,26 @@ class ObstacleArt:
 
 
 @dataclass(frozen=True, slots=True)
+class Panel:
+    """A time series below the x-y plane: ``lines`` of (label, values per row)."""
+
+    ylabel: str
+    lines: Sequence[tuple[str, np.ndarray]]
+    zero_line: bool = False
+    step: bool = False  # draw as steps (counts)
+    note: str = ""  # a line of text in the panel (e.g. why it is empty)
+
+
+@dataclass(frozen=True, slots=True)
+class Extent:
+    """What :func:`draw` drew: the x-y axes' limits and the time range of the rows."""
+
+    xlim: tuple[float, float]
+    ylim: tuple[float, float]
+    t_range: tuple[float, float]
+
+
+@dataclass(frozen=True, slots=True)
 class Figure2D:
     """Everything :func:`draw` draws. ``vehicles``: (name, columns) per robot, the
     obstacles' columns are read from the first."""
@@ -68,6 +94,8 @@ class Figure2D:
     modes: Sequence[str] | None = None  # per row; a non-"field" mode is labelled
     step_labels: bool = True  # label marks "q<row>" (rows are planner steps)
     dots: bool = True  # a dot per row (the discrete process)
+    panels: Sequence[Panel] = ()  # time series below the plane
+    events: Sequence[tuple[int, str]] = ()  # (row, label): vertical lines in the panels
 
 
 # ------------------------------------------------------------------ from the offline runner
@@ -184,6 +212,9 @@ def _limits(fig: Figure2D) -> tuple[tuple[float, float], tuple[float, float]]:
         xs.append(cols[f"obs{k}_x"])
         ys.append(cols[f"obs{k}_y"])
     x, y = np.concatenate(xs), np.concatenate(ys)
+    x, y = x[np.isfinite(x)], y[np.isfinite(y)]
+    if not (x.size and y.size):
+        return PAPER_XLIM, PAPER_YLIM
     if x.min() >= PAPER_XLIM[0] and x.max() <= PAPER_XLIM[1] and y.min() >= PAPER_YLIM[0] \
             and y.max() <= PAPER_YLIM[1]:
         return PAPER_XLIM, PAPER_YLIM
@@ -203,6 +234,8 @@ def _draw_obstacles(ax: Axes, fig: Figure2D) -> None:
         ax.plot(ox, oy, ":", color=colour, lw=1.0, label=f"trajectory of {obs.label}")
         for idx, s in enumerate(fig.marks):
             centre = (float(ox[s]), float(oy[s]))
+            if not (math.isfinite(centre[0]) and math.isfinite(centre[1])):
+                continue  # not seen at that mark
             if obs.vertices is not None:
                 ax.add_patch(Polygon(obs.vertices + np.array(centre), closed=True, fc=colour,
                                      ec="k", alpha=0.35))
@@ -210,7 +243,8 @@ def _draw_obstacles(ax: Axes, fig: Figure2D) -> None:
                 ax.add_patch(Circle(centre, obs.radius_m, fc=colour, ec="k", alpha=0.35))
             ax.annotate(f"{obs.label} t={t[s]:.1f}s", centre, fontsize=6, color=colour,
                         xytext=(3, -9 - 8 * (idx % 2)), textcoords="offset points")
-        if obs.first_active is not None and obs.reach_m is not None:
+        if obs.first_active is not None and obs.reach_m is not None \
+                and math.isfinite(float(ox[obs.first_active])):
             s = obs.first_active
             ax.add_patch(Circle((float(ox[s]), float(oy[s])), obs.reach_m, fill=False,
                                 ls="--", ec=colour, lw=0.8))
@@ -235,12 +269,15 @@ def _draw_vehicle(ax: Axes, fig: Figure2D, name: str, cols: Columns, colour: str
     for idx, s in enumerate(fig.marks):
         ax.plot(rx[s], ry[s], "o", color=colour, ms=5)
         ax.plot(gx[s], gy[s], "*", color=goal_colour, ms=9)
+        if not (math.isfinite(rx[s]) and math.isfinite(ry[s])):
+            continue
         mode = "" if fig.modes is None or fig.modes[s] == "field" else f" ({fig.modes[s]})"
         label = f"q{s} t={t[s]:.1f}s{mode}" if fig.step_labels else f"t={t[s]:.1f}s"
         ax.annotate(label, (rx[s], ry[s]), fontsize=7, xytext=(-6, 6 + 9 * (idx % 3)),
                     textcoords="offset points", color=colour)
         moved = math.hypot(gx[-1] - gx[0], gy[-1] - gy[0]) > 0.5
-        if s == 0 or (s == len(t) - 1 and moved):  # a goal that stays: one label
+        if (s == 0 or (s == len(t) - 1 and moved)) and math.isfinite(gx[s]) \
+                and math.isfinite(gy[s]):  # a goal that stays: one label
             ax.annotate(f"goal t={t[s]:.1f}s", (gx[s], gy[s]), fontsize=7, xytext=(4, 4),
                         textcoords="offset points", color=goal_colour)
     for s in fig.disc_rows:
@@ -248,14 +285,48 @@ def _draw_vehicle(ax: Axes, fig: Figure2D, name: str, cols: Columns, colour: str
             ax.add_patch(Circle((rx[s], ry[s]), fig.robot_radius_m, color=colour, alpha=0.5))
 
 
-def draw(fig: Figure2D, path: Path) -> None:
-    """Draw ``fig`` into the PNG file ``path``."""
+def _draw_panels(axes: Sequence[Axes], fig: Figure2D) -> None:
+    t = fig.vehicles[0][1]["t"]
+    for ax, panel in zip(axes, fig.panels, strict=True):
+        for label, values in panel.lines:
+            if panel.step:
+                ax.step(t, values, where="post", lw=1.0, label=label)
+            else:
+                ax.plot(t, values, lw=1.0, label=label)
+        if panel.zero_line:
+            ax.axhline(0.0, color="k", lw=0.6)
+        for row, _ in fig.events:
+            ax.axvline(float(t[row]), color="0.5", lw=0.5, ls=":")
+        if panel.note:
+            ax.text(0.5, 0.5, panel.note, transform=ax.transAxes, ha="center", va="center",
+                    fontsize=7, color="0.4")
+        ax.set_ylabel(panel.ylabel, fontsize=7)
+        ax.tick_params(labelsize=7)
+        ax.grid(True, lw=0.3, alpha=0.5)
+        if panel.lines:
+            ax.legend(loc="upper right", fontsize=6, framealpha=0.8, ncol=3)
+    if axes:
+        top = axes[0]
+        for row, label in fig.events:
+            top.annotate(label, (float(t[row]), 1.0), xycoords=("data", "axes fraction"),
+                         fontsize=5, rotation=90, va="top", ha="right", color="0.3")
+        axes[-1].set_xlabel("t (s)")
+
+
+def draw(fig: Figure2D, path: Path) -> Extent:
+    """Draw ``fig`` into the PNG file ``path``; returns the ranges drawn."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    figure = Figure(figsize=(8.0, 5.2), dpi=120)
+    n = len(fig.panels)
+    figure = Figure(figsize=(8.0, 5.2 + 1.6 * n), dpi=120)
     FigureCanvasAgg(figure)
-    ax = figure.add_subplot()
+    grid = figure.add_gridspec(1 + n, 1, height_ratios=[5.2] + [1.6] * n)
+    ax = figure.add_subplot(grid[0])
+    panel_axes: list[Axes] = []
+    for i in range(n):
+        panel_axes.append(figure.add_subplot(grid[1 + i],
+                                             sharex=panel_axes[0] if panel_axes else None))
     single = len(fig.vehicles) == 1
     for i, (name, cols) in enumerate(fig.vehicles):
         _draw_vehicle(ax, fig, name, cols, VEHICLE_COLOURS[i % len(VEHICLE_COLOURS)], single)
@@ -272,5 +343,9 @@ def draw(fig: Figure2D, path: Path) -> None:
                 fontsize=7)
     ax.grid(True, lw=0.3, alpha=0.5)
     ax.legend(loc="lower left", fontsize=7, framealpha=0.8)
+    _draw_panels(panel_axes, fig)
     figure.tight_layout()
     figure.savefig(path)
+    t = fig.vehicles[0][1]["t"]
+    return Extent((float(xlim[0]), float(xlim[1])), (float(ylim[0]), float(ylim[1])),
+                  (float(t[0]), float(t[-1])) if len(t) else (0.0, 0.0))
