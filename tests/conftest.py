@@ -41,6 +41,17 @@ def zenoh_endpoint(tcp_port: int) -> Iterator[str]:
     yield f"tcp/127.0.0.1:{tcp_port}"
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _flight_logs_in_a_temporary_state_dir(tmp_path_factory: pytest.TempPathFactory,
+                                          ) -> Iterator[None]:
+    """``apf-mav run`` logs every flight by default into the user's state directory
+    (``[log]``): the daemons the tests start log into a temporary one instead."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("XDG_STATE_HOME", str(tmp_path_factory.mktemp("xdg-state")))
+        mp.delenv("STATE_DIRECTORY", raising=False)
+        yield
+
+
 # Property tests are reproducible: the same examples on every run and in CI (a failure
 # found once is found again), no wall-clock deadline on a loaded 2-core machine.
 settings.register_profile("apf-mav", derandomize=True, deadline=None, print_blob=True)
