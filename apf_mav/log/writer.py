@@ -118,7 +118,12 @@ class FlightLog:
     def __init__(self, cfg: CompanionConfig, *, clock: Clock = SYSTEM_CLOCK,
                  settings: LogSection | None = None) -> None:
         self.settings = s = settings or cfg.log
-        self.folder = s.resolved_dir()
+        self._disabled: str | None = None
+        try:
+            self.folder = s.resolved_dir()
+        except (RuntimeError, KeyError, OSError) as exc:  # no home directory to default to
+            self.folder = Path("flightlogs")
+            self._disabled = f"no log directory: {exc} (set [log] dir)"
         self.vehicle = cfg.vehicle.name
         self.run_id = uuid.uuid4().hex
         self.start_wall_s = clock.wall()
@@ -135,9 +140,12 @@ class FlightLog:
         self._dropped = 0
         self._bytes_closed = 0
         self._largest = 0  # the largest tick's bytes (uncompressed): the rotation margin
-        self._disabled: str | None = None
+        self._closed = False
         self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._run, name="flightlog", daemon=True)
+        if self._disabled is not None:
+            log.error("flight log disabled: %s; the vehicle keeps flying", self._disabled)
+            return
         self._thread.start()
         log.info("flight log: %s/%s", self.folder,
                  files.segment_name(self.vehicle, self.start_wall_s, self.run_id, 0))
@@ -145,7 +153,7 @@ class FlightLog:
     # ------------------------------------------------------------------ tick thread
     def record(self, inputs: TickInputs, outputs: TickOutputs) -> None:
         """Queue one tick (never blocks, never raises)."""
-        if self._disabled is not None:
+        if self._disabled is not None or self._closed:
             return
         try:
             self._queue.put_nowait((inputs, outputs))
@@ -168,6 +176,7 @@ class FlightLog:
         """Write what is queued, finish the file and stop the thread; waits at most
         ``timeout_s`` (a hung disk leaves the file cut short, still readable)."""
         deadline = time.monotonic() + timeout_s
+        self._closed = True
         if self._thread.is_alive():
             with contextlib.suppress(queue.Full):
                 self._queue.put(_STOP, timeout=max(0.0, deadline - time.monotonic()))
