@@ -28,9 +28,11 @@ def merged(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
 
 def companion_cfg(dialect: str = "px4", vehicle: str = "multicopter",
                   **sections: dict[str, Any]) -> CompanionConfig:
-    """A companion config for offline runs (auto engage, 20 Hz, status at 10 Hz)."""
+    """A companion config for offline runs (auto engage, 20 Hz, status at 10 Hz; operator
+    commands from this computer, as the shipped config)."""
     base: dict[str, Any] = {
         "vehicle": {"name": "uav1", "dialect": dialect, "type": vehicle},
+        "commands": {"operators": [{"interfaces": ["lo"]}]},
         "planner": {"vehicle": {"max_speed_m_s": 3.0, "max_accel_m_s2": 3.0}},
         "engage": {"mode": "auto", "takeoff_altitude_m": 2.0},
         "loop": {"rate_hz": 20.0, "max_climb_m_s": 1.5},

@@ -20,11 +20,21 @@ import math
 import os
 import re
 import tomllib
+import types
+import typing
 from pathlib import Path
 from typing import Any
 
 from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
 
+from apf_mav.companion.authority import (
+    CommandAuthority,
+    CommandsSection,
+    command_authority,
+    commands_problems,
+    operator_acl,
+)
+from apf_mav.companion.goal_gate import GoalSection
 from apf_mav.companion.sections import (
     EngageSection,
     FailsafeSection,
@@ -37,16 +47,21 @@ from apf_mav.companion.sections import (
 from apf_mav.core.params import PlannerConfig, PlannerConfigError
 from apf_mav.estimation.config import EstimationConfig
 from apf_mav.io.mavlink import LinkSettings
-from apf_mav.io.zenoh_io import ZenohSettings
+from apf_mav.io.zenoh_settings import ZenohSettings
 
-__all__ = ["CompanionConfig", "ConfigError", "EngageSection", "FailsafeSection", "LogSection",
-           "LoopSection", "StatusSection", "VehicleSection", "config_from_dict", "load_config"]
+__all__ = ["CommandsSection", "CompanionConfig", "ConfigError", "EngageSection",
+           "FailsafeSection", "GoalSection", "LogSection", "LoopSection", "StatusSection",
+           "VehicleSection", "config_from_dict", "load_config", "read_toml"]
 
 
 class CompanionConfig(Strict):
     """The whole ``companion.toml``. ``planner`` is validated by the core's
     :meth:`PlannerConfig.from_mapping` (errors carry the ``planner.<section>.<key>`` path)
-    and kept as the validated :class:`PlannerConfig` in :attr:`planner_config`."""
+    and kept as the validated :class:`PlannerConfig` in :attr:`planner_config`.
+
+    ``[[commands.operators]]`` (and no hand-written ``[zenoh.access_control]``) becomes the
+    session's access control here (:func:`~apf_mav.companion.authority.operator_acl`), so
+    :attr:`zenoh` is what the companion opens."""
 
     vehicle: VehicleSection
     mavlink: LinkSettings = Field(default_factory=lambda: LinkSettings.model_validate({}))
@@ -58,6 +73,8 @@ class CompanionConfig(Strict):
     failsafe: FailsafeSection = Field(default_factory=FailsafeSection)
     status: StatusSection = Field(default_factory=StatusSection)
     log: LogSection = Field(default_factory=LogSection)
+    commands: CommandsSection = Field(default_factory=CommandsSection)
+    goal: GoalSection = Field(default_factory=GoalSection)
 
     @field_validator("planner")
     @classmethod
@@ -74,11 +91,34 @@ class CompanionConfig(Strict):
         if self.failsafe.goal_stale_s < period:
             raise ValueError(f"failsafe.goal_stale_s ({self.failsafe.goal_stale_s:g} s) must "
                              f"be at least one loop period ({period:g} s)")
+        if self.goal.reacquire_after_s <= self.failsafe.goal_stale_s + period:
+            raise ValueError(
+                f"goal.reacquire_after_s: {self.goal.reacquire_after_s:g} s must be longer "
+                f"than failsafe.goal_stale_s + one loop period "
+                f"({self.failsafe.goal_stale_s + period:g} s), so the companion has braked "
+                "before another goal may be taken")
+        for loc, msg in commands_problems(self.commands, self.zenoh):
+            raise ValueError(f"{loc}: {msg}")
+        if self.commands.operators:
+            if self.zenoh.access_control is not None:
+                raise ValueError("commands.operators: name the operators here or write your "
+                                 "own zenoh.access_control, not both (with your own, let "
+                                 "only the operators' subjects put on the command key)")
+            acl = operator_acl(self.zenoh.prefix, self.vehicle.name, self.commands.operators,
+                               self.status.fleet_subscribe)
+            return self.model_copy(update={"zenoh": self.zenoh.model_copy(
+                update={"access_control": acl})})
         return self
 
     @property
     def planner_config(self) -> PlannerConfig:
         return PlannerConfig.from_mapping(self.planner)
+
+    @property
+    def command_authority(self) -> CommandAuthority:
+        """Who may send operator commands (:mod:`apf_mav.companion.authority`)."""
+        key = f"{self.zenoh.prefix}/{self.vehicle.name}/command"
+        return command_authority(self.commands, self.zenoh, key)
 
 
 class ConfigError(ValueError):
@@ -138,7 +178,9 @@ _SECTIONS: dict[str, type[BaseModel]] = {
     "vehicle": VehicleSection, "loop": LoopSection, "engage": EngageSection,
     "failsafe": FailsafeSection, "status": StatusSection, "log": LogSection,
     "mavlink": LinkSettings, "zenoh": ZenohSettings, "estimation": EstimationConfig,
+    "commands": CommandsSection, "goal": GoalSection,
 }
+_KEYED = re.compile(r"^([a-z_][a-z_0-9]*(?:\.[a-z_][a-z_0-9]*)+): (.*)$", re.DOTALL)
 
 
 def _problems(exc: ValidationError) -> list[tuple[str, str]]:
@@ -149,6 +191,10 @@ def _problems(exc: ValidationError) -> list[tuple[str, str]]:
         planner_error = err.get("ctx", {}).get("error")
         if loc == ["planner"] and isinstance(planner_error, PlannerConfigError):
             out += planner_error.problems  # each with its key path, planner.<section>.<key>
+            continue
+        keyed = _KEYED.match(msg)
+        if not loc and keyed:  # a relation between sections names its own key
+            out.append((keyed.group(1), keyed.group(2)))
             continue
         if len(loc) == 1 and loc[0] in _SECTIONS:
             first = re.match(r"([a-z_0-9]+)\b", msg)
@@ -173,6 +219,7 @@ def config_from_dict(data: dict[str, Any], source: str = "<config>",
         Listing every problem with its key path.
     """
     data, problems = interpolate_env(data, env)
+    problems += bool_problems(CompanionConfig, data)
     try:
         cfg = CompanionConfig.model_validate(data)
     except ValidationError as exc:
@@ -183,16 +230,95 @@ def config_from_dict(data: dict[str, Any], source: str = "<config>",
     return cfg
 
 
-def load_config(path: str | Path, env: dict[str, str] | None = None) -> CompanionConfig:
-    """Read and validate a companion TOML file (see :func:`config_from_dict`)."""
+def read_toml(path: str | Path, kind: str = "config") -> dict[str, Any]:
+    """A TOML file as a dict; :class:`ConfigError` saying what the file is instead (missing,
+    a directory, unreadable, UTF-16, binary, not TOML), never a traceback."""
     p = Path(path)
+    fix = f"give the path of a UTF-8 TOML {kind} file"
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        raw = p.read_bytes()
     except FileNotFoundError:
-        raise ConfigError(str(p), [("(file)", "no such config file")]) from None
+        raise ConfigError(str(p), [("(file)", f"no such {kind} file ({fix})")]) from None
+    except IsADirectoryError:
+        raise ConfigError(str(p), [("(file)", f"is a directory ({fix})")]) from None
+    except OSError as exc:
+        raise ConfigError(str(p), [("(file)", f"cannot read it: {exc.strerror} (check its "
+                                              "permissions)")]) from None
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise ConfigError(str(p), [("(file)", "is UTF-16 text; save it as UTF-8")])
+    try:
+        text = raw.removeprefix(b"\xef\xbb\xbf").decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(str(p), [("(file)", f"is not UTF-8 text (byte {exc.start}); {fix}")]) \
+            from None
+    if "\x00" in text:
+        raise ConfigError(str(p), [("(file)", f"contains NUL bytes (a binary file?); {fix}")])
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(str(p), [("(file)", f"not valid TOML: {exc}")]) from None
-    return config_from_dict(data, str(p), env)
+
+
+def load_config(path: str | Path, env: dict[str, str] | None = None, *,
+                resources: bool = True) -> CompanionConfig:
+    """Read and validate a companion TOML file, exactly as ``apf-mav run`` does.
+
+    The keys and values (:func:`config_from_dict`), then, with ``resources``, everything
+    the daemon would otherwise stumble on at start-up
+    (:func:`apf_mav.companion.preflight.companion_problems`): the files, devices and
+    environment variables it names, and Zenoh's own checks. ``apf-mav config check``
+    calls this very function, so a file that passes the check runs.
+    """
+    from apf_mav.companion.preflight import companion_problems
+
+    cfg = config_from_dict(read_toml(path), str(path), env)
+    if resources:
+        problems = companion_problems(cfg)
+        if problems:
+            raise ConfigError(str(path), problems)
+    return cfg
+
+
+def _number_kinds(annotation: Any) -> tuple[bool, bool, type[BaseModel] | None]:
+    """(takes int/float, takes bool, nested model) of a field's annotation."""
+    args = [annotation]
+    numeric = boolean = False
+    nested: type[BaseModel] | None = None
+    while args:
+        a = args.pop()
+        origin = typing.get_origin(a)
+        if origin is typing.Annotated:
+            args.append(typing.get_args(a)[0])
+        elif origin in (typing.Union, types.UnionType):
+            args.extend(typing.get_args(a))
+        elif a is bool:
+            boolean = True
+        elif a in (int, float):
+            numeric = True
+        elif isinstance(a, type) and issubclass(a, BaseModel):
+            nested = a
+    return numeric, boolean, nested
+
+
+def bool_problems(model: type[BaseModel], data: Any, where: str = "") -> list[tuple[str, str]]:
+    """``true``/``false`` where a number goes (pydantic would read ``target_sysid = true`` as
+    1): every such key, with its path."""
+    if not isinstance(data, dict):
+        return []
+    out: list[tuple[str, str]] = []
+    for name, field in model.model_fields.items():
+        if name not in data:
+            continue
+        value, loc = data[name], f"{where}.{name}" if where else name
+        numeric, boolean, nested = _number_kinds(field.annotation)
+        if isinstance(value, bool) and numeric and not boolean:
+            out.append((loc, f"expected a number, got {str(value).lower()} (a boolean)"))
+        elif nested is not None:
+            items = value if isinstance(value, list) else [value]
+            for i, item in enumerate(items):
+                sub = f"{loc}[{i}]" if isinstance(value, list) else loc
+                out += bool_problems(nested, item, sub)
+    return out
 
 
 def loop_period_s(cfg: CompanionConfig) -> float:
@@ -218,6 +344,10 @@ def summary_lines(cfg: CompanionConfig) -> list[str]:
         f"{cfg.failsafe.telemetry_stale_s:g} s, brake {cfg.failsafe.brake_s:g} s then "
         f"{cfg.failsafe.after_brake}",
         f"log       {_log_summary(cfg)}",
+        f"goal      held back beyond {cfg.goal.max_speed_m_s:g} m/s or a "
+        f"{cfg.goal.max_jump_m:g} m jump; a new goal after {cfg.goal.reacquire_after_s:g} s "
+        "without one",
+        _commands_summary(cfg),
     ]
 
 
@@ -229,9 +359,17 @@ def _log_summary(cfg: CompanionConfig) -> str:
             f"{lg.max_files} files and {lg.max_total_mb:g} MB, keeps {lg.min_free_mb:g} MB free")
 
 
+def _commands_summary(cfg: CompanionConfig) -> str:
+    auth = cfg.command_authority
+    if auth.accepts:
+        return f"commands  accepted from {auth.detail}"
+    return f"commands  REFUSED (every one, counted): {auth.detail}"
+
+
 def _zenoh_summary(z: ZenohSettings) -> str:
     parts = []
-    for attr in ("mode", "connect", "listen", "multicast_scouting", "prefix", "key_prefix"):
+    for attr in ("mode", "connect", "listen", "multicast_scouting", "prefix",
+                 "max_message_size"):
         value = getattr(z, attr, None)
         if value is not None and not (isinstance(value, float) and math.isnan(value)):
             parts.append(f"{attr}={value}")

@@ -266,7 +266,8 @@ def _on_engage_step(ms: MachineState, obs: Observation,
                       reason=f"mode_changed:{obs.mode}"), []
     if obs.command in ("disengage", "hold", "land"):
         return _begin_brake(ms, obs, p, "operator")
-    for bad in (None if _telemetry_ok(obs, p) else "telemetry_stale",
+    for bad in ("loop_stall" if obs.stalled else None,
+                None if _telemetry_ok(obs, p) else "telemetry_stale",
                 None if _fresh(obs.goal_age_s, p.failsafe.goal_stale_s) else "goal_stale"):
         if bad is not None:
             return _begin_brake(ms, obs, p, bad)
@@ -288,6 +289,8 @@ def _on_engaged(ms: MachineState, obs: Observation,
     external = _external_change(ms, obs, p)
     if external is not None:
         return _enter(ms, State.PREEMPTED, obs.now_s, reason=external), []
+    if obs.stalled:  # the loop itself was stopped: what it saw before is no longer true
+        return _begin_brake(ms, obs, p, "loop_stall")
     if obs.command in ("disengage", "hold"):
         return _begin_brake(ms, obs, p, "operator")
     if obs.command == "land":

@@ -136,6 +136,9 @@ class Observation:
         An operator command received this tick (``engage|disengage|hold|land``).
     shutdown : bool
         SIGTERM/SIGINT seen.
+    stalled : bool
+        This tick started more than ``failsafe.telemetry_stale_s`` after the previous one
+        (the process was stopped or starved): a companion that owns the vehicle brakes.
     """
 
     now_s: float
@@ -150,6 +153,7 @@ class Observation:
     planner_error: str | None = None
     command: str | None = None
     shutdown: bool = False
+    stalled: bool = False
 
 
 @dataclass(frozen=True, slots=True)

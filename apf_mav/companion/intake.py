@@ -20,16 +20,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from apf_mav.companion.authority import CommandAuthority
 from apf_mav.companion.commands import decode_command
+from apf_mav.companion.goal_gate import GoalGate, GoalSection
 from apf_mav.companion.sources import Received
 from apf_mav.core.planner import Obstacles, TargetState
-from apf_mav.estimation import TrackTable
+from apf_mav.estimation import Measurement, TrackTable
 from apf_mav.estimation.convert import goal_target, newest_goal, snapshot_obstacles
 from apf_mav.io.codec import CodecLimits, decode
 
 log = logging.getLogger(__name__)
 
-REJECT_KINDS = ("codec", "role", "table", "command", "telemetry")
+REJECT_KINDS = ("codec", "role", "goal", "table", "command", "unauthorized", "telemetry")
+_REFUSE_ALL = CommandAuthority("acl", False, "no command authority configured")
 
 
 @dataclass(frozen=True, slots=True)
@@ -53,17 +56,29 @@ class TrackView:
 class TrackIntake:
     """Samples -> track table with the key/role policy and counters.
 
-    ``rejected`` counts samples not used, by kind (``codec``, ``role``, ``table``,
-    ``command``; ``telemetry`` is counted by the tick); ``last_goal_s`` is the stamp (UNIX
-    s) of the newest goal measurement the table accepted.
+    ``rejected`` counts samples not used, by kind (``codec``, ``role``, ``goal`` (held
+    back by the goal gate), ``table``, ``command`` (malformed), ``unauthorized`` (a
+    command while nobody is authorised to send one); ``telemetry`` is counted by the
+    tick); ``last_goal_s`` is the stamp (UNIX s) of the newest goal measurement the table
+    accepted. ``authority`` decides whether commands are taken at all
+    (:mod:`apf_mav.companion.authority`; default: none are); ``goal_gate`` holds back
+    implausible goals (:mod:`apf_mav.companion.goal_gate`).
     """
 
     def __init__(self, table: TrackTable, goal_key: str, own_fleet_key: str,
-                 fleet_prefix: str) -> None:
+                 fleet_prefix: str, authority: CommandAuthority = _REFUSE_ALL,
+                 goal_gate: GoalGate | None = None) -> None:
         self.table = table
         self.goal_key = goal_key
         self.own_fleet_key = own_fleet_key
         self.fleet_prefix = fleet_prefix
+        self.authority = authority
+        self.goal_gate = goal_gate or GoalGate(GoalSection())
+        if not authority.accepts:
+            log.warning("operator commands on this vehicle will be refused: %s",
+                        authority.detail)
+        elif authority.policy == "any":
+            log.warning("operator commands accepted from %s", authority.detail)
         # the config's skew budget and max age reach the codec (issue 12 item 9)
         self.limits = CodecLimits.for_estimation(table.config)
         self.rejected: dict[str, int] = dict.fromkeys(REJECT_KINDS, 0)
@@ -86,18 +101,32 @@ class TrackIntake:
                 if m.role == "goal" and key != self.goal_key:
                     self.reject("role", key, f"goal tracks are taken only from {self.goal_key}")
                     continue
+                if m.role == "goal" and self._goal_held_back(m, key, recv_s):
+                    continue
                 accepted, reason = self.table.ingest(m, recv_s)
                 if not accepted:
                     self.reject("table", key, reason or "not accepted")
                 elif m.role == "goal":
+                    self.goal_gate.use(m, recv_s)
                     # the goal's age is that of its newest measurement (its stamp), so a
                     # stale goal brakes within goal_stale_s + one tick of its last sample
                     self.last_goal_s = max(self.last_goal_s or -math.inf, m.stamp_s)
+
+    def _goal_held_back(self, m: Measurement, key: str, now_s: float) -> bool:
+        """The goal gate: True (counted as ``goal``) when ``m`` is implausible."""
+        reason = self.goal_gate.check(m, now_s)
+        if reason is None:
+            return False
+        self.reject("goal", key, reason)
+        return True
 
     def command(self, received: Sequence[Received]) -> str | None:
         """The newest valid operator command among ``received``; the others are counted."""
         command = None
         for key, payload, _ in received:
+            if not self.authority.accepts:
+                self.reject("unauthorized", key, f"command refused: {self.authority.detail}")
+                continue
             parsed = decode_command(payload)
             if parsed.command is None:
                 self.reject("command", key, f"{parsed.reason}: {payload[:80]!r}")
@@ -113,6 +142,8 @@ class TrackIntake:
     def observe_clocks(self, wall_s: float, mono_s: float) -> None:
         """A wall-clock step re-bases the table's stamps and the goal's age with them."""
         step = self.table.observe_clocks(wall_s, mono_s)
+        if step:
+            self.goal_gate.rebase(step)
         if step and self.last_goal_s is not None:
             self.last_goal_s += step
 
@@ -137,5 +168,5 @@ class TrackIntake:
         self._logged += 1
         if self._logged <= 10 or self._logged % 100 == 0:
             log.warning("%s on %s not used (%s, %d so far): %s",
-                        "command" if kind == "command" else "track", key, kind,
+                        "command" if kind in ("command", "unauthorized") else "track", key, kind,
                         sum(self.rejected.values()), reason)

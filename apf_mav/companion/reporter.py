@@ -98,7 +98,9 @@ class Reporter:
             setpoints_sent=tick.setpoints_sent,
             position_ned_m=_rounded(tel.pos_ned_m) if tel and out.position_ok else None,
             velocity_ned_m_s=_rounded(tel.vel_ned_m_s) if tel and out.position_ok else None,
-            planner_mode=shown.mode if shown is not None else None, link=link_counts(stats))
+            planner_mode=shown.mode if shown is not None else None, link=link_counts(stats),
+            stalls=tick.stalls, catchup_skipped=tick.catchup_skipped,
+            commands=intake.authority.as_dict())
 
 
 def _rounded(v: np.ndarray) -> list[float]:

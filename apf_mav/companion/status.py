@@ -42,6 +42,9 @@ class StatusInputs:
     velocity_ned_m_s: list[float] | None
     planner_mode: str | None
     link: dict[str, int] | None = None
+    stalls: int = 0
+    catchup_skipped: int = 0
+    commands: dict[str, Any] | None = None
 
 
 def _finite_or_none(x: float | None) -> float | None:
@@ -62,7 +65,8 @@ def status_message(s: StatusInputs) -> bytes:
         "mode": s.mode,
         "armed": s.armed,
         "loop": {"rate_hz": s.target_rate_hz, "measured_rate_hz": round(s.measured_rate_hz, 2),
-                 "ticks": s.ticks, "overruns": s.overruns, "skipped": s.skipped},
+                 "ticks": s.ticks, "overruns": s.overruns, "skipped": s.skipped,
+                 "stalls": s.stalls, "catchup_skipped": s.catchup_skipped},
         "tracks": {"goal": s.goal_tracks, "obstacles": s.obstacle_tracks,
                    "fleet": s.fleet_tracks},
         "rejected": dict(s.rejected),
@@ -75,6 +79,7 @@ def status_message(s: StatusInputs) -> bytes:
         "position_ned_m": s.position_ned_m,
         "velocity_ned_m_s": s.velocity_ned_m_s,
         "link": s.link,
+        "commands": s.commands,
     }
     return json.dumps(body, separators=(",", ":"), allow_nan=False).encode()
 

@@ -53,6 +53,7 @@ from apf_mav.companion.engagement import (
     Setpoint,
     State,
 )
+from apf_mav.companion.goal_gate import GoalGate
 from apf_mav.companion.intake import TrackIntake, TrackView
 from apf_mav.companion.loop import Every, RateMeter, TickInfo
 from apf_mav.companion.setpoints import VehicleGeometry, setpoint_vectors
@@ -133,10 +134,18 @@ class Tick:
         self.machine = EngagementMachine(EngageParams.from_config(cfg))
         self.intake = TrackIntake(TrackTable(cfg.estimation), self.goal_key,
                                   zenoh_io.key_fleet_state(prefix, self.vehicle),
-                                  f"{prefix}/fleet/")
+                                  f"{prefix}/fleet/", cfg.command_authority,
+                                  GoalGate(cfg.goal))
         self.geometry = VehicleGeometry.from_config(cfg)
         self.rate = RateMeter()
         self.setpoints_sent = 0
+        # a tick later than this after the previous one is a stall (SIGSTOP, swap storm)
+        self.stall_after_s = cfg.failsafe.telemetry_stale_s
+        self.stalls = 0  # ticks that started that late: the machine braked
+        self.catchup_skipped = 0  # setpoints not re-sent within half a period of the last
+        self._period_s = 1.0 / cfg.loop.rate_hz
+        self._prev_start_s: float | None = None
+        self._last_sent: tuple[float, Setpoint] | None = None
         self.last_plan: PlanStep | None = None  # the last plan flown
         self._heartbeat = Every(1.0 / cfg.loop.heartbeat_hz)
         self._streaming = False
@@ -151,6 +160,7 @@ class Tick:
             self.machine.state = dataclasses.replace(self.machine.state, since_s=now.mono_s)
             self._started = True
         self.rate.tick(now.mono_s)
+        stalled = self._stalled(inp.info)
         self.intake.observe_clocks(now.wall_s, now.mono_s)  # a wall-clock step: re-base
         tel, position_ok = inp.telemetry, self._position_ok(inp.telemetry)
         if tel is not None and position_ok:  # ranks threats should the table be full
@@ -159,12 +169,15 @@ class Tick:
         command = self.intake.command(inp.drained.commands)
         view = self.intake.view(now.wall_s, self.ndim)
         obs = self._observation(inp, position_ok, command)
+        if stalled:
+            obs = dataclasses.replace(obs, stalled=True)
         plan, field = None, None
         if tel is not None and position_ok and self.machine.may_fly_field(obs):
             plan, field, error = self._plan(tel, view, now.mono_s)
             obs = dataclasses.replace(obs, planner_error=error)
         decision = self.machine.step(obs)
         setpoint, stop = self._setpoint(decision, field, tel if position_ok else None)
+        setpoint = self._paced(setpoint, decision.setpoint, now.mono_s)
         flown = plan if decision.setpoint == Setpoint.FIELD else None
         if flown is not None:
             self.last_plan = flown
@@ -174,6 +187,34 @@ class Tick:
                            flown, view, position_ok)
 
     # ------------------------------------------------------------------ stages
+    def _stalled(self, info: TickInfo) -> bool:
+        """This tick started more than ``stall_after_s`` after the previous one: the
+        process was stopped (SIGSTOP, a swap storm), and what the machine saw before the
+        gap is no longer true. Counted and logged; the machine brakes if it flies."""
+        prev, self._prev_start_s = self._prev_start_s, info.started_s
+        if prev is None or info.started_s - prev <= self.stall_after_s:
+            return False
+        self.stalls += 1
+        log.warning("loop stalled %.3f s between two ticks (limit failsafe.telemetry_stale_s "
+                    "= %g s; %d so far)", info.started_s - prev, self.stall_after_s,
+                    self.stalls)
+        return True
+
+    def _paced(self, out: SetpointOut | None, kind: Setpoint,
+               now_m: float) -> SetpointOut | None:
+        """No burst: a setpoint of the same kind as one sent less than half a period ago
+        is not sent again (a catch-up tick run at once after a late one); a change of kind
+        (a brake) always goes out at once."""
+        if out is None:
+            return None
+        last = self._last_sent
+        if last is not None and last[1] == kind and now_m - last[0] < 0.5 * self._period_s:
+            self.catchup_skipped += 1
+            return None
+        self._last_sent = (now_m, kind)
+        self.setpoints_sent += 1
+        return out
+
     def _position_ok(self, tel: Telemetry | None) -> bool:
         if tel is None:
             return False
@@ -243,7 +284,6 @@ class Tick:
             if vectors is None:
                 raise RuntimeError(f"no vectors for setpoint {decision.setpoint}")
             out = SetpointOut(vectors[0], vectors[1])
-        self.setpoints_sent += 1
         return out, False
 
     def _note_state(self, decision: Decision) -> None:

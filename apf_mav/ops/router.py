@@ -22,15 +22,15 @@ from __future__ import annotations
 
 import logging
 import threading
-import tomllib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from apf_mav.companion.config import interpolate_env
+from apf_mav.companion.config import ConfigError, bool_problems, interpolate_env, read_toml
 from apf_mav.io.zenoh_io import ZenohSettings, open_session
+from apf_mav.io.zenoh_preflight import zenoh_problems
 
 log = logging.getLogger(__name__)
 
@@ -96,6 +96,7 @@ def router_config_from_dict(data: dict[str, Any], source: str = "<router config>
         Every problem, each with its dotted key path.
     """
     data, problems = interpolate_env(data, env)
+    problems += bool_problems(RouterConfig, data)
     try:
         cfg = RouterConfig.model_validate(data)
     except ValidationError as exc:
@@ -111,19 +112,22 @@ def router_config_from_dict(data: dict[str, Any], source: str = "<router config>
     return cfg
 
 
-def load_router_config(path: str | Path,
-                       env: dict[str, str] | None = None) -> RouterConfig:
-    """Read and validate a router TOML file (see :func:`router_config_from_dict`)."""
-    p = Path(path)
+def load_router_config(path: str | Path, env: dict[str, str] | None = None, *,
+                       resources: bool = True) -> RouterConfig:
+    """Read and validate a router TOML file (see :func:`router_config_from_dict`), then,
+    with ``resources``, what the router would stumble on when it opens
+    (:func:`apf_mav.io.zenoh_preflight.zenoh_problems`): ``apf-mav router`` and ``apf-mav
+    config check`` both call this."""
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise RouterConfigError(str(p), [("(file)", "no such router config file")]) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise RouterConfigError(str(p), [("(file)", f"cannot read it: {exc}")]) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise RouterConfigError(str(p), [("(file)", f"not valid TOML: {exc}")]) from None
-    return router_config_from_dict(data, str(p), env)
+        data = read_toml(path, "router config")
+    except ConfigError as exc:
+        raise RouterConfigError(exc.source, exc.problems) from None
+    cfg = router_config_from_dict(data, str(path), env)
+    if resources:
+        problems = zenoh_problems(cfg.zenoh)
+        if problems:
+            raise RouterConfigError(str(path), problems)
+    return cfg
 
 
 def summary_lines(cfg: RouterConfig) -> list[str]:

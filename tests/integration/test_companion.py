@@ -65,6 +65,7 @@ def rig() -> Iterator[Rig]:
         "mavlink": {"url": f"udpin://127.0.0.1:{uport}"},
         "zenoh": {"connect": [f"tcp/127.0.0.1:{zport}"]},
         "engage": {"mode": "operator", "takeoff_altitude_m": 1.5},
+        "commands": {"operators": [{"interfaces": ["lo"]}]},  # the test, over loopback
         "failsafe": {"brake_s": 0.3},
         "status": {"rate_hz": 10.0, "fleet_rate_hz": 10.0},
     }, env={})

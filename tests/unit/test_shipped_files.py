@@ -91,7 +91,13 @@ def test_config_show_path_list(capsys: pytest.CaptureFixture[str]) -> None:
                                   and n not in ("sitl.toml", "zenoh-secure-example.toml")])
 def test_config_check_passes_every_shipped_companion_and_router_config(
         name: str, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["config", "check", str(config_dir() / name)]) == 0, capsys.readouterr().err
+    """Their keys and values everywhere; the files, devices and environment they name
+    exist only on the machine they are meant for (the deployment examples name
+    /etc/apf-mav/... and /dev/ttyAMA0), so those are checked where they exist."""
+    args = ["config", "check", str(config_dir() / name)]
+    if name in DEPLOYMENT_EXAMPLES or name.removesuffix(".toml") in DEPLOYMENT_EXAMPLES:
+        args.insert(2, "--no-resources")
+    assert main(args) == 0, capsys.readouterr().err
     assert f"{name}: OK" in capsys.readouterr().out
 
 
