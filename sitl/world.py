@@ -7,8 +7,9 @@
   (:mod:`sitl.sensor`), encoded as track message v1 (``apf_mav.io.codec.encode_track``)
   and put on its key (``shared/DESIGN.md``): goal on ``<prefix>/<vehicle>/goal`` (id
   ``goal``), obstacle ``<id>`` on ``<prefix>/world/obstacles/<id>`` (its shape in the
-  message). ``stamp`` is the true measurement time (UNIX epoch s); the message leaves
-  ``latency_ms`` later.
+  message). ``stamp`` is the true measurement time (UNIX epoch s, the wall clock read at
+  the sample, so a wall-clock step moves the stamps with it); the message leaves
+  ``latency_ms`` later. The motion's time base is the sample grid (``k / rate``).
 - **Monitor** (``[world] rate_hz``): reads each vehicle's truth from its mock autopilot
   (``truth()``), evaluates clearance, collisions and capture (:mod:`sitl.monitor`), keeps
   one trajectory row per step.
@@ -390,6 +391,11 @@ class World:
             skip = int(behind * rate)
             log.warning("world: sensor %.2f s behind, skipping %d samples", behind, skip)
             self._k += skip
+        # the wall clock read at the sample, mapped to the grid instant k: the stamps follow
+        # a wall-clock step (NTP, an operator) as every other process on the machine does,
+        # instead of a fixed start epoch (which made every track look stale after a 3 s
+        # step); k / rate stays the motion's time base
+        wall_minus_mono = time.time() - time.monotonic()
         while self._grid_mono(self._k) <= now:
             k = self._k
             self._k += 1
@@ -407,7 +413,7 @@ class World:
                     kin = [tr.motion.at(t_s) for tr in self.tracks]
             else:
                 continue
-            stamp = self._epoch0 + k / rate
+            stamp = self._grid_mono(k) + wall_minus_mono
             for tr, kn in zip(self.tracks, kin, strict=True):
                 ms = self.sensor.measure(tr.key, tr.track_id, tr.role, kn, stamp)
                 if ms is not None:

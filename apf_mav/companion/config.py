@@ -219,11 +219,13 @@ def config_from_dict(data: dict[str, Any], source: str = "<config>",
         Listing every problem with its key path.
     """
     data, problems = interpolate_env(data, env)
-    problems += bool_problems(CompanionConfig, data)
+    booleans = bool_problems(CompanionConfig, data)
+    problems += booleans
     try:
         cfg = CompanionConfig.model_validate(data)
-    except ValidationError as exc:
-        problems += _problems(exc)
+    except ValidationError as exc:  # one message per key: ours for a boolean
+        named = {loc for loc, _ in booleans}
+        problems += [p for p in _problems(exc) if p[0] not in named]
         raise ConfigError(source, problems) from None
     if problems:
         raise ConfigError(source, problems)

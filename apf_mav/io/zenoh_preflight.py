@@ -44,8 +44,10 @@ def file_problem(path: str | Path, what: str) -> str | None:
 
 def _tls_problems(z: ZenohSettings, where: str) -> list[Problem]:
     tls = z.tls
+    secured = [ep for ep in z.listen if ep.startswith(("tls/", "quic/"))]
     if tls is None:
-        return []
+        return [(f"{where}.tls", f"the listen endpoint {secured[0]} needs [{where}.tls] with "
+                 "listen_certificate and listen_private_key")] if secured else []
     out: list[Problem] = []
     ca = tls.root_ca_certificate
     if ca is not None:
@@ -74,9 +76,8 @@ def _tls_problems(z: ZenohSettings, where: str) -> list[Problem]:
                         f"{cert} with key {key}: not a PEM certificate and its private key, "
                         f"or they do not match ({exc})")]
         out += bad
-    if any(ep.startswith(("tls/", "quic/")) for ep in z.listen) and (
-            tls.listen_certificate is None):
-        out.append((f"{where}.tls.listen_certificate", "a tls/ or quic/ listen endpoint "
+    if secured and tls.listen_certificate is None:
+        out.append((f"{where}.tls.listen_certificate", f"the listen endpoint {secured[0]} "
                     "needs listen_certificate and listen_private_key"))
     return out
 
