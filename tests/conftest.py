@@ -2,6 +2,7 @@
 
 Every network test binds to 127.0.0.1 on ports chosen free at run time, with Zenoh's
 multicast scouting off, so tests never see each other or anything else on the machine.
+The TLS tests share one throw-away PKI per test (:func:`pki`).
 """
 
 from __future__ import annotations
@@ -9,8 +10,10 @@ from __future__ import annotations
 import os
 import socket
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
+import trustme
 from hypothesis import settings
 
 
@@ -50,6 +53,35 @@ def _flight_logs_in_a_temporary_state_dir(tmp_path_factory: pytest.TempPathFacto
         mp.setenv("XDG_STATE_HOME", str(tmp_path_factory.mktemp("xdg-state")))
         mp.delenv("STATE_DIRECTORY", raising=False)
         yield
+
+
+# name -> the certificate's host / common name
+PKI_NAMES = {"router": "localhost", "peer": "localhost", "uav1": "uav1.fleet.example",
+             "uav2": "uav2.fleet.example", "vehicle1": "vehicle1.fleet.example",
+             "perception": "perception.fleet.example", "operator": "operator.fleet.example",
+             "stranger": "stranger.elsewhere.example"}
+
+
+@pytest.fixture
+def pki(tmp_path: Path) -> dict[str, Path]:
+    """A throw-away CA with a certificate and key per name of :data:`PKI_NAMES` (files
+    ``<name>.pem``, ``<name>-key.pem``), ``ca`` (its certificate), ``other-ca`` (a CA
+    nobody trusts, with ``rogue`` / ``rogue-key`` issued by it for localhost) and
+    ``users`` (a user-password dictionary: ``<name>:pw-<name>`` for every name)."""
+    ca, other = trustme.CA(), trustme.CA()
+    files = {"ca": tmp_path / "ca.pem", "other-ca": tmp_path / "other-ca.pem"}
+    ca.cert_pem.write_to_path(str(files["ca"]))
+    other.cert_pem.write_to_path(str(files["other-ca"]))
+    issued = [(name, host, ca) for name, host in PKI_NAMES.items()]
+    for name, host, issuer in [*issued, ("rogue", "localhost", other)]:
+        cert = issuer.issue_cert(host, common_name=host)
+        files[name] = tmp_path / f"{name}.pem"
+        files[f"{name}-key"] = tmp_path / f"{name}-key.pem"
+        cert.cert_chain_pems[0].write_to_path(str(files[name]))
+        cert.private_key_pem.write_to_path(str(files[f"{name}-key"]))
+    files["users"] = tmp_path / "users.txt"
+    files["users"].write_text("".join(f"{n}:pw-{n}\n" for n in PKI_NAMES))
+    return files
 
 
 # Property tests are reproducible: the same examples on every run and in CI (a failure

@@ -17,7 +17,6 @@ from typing import Any
 
 import pytest
 import tomli_w
-import trustme
 import zenoh
 from conftest import free_port
 
@@ -110,25 +109,6 @@ def test_router_config_errors_are_named(tmp_path: Path) -> None:
 
 
 # ----------------------------------------------------------- the TLS deployment example
-@pytest.fixture
-def pki(tmp_path: Path) -> dict[str, Path]:
-    """A throw-away CA with certificates for the router (localhost) and the clients."""
-    ca = trustme.CA()
-    files = {"ca": tmp_path / "ca.pem"}
-    ca.cert_pem.write_to_path(str(files["ca"]))
-    for name, host in (("router", "localhost"), ("uav1", "uav1.fleet.example"),
-                       ("uav2", "uav2.fleet.example"),
-                       ("perception", "perception.fleet.example")):
-        cert = ca.issue_cert(host)
-        files[name] = tmp_path / f"{name}.pem"
-        files[f"{name}-key"] = tmp_path / f"{name}-key.pem"
-        cert.cert_chain_pems[0].write_to_path(str(files[name]))
-        cert.private_key_pem.write_to_path(str(files[f"{name}-key"]))
-    files["users"] = tmp_path / "users.txt"
-    files["users"].write_text("uav1:pw-uav1\nuav2:pw-uav2\nperception:pw-perception\n")
-    return files
-
-
 def _client(pki: dict[str, Path], endpoint: str, user: str, password: str,
             monkeypatch: pytest.MonkeyPatch, retry: bool = True) -> zenoh.Session:
     """A session opened from the shipped px4-serial-tls.toml, as the companion reads it
