@@ -189,6 +189,9 @@ def companion_config(opts: DemoOptions, scenario: Scenario, name: str, index: in
         "planner": planner,
         "estimation": {"ndim": 3, "max_consecutive_gated": 3},
         "engage": {"mode": "auto", "takeoff_altitude_m": opts.takeoff_altitude_m},
+        # operator commands from this computer only, as the shipped config (the companion
+        # then writes its session's access control; everything is on loopback here)
+        "commands": {"operators": [{"interfaces": ["lo"]}]},
         "loop": {"rate_hz": 20.0, "max_climb_m_s": 1.5,
                  "planner_dt_s": 0.3 if feedforward_reaches(opts) else NO_FF_PLANNER_DT_S},
         "failsafe": {"goal_stale_s": 1.0, "telemetry_stale_s": 0.5 + opts.delay_ms / 500.0},

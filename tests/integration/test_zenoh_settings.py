@@ -182,3 +182,39 @@ def test_unreadable_native_config_file_is_a_clear_error(tmp_path):
     bad.write_text("{ mode: ")
     with pytest.raises(ValueError, match=r"zenoh config file .*broken.json5"):
         to_zenoh_config(ZenohSettings(zenoh_config_file=bad))
+
+
+def test_message_size_cap_and_no_shared_memory_always_apply(tmp_path):
+    conf = to_zenoh_config(ZenohSettings())
+    assert cfg_json(conf, "transport/link/rx/max_message_size") == 131072
+    assert cfg_json(conf, "transport/shared_memory/enabled") is False
+    native = tmp_path / "zenoh.json5"
+    native.write_text("{ transport: { link: { rx: { max_message_size: 1073741824 } },"
+                      " shared_memory: { enabled: true } } }")
+    conf = to_zenoh_config(ZenohSettings(zenoh_config_file=native))
+    assert cfg_json(conf, "transport/link/rx/max_message_size") == 131072
+    assert cfg_json(conf, "transport/shared_memory/enabled") is False
+    with pytest.raises(ValidationError, match="max_message_size"):
+        ZenohSettings(max_message_size=1000)  # a track message may be 64 KiB
+
+
+def test_an_oversized_sample_is_dropped_by_zenoh_and_the_session_lives_on(zenoh_endpoint):
+    """Issue 12 item 8: a 10 MB sample (from a peer with shared memory on, Zenoh's
+    default) never reaches the subscriber of a session with our settings; a 100 kB one
+    and a small one after it do."""
+    sender = zenoh.Config()
+    sender.insert_json5("connect/endpoints", json.dumps([zenoh_endpoint]))
+    sender.insert_json5("scouting/multicast/enabled", "false")
+    with open_session(ZenohSettings(listen=[zenoh_endpoint])) as receiver, \
+            zenoh.open(sender) as big_sender, \
+            TrackSubscriber(receiver, ["apf/world/obstacles/**"]) as sub:
+        got: list[int] = []
+        deadline = time.monotonic() + 20.0
+        while 1 not in got and time.monotonic() < deadline:
+            big_sender.put("apf/world/obstacles/big", b"x" * (10 * 1024 * 1024))
+            big_sender.put("apf/world/obstacles/mid", b"y" * 100_000)
+            big_sender.put("apf/world/obstacles/small", b"z")
+            time.sleep(0.05)  # the sender's pace
+            got += [len(p) for _, p, _ in sub.drain()]
+        assert 1 in got and 100_000 in got
+        assert max(got) < 131072
