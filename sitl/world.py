@@ -64,6 +64,7 @@ log = logging.getLogger(__name__)
 
 _ENGAGED_MODES = ("OFFBOARD", "GUIDED")
 _MAX_CATCH_UP_S = 1.0  # a sensor falling further behind skips ahead instead of bursting
+_WALL_TOLERANCE_S = 1e-3  # the stamps' epoch follows the wall clock within this
 
 
 class VehicleTruth(Protocol):
@@ -391,11 +392,7 @@ class World:
             skip = int(behind * rate)
             log.warning("world: sensor %.2f s behind, skipping %d samples", behind, skip)
             self._k += skip
-        # the wall clock read at the sample, mapped to the grid instant k: the stamps follow
-        # a wall-clock step (NTP, an operator) as every other process on the machine does,
-        # instead of a fixed start epoch (which made every track look stale after a 3 s
-        # step); k / rate stays the motion's time base
-        wall_minus_mono = time.time() - time.monotonic()
+        self._follow_wall_clock()
         while self._grid_mono(self._k) <= now:
             k = self._k
             self._k += 1
@@ -413,7 +410,7 @@ class World:
                     kin = [tr.motion.at(t_s) for tr in self.tracks]
             else:
                 continue
-            stamp = self._grid_mono(k) + wall_minus_mono
+            stamp = self._epoch0 + k / rate
             for tr, kn in zip(self.tracks, kin, strict=True):
                 ms = self.sensor.measure(tr.key, tr.track_id, tr.role, kn, stamp)
                 if ms is not None:
@@ -425,6 +422,20 @@ class World:
         if self.settings.after_end == "loop":
             return [tr.motion.at(t_s % self.duration_s) for tr in self.tracks]
         return [_held(tr.motion.at(self.duration_s)) for tr in self.tracks]
+
+    def _follow_wall_clock(self) -> None:
+        """The wall clock read at the sample: when it has moved from the grid's epoch by
+        more than :data:`_WALL_TOLERANCE_S` (a step by NTP or an operator, or slewing
+        adding up), the epoch is re-based to it, so the stamps follow the machine's clock
+        as every other process's do (a fixed start epoch made every track look stale after
+        a 3 s step). Between re-bases the stamps stay exactly on the ``k / rate`` grid,
+        which stays the motion's time base."""
+        epoch = time.time() - time.monotonic() + self._mono0
+        step = epoch - self._epoch0
+        if abs(step) > _WALL_TOLERANCE_S:
+            if abs(step) > 0.25:
+                log.warning("world: wall clock stepped by %+.3f s; stamps follow it", step)
+            self._epoch0 = epoch
 
     def _publish_due(self, now: float) -> None:
         while self._pending and self._pending[0][0] <= now:

@@ -206,12 +206,15 @@ def _write(case: Case, tmp: Path) -> Path:
     return path
 
 
-ENV = {k: v for k, v in os.environ.items() if not k.startswith("APF_CORPUS")}
+def _env() -> dict[str, str]:
+    """This process's environment (a temporary state directory for flight logs: the
+    conftest's), without the variables the corpus names as unset."""
+    return {k: v for k, v in os.environ.items() if not k.startswith("APF_CORPUS")}
 
 
 def _run(args: list[str]) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "apf_mav", *args], capture_output=True,
-                          text=True, timeout=60, check=False, env=ENV)
+                          text=True, timeout=60, check=False, env=_env())
 
 
 def test_check_and_run_agree_on_every_broken_config(tmp_path: Path) -> None:
@@ -247,7 +250,7 @@ def test_the_valid_base_passes_the_check_and_runs(tmp_path: Path) -> None:
     assert "commands  accepted from only interfaces lo" in check.stdout
     proc = subprocess.Popen([sys.executable, "-m", "apf_mav", "run", "--config", str(path)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env=ENV)
+                            env=_env())
     try:
         assert proc.stdout is not None
         lines = []
