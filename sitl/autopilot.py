@@ -99,6 +99,7 @@ class MockAutopilot(HandlersMixin):
         self._delayed_in: DelayLine[tuple[PeerKey, bytes]] = DelayLine()
         self._delayed_out: DelayLine[tuple[PeerKey | None, bytes]] = DelayLine()
         self._streams = StreamSchedule(config.initial_stream_rates_hz(), config.rate_hz)
+        self._sent_version: dict[str, int] = {}  # on-change streams: the frame last sent
         self._hub: LinkHub | None = None
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -115,6 +116,7 @@ class MockAutopilot(HandlersMixin):
             "PARAM_REQUEST_READ": self._on_param_read,
             "PARAM_SET": self._on_param_set,
             "TIMESYNC": self._on_timesync,
+            "SET_GPS_GLOBAL_ORIGIN": self._on_set_origin,
         }
 
     # ------------------------------------------------------------------ lifecycle
@@ -234,21 +236,29 @@ class MockAutopilot(HandlersMixin):
             return tm.Snapshot(self._now_s, lg.rules.autopilot_id, lg.vehicle, lg.mode,
                                lg.custom_mode, lg.behaviour, lg.rules.manual_input(lg.mode),
                                lg.armed, lg.landed_state(), s.pos_ned_m.copy(),
-                               s.vel_ned_m_s.copy(), s.acc_ned_m_s2.copy(), s.yaw_rad)
+                               s.vel_ned_m_s.copy(), s.acc_ned_m_s2.copy(), s.yaw_rad,
+                               **tm.geo_fields(lg.geo))  # type: ignore[arg-type]
 
     def _send_streams(self) -> None:
         due = self._streams.due(self.now_s())
         if due:
             snap = self._snapshot()
+            on_change = self._logic.rules.on_change_streams
             for name in due:
+                if name in on_change:  # only when changed since it was last sent
+                    if self._sent_version.get(name) == snap.geo_version:
+                        continue
+                    self._sent_version[name] = snap.geo_version
                 self._send(self._build(name, snap))
 
     def _build(self, name: str, snap: tm.Snapshot) -> mavlink.MAVLink_message:
-        enc, home = self._enc, self.config.home
+        enc = self._enc
         if name == "HOME_POSITION":
-            return tm.home_position(home, snap, enc)
+            return tm.home_position(snap, enc, self._logic.rules.home_local_xyz)
+        if name == "GPS_GLOBAL_ORIGIN":
+            return tm.gps_global_origin(snap, enc)
         if name == "GLOBAL_POSITION_INT":
-            return tm.global_position_int(home, snap, enc)
+            return tm.global_position_int(snap, enc)
         if name == "AUTOPILOT_VERSION":
             return tm.autopilot_version(self._logic.rules, self.config.system_id, self.seed,
                                         enc)

@@ -29,6 +29,7 @@ DEFAULT_STREAM_RATES_HZ: dict[str, float] = {
     "LOCAL_POSITION_NED": 30.0,
     "ATTITUDE": 30.0,
     "GLOBAL_POSITION_INT": 10.0,
+    "GPS_GLOBAL_ORIGIN": 1.0,  # checked at this rate, sent on change (rules.on_change_streams)
 }
 
 _LINK_SCHEMES = ("udpout", "udpin", "tcpin", "tcpout")

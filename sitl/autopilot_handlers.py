@@ -99,6 +99,18 @@ class HandlersMixin:
             with self._lock:
                 self._logic.set_mode(name, self.now_s())
 
+    def _on_set_origin(self, msg: Any, peer: PeerKey) -> None:
+        """SET_GPS_GLOBAL_ORIGIN (degE7, mm AMSL): an EKF origin reset where allowed; the
+        new GPS_GLOBAL_ORIGIN follows on its stream (it changed)."""
+        del peer
+        if msg.target_system not in (0, self.config.system_id):
+            return
+        with self._lock:
+            moved = self._logic.set_global_origin(msg.latitude / 1e7, msg.longitude / 1e7,
+                                                  msg.altitude / 1000.0)
+        log.info("SET_GPS_GLOBAL_ORIGIN %s", "taken: local origin moved" if moved
+                 else "ignored (origin already set)")
+
     def _on_timesync(self, msg: Any, peer: PeerKey) -> None:
         if msg.tc1 == 0:
             self._send(self._enc.timesync_encode(int(self.now_s() * 1e9), msg.ts1), peer)

@@ -16,10 +16,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from apf_mav.io.mavlink import protocol as modes
 from sitl import dynamics as dyn
 from sitl import guidance
 from sitl.autopilot_config import AutopilotConfig
 from sitl.dynamics import MotionCommand, Vec, VehicleState
+from sitl.geo import MockGeo
 from sitl.params import ParamStore
 from sitl.rules import (
     ACCEPTED,
@@ -81,6 +83,7 @@ class FlightLogic:
         self.is_copter = self.rules.is_copter
         self.table = self.rules.table
         self.state = state
+        self.geo = MockGeo(config.home)
         self.armed = False
         self.mode = self.rules.initial_mode()
         self.armed_at_s = 0.0
@@ -231,10 +234,22 @@ class FlightLogic:
         self.enter_mode("RTL", now_s)
         return ACCEPTED
 
+    def set_global_origin(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> bool:
+        """SET_GPS_GLOBAL_ORIGIN: move the local origin (an EKF origin reset) where the
+        autopilot allows it; False when refused or not a WGS84 point."""
+        if not self.rules.origin_reset_allowed or not (abs(lat_deg) <= 90.0
+                                                        and abs(lon_deg) <= 180.0
+                                                        and abs(alt_amsl_m) < 1e5):
+            return False
+        self.geo.set_origin(lat_deg, lon_deg, alt_amsl_m)
+        return True
+
     # ------------------------------------------------------------------ setpoints
     def position_target(self, type_mask: int, frame: int, pos: Vec, vel: Vec, acc: Vec,
                         yaw: float, now_s: float, yaw_rate: float = math.nan) -> str | None:
         """SET_POSITION_TARGET_LOCAL_NED; returns None if taken, else why it was not."""
+        if frame == modes.MAV_FRAME_LOCAL_NED:  # relative to the announced origin
+            pos = self.geo.internal(pos)
         why = self._take_target(type_mask, frame, pos, vel, acc, yaw, yaw_rate, now_s)
         if why is None:
             self.setpoints_accepted += 1

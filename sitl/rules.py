@@ -75,6 +75,13 @@ class AutopilotRules(ABC):
     #: AUTOPILOT_VERSION: (major, minor) and how integer parameters travel
     firmware_version: tuple[int, int]
     param_encoding_capability: int
+    #: streams sent only when their content changed (and on request), not periodically
+    on_change_streams: frozenset[str] = frozenset({"GPS_GLOBAL_ORIGIN"})
+    #: HOME_POSITION.x/y/z carry home's local position (PX4) or zeros (ArduPilot)
+    home_local_xyz = True
+    #: SET_GPS_GLOBAL_ORIGIN moves an origin already set (PX4), or only sets a missing one
+    #: (ArduPilot's set_ekf_origin; the mock's origin is set at boot)
+    origin_reset_allowed = True
 
     def __init__(self, dialect: str, vehicle: str, params: ParamStore) -> None:
         self.dialect = dialect

@@ -54,6 +54,11 @@ class ArduPilotRules(AutopilotRules):
     offboard_mode = "GUIDED"
     firmware_version = (4, 5)
     param_encoding_capability = mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+    # AP_AHRS::set_home sends MSG_HOME and MSG_ORIGIN when they are set; neither is in a
+    # periodic stream group (GCS_Common.cpp); both answer MAV_CMD_REQUEST_MESSAGE
+    on_change_streams = frozenset({"GPS_GLOBAL_ORIGIN", "HOME_POSITION"})
+    home_local_xyz = False  # GCS_MAVLINK::send_home_position sends 0, 0, 0
+    origin_reset_allowed = False
 
     def __init__(self, vehicle: str, params: ParamStore) -> None:
         super().__init__("ardupilot", vehicle, params)

@@ -59,6 +59,9 @@ class Px4Rules(AutopilotRules):
     offboard_mode = "OFFBOARD"
     firmware_version = (1, 15)
     param_encoding_capability = mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    # GPS_GLOBAL_ORIGIN.hpp: sent when the EKF origin changed (or on request), checked at
+    # the stream's rate (1 Hz in the onboard mode); HOME_POSITION streams at 0.5 Hz
+    on_change_streams = frozenset({"GPS_GLOBAL_ORIGIN"})
 
     def __init__(self, vehicle: str, params: ParamStore) -> None:
         super().__init__("px4", vehicle, params)

@@ -45,8 +45,10 @@ from apf_mav.io.mavlink.protocol import (
 from apf_mav.io.mavlink.settings import LinkSettings
 from apf_mav.io.mavlink.types import (
     CommandResult,
+    GeoOrigin,
     LinkStats,
     Telemetry,
+    YawTarget,
     check_vector,
     resolved_future,
 )
@@ -68,7 +70,7 @@ from sitl.simlink_parts import (
     Stream,
 )
 from sitl.streams import StreamSchedule
-from sitl.telemetry import Snapshot
+from sitl.telemetry import Snapshot, geo_fields
 
 __all__ = ["MonotonicClock", "MovableClock", "SimulatedVehicleLink"]
 
@@ -192,7 +194,8 @@ class SimulatedVehicleLink(VehicleLink):
         return Snapshot(time_s, self._rules.autopilot_id, lg.vehicle, lg.mode, lg.custom_mode,
                         lg.behaviour, self._rules.manual_input(lg.mode), lg.armed,
                         lg.landed_state(), s.pos_ned_m.copy(), s.vel_ned_m_s.copy(),
-                        s.acc_ned_m_s2.copy(), s.yaw_rad)
+                        s.acc_ned_m_s2.copy(), s.yaw_rad,
+                        **geo_fields(lg.geo))  # type: ignore[arg-type]
 
     # ------------------------------------------------------------------ the wire
     def _uplink(self, item: Setpoint | Command) -> None:
@@ -210,7 +213,8 @@ class SimulatedVehicleLink(VehicleLink):
         for item in self._up.pop_due(self._now):
             if isinstance(item, Setpoint):
                 self._logic.position_target(item.mask, modes.MAV_FRAME_LOCAL_NED, _NAN3,
-                                            item.vel, item.acc, 0.0, t)
+                                            item.vel, item.acc, item.yaw_rad, t,
+                                            item.yaw_rate_rad_s)
             else:
                 self._downlink(Ack(item.command, cmd.flight_command(
                     self._logic, item.command, item.params, t)))
@@ -229,12 +233,17 @@ class SimulatedVehicleLink(VehicleLink):
             h.hb_s, h.custom_mode, h.mode, h.armed = self._now, s.custom_mode, s.mode, s.armed
             h.autopilot = s.autopilot_id
         elif name == "LOCAL_POSITION_NED":  # time_s: when the autopilot took the sample
+            offset = np.zeros(3) if s.offset_ned_m is None else s.offset_ned_m
             h.pos_s, h.boot_s, h.pos, h.vel = (min(self._t0 + s.time_s, self._now), s.time_s,
-                                               s.pos_ned_m, s.vel_ned_m_s)
+                                               s.pos_ned_m + offset, s.vel_ned_m_s)
         elif name == "EXTENDED_SYS_STATE":
             h.landed = modes.landed_of(s.landed_state)
         elif name == "HOME_POSITION":
-            h.home_alt_m = self.config.home.alt_m
+            h.home_alt_m = s.home[2]
+        elif name == "GPS_GLOBAL_ORIGIN":
+            h.origin = GeoOrigin(*s.origin)
+        elif name == "ATTITUDE":
+            h.yaw_rad = s.yaw_rad
 
     # ------------------------------------------------------------------ telemetry
     def telemetry(self) -> Telemetry | None:
@@ -249,7 +258,7 @@ class SimulatedVehicleLink(VehicleLink):
             mav_type=_MAV_TYPE[self._rules.vehicle], sysid=self.settings.target_sysid,
             compid=self.settings.target_compid, heartbeat_age_s=self._now - h.hb_s,
             position_age_s=self._now - h.pos_s, home_alt_amsl_m=h.home_alt_m,
-            autopilot_time_s=h.boot_s)
+            autopilot_time_s=h.boot_s, origin=h.origin, yaw_rad=h.yaw_rad)
 
     def wait_autopilot(self, timeout_s: float) -> bool:
         """Advance the clock until a heartbeat and a position are heard (or timeout_s)."""
@@ -271,13 +280,18 @@ class SimulatedVehicleLink(VehicleLink):
 
     # ------------------------------------------------------------------ setpoints
     def send_velocity(self, vel_ned_m_s: np.ndarray, acc_ned_m_s2: np.ndarray | None = None,
-                      ) -> None:
+                      yaw: YawTarget | None = None) -> None:
         vel = check_vector("vel_ned_m_s", vel_ned_m_s)
         acc = None if acc_ned_m_s2 is None else check_vector("acc_ned_m_s2", acc_ned_m_s2)
-        if acc is not None and accel_allowed(self._rules.dialect, self._rules.vehicle):
-            sp = Setpoint(modes.MASK_VELOCITY_ACCEL, vel, acc)
-        else:
-            sp = Setpoint(modes.MASK_VELOCITY, vel, np.zeros(3))
+        dv = (self._rules.dialect, self._rules.vehicle)
+        use_acc = acc is not None and accel_allowed(*dv)
+        if yaw is not None and not modes.yaw_honoured(*dv):
+            yaw = None
+        angle = None if yaw is None else yaw.yaw_rad
+        rate = None if yaw is None else yaw.yaw_rate_rad_s
+        sp = Setpoint(modes.velocity_mask(use_acc, angle is not None, rate is not None), vel,
+                      acc if use_acc and acc is not None else np.zeros(3),
+                      float(angle or 0.0), float(rate or 0.0))
         self._counts["setpoints_sent"] += 1
         self._uplink(sp)
 

@@ -6,7 +6,7 @@ from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
-from apf_mav.io.mavlink.types import CommandResult
+from apf_mav.io.mavlink.types import CommandResult, GeoOrigin
 from sitl.dynamics import Vec
 from sitl.telemetry import Snapshot
 
@@ -16,6 +16,8 @@ class Setpoint:
     mask: int
     vel: Vec
     acc: Vec
+    yaw_rad: float = 0.0
+    yaw_rate_rad_s: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,6 +109,8 @@ class Heard:
     vel: Vec | None = None
     landed: bool | None = None
     home_alt_m: float | None = None
+    origin: GeoOrigin | None = None
+    yaw_rad: float | None = None
 
 
 class MonotonicClock(Protocol):

@@ -3,7 +3,9 @@
 Pure functions of (:class:`Snapshot`, encoder): no I/O. The encodings follow PROTOCOL.md:
 HEARTBEAT with CUSTOM_MODE_ENABLED always and SAFETY_ARMED when armed; SYS_STATUS with the
 GPS and PREARM_CHECK bits present, enabled and healthy (MAVSDK's is_global_position_ok
-and is_armable); GLOBAL_POSITION_INT by flat-earth conversion around the home position.
+and is_armable); GLOBAL_POSITION_INT, HOME_POSITION and GPS_GLOBAL_ORIGIN from the mock's
+geodetic frame (:mod:`sitl.geo`: WGS84, pymap3d); LOCAL_POSITION_NED relative to the
+announced origin; ATTITUDE with the vehicle's heading.
 """
 
 from __future__ import annotations
@@ -13,14 +15,13 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import pymap3d
 from pymavlink.dialects.v20 import common as mavlink
 
 from apf_mav.io.mavlink import protocol as modes
-from sitl.autopilot_config import HomeConfig
 from sitl.dynamics import GRAVITY_M_S2, Vec
+from sitl.geo import MockGeo
 from sitl.rules import AutopilotRules, Behaviour
-
-EARTH_RADIUS_M = 6_378_137.0
 
 STREAM_IDS: dict[str, int] = {
     "HEARTBEAT": mavlink.MAVLINK_MSG_ID_HEARTBEAT,
@@ -31,6 +32,7 @@ STREAM_IDS: dict[str, int] = {
     "LOCAL_POSITION_NED": mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
     "ATTITUDE": mavlink.MAVLINK_MSG_ID_ATTITUDE,
     "GLOBAL_POSITION_INT": mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    "GPS_GLOBAL_ORIGIN": mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
 }
 STREAM_NAMES = {v: k for k, v in STREAM_IDS.items()}
 AUTOPILOT_VERSION_ID = mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
@@ -65,14 +67,26 @@ class Snapshot:
     vel_ned_m_s: Vec
     acc_ned_m_s2: Vec
     yaw_rad: float
+    home: tuple[float, float, float] = (0.0, 0.0, 0.0)     # lat, lon deg, alt m AMSL
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)   # the announced local origin
+    offset_ned_m: Vec | None = None  # home in the origin's frame (None: they coincide)
+    geo_version: int = 0
 
 
-def ned_to_global(pos_ned_m: Vec, home: HomeConfig) -> tuple[float, float, float]:
-    """Flat-earth (lat_deg, lon_deg, alt_m AMSL) of a local NED position around home."""
-    lat = home.lat_deg + math.degrees(pos_ned_m[0] / EARTH_RADIUS_M)
-    lon = home.lon_deg + math.degrees(
-        pos_ned_m[1] / (EARTH_RADIUS_M * math.cos(math.radians(home.lat_deg))))
-    return lat, lon, home.alt_m - float(pos_ned_m[2])
+def geo_fields(geo: MockGeo) -> dict[str, object]:
+    """The Snapshot fields of the mock's geodetic frame (copied under the caller's lock)."""
+    return {"home": geo.home, "origin": geo.origin, "offset_ned_m": geo.offset_ned_m.copy(),
+            "geo_version": geo.version}
+
+
+def _offset(s: Snapshot) -> Vec:
+    return np.zeros(3) if s.offset_ned_m is None else s.offset_ned_m
+
+
+def _global_of(s: Snapshot) -> tuple[float, float, float]:
+    p = s.pos_ned_m
+    lat, lon, alt = pymap3d.ned2geodetic(float(p[0]), float(p[1]), float(p[2]), *s.home)
+    return float(lat), float(lon), float(alt)
 
 
 def _boot_ms(s: Snapshot) -> int:
@@ -107,17 +121,26 @@ def extended_sys_state(s: Snapshot, enc: mavlink.MAVLink) -> mavlink.MAVLink_mes
     return enc.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, s.landed_state)
 
 
-def home_position(home: HomeConfig, s: Snapshot,
-                  enc: mavlink.MAVLink) -> mavlink.MAVLink_message:
-    return enc.home_position_encode(round(home.lat_deg * 1e7),
-                                    round(home.lon_deg * 1e7),
-                                    round(home.alt_m * 1000), 0.0, 0.0, 0.0,
-                                    [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
+def home_position(s: Snapshot, enc: mavlink.MAVLink,
+                  local_xyz: bool = True) -> mavlink.MAVLink_message:
+    """HOME_POSITION: home's lat/lon/alt; x, y, z its local position (PX4), or zeros
+    (``local_xyz`` False: ArduPilot sends 0, 0, 0)."""
+    lat, lon, alt = s.home
+    x, y, z = (float(v) for v in _offset(s)) if local_xyz else (0.0, 0.0, 0.0)
+    return enc.home_position_encode(round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
+                                    x, y, z, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
                                     int(s.time_s * 1e6))
 
 
+def gps_global_origin(s: Snapshot, enc: mavlink.MAVLink) -> mavlink.MAVLink_message:
+    """GPS_GLOBAL_ORIGIN: the local frame's origin (degE7, mm AMSL)."""
+    lat, lon, alt = s.origin
+    return enc.gps_global_origin_encode(round(lat * 1e7), round(lon * 1e7),
+                                        round(alt * 1000), int(s.time_s * 1e6))
+
+
 def local_position_ned(s: Snapshot, enc: mavlink.MAVLink) -> mavlink.MAVLink_message:
-    p, v = s.pos_ned_m, s.vel_ned_m_s
+    p, v = s.pos_ned_m + _offset(s), s.vel_ned_m_s
     return enc.local_position_ned_encode(_boot_ms(s), float(p[0]), float(p[1]), float(p[2]),
                                          float(v[0]), float(v[1]), float(v[2]))
 
@@ -134,9 +157,8 @@ def attitude(s: Snapshot, enc: mavlink.MAVLink) -> mavlink.MAVLink_message:
     return enc.attitude_encode(_boot_ms(s), roll, pitch, s.yaw_rad, 0.0, 0.0, 0.0)
 
 
-def global_position_int(home: HomeConfig, s: Snapshot,
-                        enc: mavlink.MAVLink) -> mavlink.MAVLink_message:
-    lat, lon, alt = ned_to_global(s.pos_ned_m, home)
+def global_position_int(s: Snapshot, enc: mavlink.MAVLink) -> mavlink.MAVLink_message:
+    lat, lon, alt = _global_of(s)
     v = np.round(s.vel_ned_m_s * 100.0).astype(int)
     hdg = round(math.degrees(s.yaw_rad) % 360.0 * 100) % 36000
     return enc.global_position_int_encode(_boot_ms(s), round(lat * 1e7),

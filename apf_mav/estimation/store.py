@@ -28,6 +28,7 @@ class TrackStore:
     mode reports them); ``base_radius`` the sphere radius; ``reach`` the radius used for
     eviction (sphere radius or polygon circumradius); ``confirmed``, ``hits``,
     ``trials``, ``gated`` the M-of-N and gating counts; ``role`` GOAL/OBSTACLE;
+    ``from_global`` the last measurement was converted from WGS84;
     ``ids``, ``sources``, ``polygons``, ``keys`` object columns.
     """
 
@@ -45,6 +46,7 @@ class TrackStore:
             "stamp": np.zeros(cap), "down": np.zeros(cap), "down_var": np.zeros(cap),
             "base_radius": np.zeros(cap), "reach": np.zeros(cap),
             "confirmed": np.zeros(cap, dtype=bool), "is_polygon": np.zeros(cap, dtype=bool),
+            "from_global": np.zeros(cap, dtype=bool),
             "hits": np.zeros(cap, dtype=np.int32), "trials": np.zeros(cap, dtype=np.int32),
             "gated": np.zeros(cap, dtype=np.int32), "role": np.zeros(cap, dtype=np.int8),
             "ids": np.empty(cap, dtype=object), "sources": np.empty(cap, dtype=object),
@@ -66,6 +68,7 @@ class TrackStore:
     reach: FloatArray
     confirmed: npt.NDArray[np.bool_]
     is_polygon: npt.NDArray[np.bool_]
+    from_global: npt.NDArray[np.bool_]
     hits: npt.NDArray[np.int32]
     trials: npt.NDArray[np.int32]
     gated: npt.NDArray[np.int32]
@@ -93,8 +96,8 @@ class TrackStore:
         del self.row[self.keys[i]]
         if i != last:
             for name in ("x", "p", "stamp", "down", "down_var", "base_radius", "reach",
-                         "confirmed", "is_polygon", "hits", "trials", "gated", "role", "ids",
-                         "sources", "polygons", "keys"):
+                         "confirmed", "is_polygon", "from_global", "hits", "trials", "gated",
+                         "role", "ids", "sources", "polygons", "keys"):
                 col = getattr(self, name)
                 col[i] = col[last]
             self.row[self.keys[i]] = i
@@ -142,4 +145,29 @@ class TrackStore:
         st.confirmed[row] = False
         st.hits[row] = st.trials[row] = 1
         st.gated[row] = 0
+        st.from_global[row] = m.from_global
         self.set_shape(row, m.shape)
+
+    def rebase_global(self, rotation: FloatArray, translation: FloatArray) -> int:
+        """Move the rows converted from WGS84 into a new local frame: positions
+        ``p' = R p + t``, velocities and accelerations ``R v``; the down position of a
+        2-D row (``down``) likewise. The covariance block is unchanged: it is the same on
+        every axis (``I (x) P1``), which a rotation of the axes leaves as it is. Returns
+        the number of rows moved."""
+        rows = np.flatnonzero(self.from_global[:self.n])
+        if rows.size == 0:
+            return 0
+        n = self.ndim
+        x = self.x[rows]                              # (k, ndim, 3): per axis [p, v, a]
+        pos = np.zeros((rows.size, 3))
+        pos[:, :n] = x[:, :, 0]
+        if n == 2:
+            pos[:, 2] = self.down[rows]
+        pos = pos @ rotation.T + translation
+        r = rotation[:n, :n]
+        x[:, :, 0] = pos[:, :n]
+        x[:, :, 1] = x[:, :, 1] @ r.T
+        x[:, :, 2] = x[:, :, 2] @ r.T
+        self.x[rows] = x
+        self.down[rows] = pos[:, 2]
+        return int(rows.size)

@@ -47,7 +47,7 @@ log = logging.getLogger(__name__)
 
 COUNTER_NAMES = ("accepted", "rejected_gate", "dropped_old", "dropped_duplicate",
                  "rejected_skew", "rejected_full", "rejected_invalid", "created", "confirmed",
-                 "deleted", "reinitialised", "evicted", "clock_steps")
+                 "deleted", "reinitialised", "evicted", "clock_steps", "origin_rebases")
 #: the counters of which exactly one is incremented per ingested measurement
 OUTCOME_COUNTERS = ("accepted", "rejected_gate", "dropped_old", "dropped_duplicate",
                     "rejected_skew", "rejected_full", "rejected_invalid")
@@ -137,6 +137,20 @@ class TrackTable:
         self.counters["clock_steps"] += 1
         log.warning("wall clock stepped by %+.3f s: %d track stamps re-based", step, n)
         return step
+
+    def rebase_global(self, rotation: FloatArray, translation: FloatArray) -> int:
+        """The autopilot's local origin moved (an EKF reset): ``p' = R p + t``,
+        ``v' = R v`` for the tracks whose last measurement came in WGS84 (the receiver
+        converted those, so it must keep them in the vehicle's frame); tracks published in
+        local NED are left alone (their publisher speaks the vehicle's frame and follows
+        the reset with its next message; moving them too would count it twice). Counted
+        (``origin_rebases``) and logged; returns the number of tracks moved."""
+        moved = self._store.rebase_global(np.asarray(rotation, float),
+                                          np.asarray(translation, float))
+        self.counters["origin_rebases"] += 1
+        log.warning("local origin moved by %s m: %d global tracks re-based",
+                    np.round(np.asarray(translation, float), 3).tolist(), moved)
+        return moved
 
     # ---------------------------------------------------------------- ingest
     def ingest(self, m: Measurement, now_s: float) -> Result:
@@ -291,6 +305,7 @@ class TrackTable:
             m = ms[i]
             st.down[row] = m.pos_ned_m[2]
             st.down_var[row] = (m.pos_std_m or cfg.default_pos_std_m) ** 2
+            st.from_global[row] = m.from_global
             self._store.set_shape(row, m.shape)  # the latest shape wins
             results[i] = (True, None)
         self.counters["accepted"] += int(ok.size)
@@ -329,6 +344,7 @@ class TrackTable:
         st.x[row], st.p[row], st.stamp[row] = x, p, m.stamp_s
         st.gated[row] = 0
         st.down[row], st.down_var[row] = m.pos_ned_m[2], r[0]
+        st.from_global[row] = m.from_global
         self._store.set_shape(row, m.shape)
         self.counters["accepted"] += 1
         if tentative:

@@ -41,6 +41,10 @@ class Measurement:
         Vertices are metres relative to ``pos_ned_m`` in the (north, east) plane.
     source_key : str or None
         The Zenoh key the sample arrived on (tracks are identified per source).
+    from_global : bool
+        The message gave WGS84 coordinates, converted to local NED by the receiver with
+        the autopilot's origin (:mod:`apf_mav.estimation.geodetic`): such a track moves
+        with the frame when the origin changes (:meth:`TrackTable.rebase_global`).
     """
 
     track_id: str
@@ -53,6 +57,7 @@ class Measurement:
     vel_std_m_s: float | None = None
     shape: Shape = None
     source_key: str | None = None
+    from_global: bool = False
 
 
 @dataclass(frozen=True, slots=True)

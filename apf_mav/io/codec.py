@@ -1,7 +1,12 @@
-"""Track message v1 codec: strict JSON decoding with a precise reason for every rejection.
+"""Track message codec (v1 and v2): strict JSON decoding with a precise reason for every
+rejection.
 
-The wire format (``../shared/DESIGN.md``, schema ``apf_mav/schemas/track-v1.json``) is a
-UTF-8 JSON object, one track per Zenoh sample, or a batch ``{"tracks": [...]}``.
+The wire format (``../shared/DESIGN.md``, schemas ``apf_mav/schemas/track-v1.json`` and
+``track-v2.json``) is a UTF-8 JSON object, one track per Zenoh sample, or a batch
+``{"tracks": [...]}``. Version 2 (``apf-mav/track/2``) adds ``"frame": "global"``: WGS84
+``position = [lat, lon, alt]`` with an ``altitude_ref`` (:mod:`apf_mav.io.globaltrack`),
+converted to local NED with the receiver's :class:`~apf_mav.estimation.geodetic.GeoFrame`;
+everything else is v1's, and v1 messages are read unchanged.
 :func:`decode` checks, in this order, and stops at the first failure of each track:
 
 1. before parsing: payload size (``CodecLimits.max_payload_bytes``) and nesting depth
@@ -20,10 +25,8 @@ it never raises, whatever the bytes (fuzzed in ``tests/property/test_fuzz_inputs
 
 from __future__ import annotations
 
-import json
 import logging
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,6 +34,7 @@ import numpy as np
 
 from apf_mav.estimation import bounds as B
 from apf_mav.estimation.config import EstimationConfig
+from apf_mav.estimation.geodetic import GeoFrame
 from apf_mav.estimation.types import FloatArray, Measurement, Role, Shape
 from apf_mav.io.fields import (
     VECTOR_BOUNDS,
@@ -42,18 +46,23 @@ from apf_mav.io.fields import (
     optional_vector,
     vector,
 )
+from apf_mav.io.globaltrack import Held, geodetic_position, to_local
 from apf_mav.io.shapes import is_convex, polygon_problem
 from apf_mav.io.strictjson import StrictJsonError, loads_strict
 
 log = logging.getLogger(__name__)
-__all__ = ["CodecLimits", "Decoded", "decode", "encode_batch", "encode_track", "is_convex",
+__all__ = ["CodecLimits", "Decoded", "decode", "decode_object", "encode_batch",
+           "encode_global_track", "encode_track", "global_track_object", "is_convex",
            "measurement_to_json", "polygon_problem", "track_object"]
 
 SCHEMA_V1 = "apf-mav/track/1"
-FRAMES = ("local_ned",)
+SCHEMA_V2 = "apf-mav/track/2"
+SCHEMAS = (SCHEMA_V1, SCHEMA_V2)
+FRAMES = ("local_ned", "global")
 ROLES = ("goal", "obstacle")
 TRACK_FIELDS = ("schema", "id", "role", "stamp", "frame", "position", "velocity",
                 "acceleration", "position_std", "velocity_std", "shape")
+TRACK_FIELDS_V2 = (*TRACK_FIELDS, "altitude_ref")
 ID_MAX_CHARS = 64
 
 
@@ -104,11 +113,14 @@ class Decoded:
 
     ``raw`` is the track's JSON object as received when the payload parsed and the track
     is an object (even if rejected), else ``None`` (also for a batch refused as a whole).
+    ``held``: the track is valid but global, and the receiver has no origin (or no home
+    altitude for ``relative_home``) yet: ``reason`` says which.
     """
 
     measurement: Measurement | None
     reason: str | None
     raw: dict[str, Any] | None
+    held: bool = False  # a valid global track the receiver cannot place yet (no origin)
 
     @property
     def accepted(self) -> bool:
@@ -116,36 +128,46 @@ class Decoded:
 
 
 _FIELD_SET = frozenset(TRACK_FIELDS)
+_FIELD_SET_V2 = frozenset(TRACK_FIELDS_V2)
 _REQUIRED = ("schema", "id", "role", "position")
 _REQUIRED_SET = frozenset(_REQUIRED)
 
 
-def _check_header(obj: dict[str, Any]) -> tuple[str, Role]:
-    if not _FIELD_SET.issuperset(obj):
-        unknown = next(k for k in obj if k not in _FIELD_SET)
-        raise Reject(f"unknown field {unknown[:40]!r} (allowed: {', '.join(TRACK_FIELDS)})")
+def _check_header(obj: dict[str, Any]) -> tuple[str, Role, bool]:
+    """(id, role, is_global) of a track object whose structure is right so far."""
+    schema = obj.get("schema")
+    v2 = schema == SCHEMA_V2
+    fields, names = (_FIELD_SET_V2, TRACK_FIELDS_V2) if v2 else (_FIELD_SET, TRACK_FIELDS)
+    if not fields.issuperset(obj):
+        unknown = next(k for k in obj if k not in fields)
+        raise Reject(f"unknown field {unknown[:40]!r} (allowed: {', '.join(names)})")
     if not _REQUIRED_SET.issubset(obj):
         missing = next(k for k in _REQUIRED if k not in obj)
         raise Reject(f"missing required field {missing!r}")
-    schema = obj["schema"]
     if not isinstance(schema, str):
         raise Reject(f"schema: expected a string, got {json_type(schema)}")
-    if schema != SCHEMA_V1:
+    if schema not in SCHEMAS:
         raise Reject(f"schema: unknown schema {schema[:40]!r} (this decoder reads "
-                      f"{SCHEMA_V1!r})")
+                      f"{SCHEMA_V1!r} and {SCHEMA_V2!r})")
     track_id = obj["id"]
     if not isinstance(track_id, str):
         raise Reject(f"id: expected a string, got {json_type(track_id)}")
     if not 1 <= len(track_id) <= ID_MAX_CHARS:
         raise Reject(f"id: expected 1-{ID_MAX_CHARS} characters, got {len(track_id)}")
     role: Role = "goal" if choice(obj["role"], "role", "role", ROLES) == "goal" else "obstacle"
-    if obj.get("frame") is not None:
-        frame = obj["frame"]
+    frame = obj.get("frame")
+    if frame is not None:
         if not isinstance(frame, str):
             raise Reject(f"frame: expected a string, got {json_type(frame)}")
         if frame not in FRAMES:
-            raise Reject(f"frame: unsupported frame {frame[:40]!r} (only 'local_ned' for now)")
-    return track_id, role
+            raise Reject(f"frame: unsupported frame {frame[:40]!r} (expected 'local_ned' or "
+                          "'global')")
+        if frame == "global" and not v2:
+            raise Reject(f"frame: 'global' needs schema {SCHEMA_V2!r} (this message says "
+                          f"{SCHEMA_V1!r})")
+    if frame != "global" and obj.get("altitude_ref") is not None:
+        raise Reject("altitude_ref: only for frame 'global'")
+    return track_id, role, frame == "global"
 
 
 def _stamp(obj: dict[str, Any], now_s: float, limits: CodecLimits) -> float:
@@ -198,33 +220,54 @@ def _polygon(value: Any, limits: CodecLimits) -> FloatArray:
     return vertices
 
 
-def _track(obj: Any, now_s: float, limits: CodecLimits, source_key: str | None) -> Measurement:
+def _track(obj: Any, now_s: float, limits: CodecLimits, source_key: str | None,
+           geo: GeoFrame | None = None) -> Measurement:
     if not isinstance(obj, dict):
         raise Reject(f"expected a JSON object, got {json_type(obj)}")
-    track_id, role = _check_header(obj)
-    pos = vector(obj["position"], "position", 3, *VECTOR_BOUNDS["position"])
+    track_id, role, is_global = _check_header(obj)
+    fix = geodetic_position(obj) if is_global else None
+    pos = None if is_global else vector(obj["position"], "position", 3,
+                                        *VECTOR_BOUNDS["position"])
     vel = optional_vector(obj, "velocity")
     acc = optional_vector(obj, "acceleration")
     pos_std = optional_std(obj, "position_std")
     vel_std = optional_std(obj, "velocity_std")
     shape = _shape(obj, limits)
     stamp = _stamp(obj, now_s, limits)
+    if fix is not None:  # every field checked: now place it (or hold it back)
+        pos, vel, acc = to_local(geo, fix, vel, acc)
+    if pos is None:
+        raise Reject("position: missing")  # unreachable: one of the branches set it
     return Measurement(track_id=track_id, role=role, stamp_s=stamp, pos_ned_m=pos,
                        vel_ned_m_s=vel, acc_ned_m_s2=acc, pos_std_m=pos_std,
-                       vel_std_m_s=vel_std, shape=shape, source_key=source_key)
+                       vel_std_m_s=vel_std, shape=shape, source_key=source_key,
+                       from_global=fix is not None)
 
 
 def _one(obj: Any, now_s: float, limits: CodecLimits, source_key: str | None,
-         prefix: str = "") -> Decoded:
+         prefix: str = "", geo: GeoFrame | None = None) -> Decoded:
     raw = obj if isinstance(obj, dict) else None
     try:
-        return Decoded(_track(obj, now_s, limits, source_key), None, raw)
+        return Decoded(_track(obj, now_s, limits, source_key, geo), None, raw)
+    except Held as exc:
+        return Decoded(None, f"{prefix}{exc}", raw, held=True)
     except Reject as exc:
         return Decoded(None, f"{prefix}{exc}", raw)
 
 
+def decode_object(obj: Any, now_s: float, limits: CodecLimits = CodecLimits(),
+                  source_key: str | None = None, geo: GeoFrame | None = None) -> Decoded:
+    """Judge one already-parsed track object exactly as :func:`decode` judges a track of
+    a payload (the ROS 2 bridge builds such objects from CDR messages). Never raises."""
+    try:
+        return _one(obj, now_s, limits, source_key, "", geo)
+    except Exception as exc:  # total, like decode
+        log.exception("track decoder error")
+        return Decoded(None, f"decoder error: {type(exc).__name__}", None)
+
+
 def decode(payload: bytes, now_s: float, limits: CodecLimits = CodecLimits(),
-           source_key: str | None = None) -> list[Decoded]:
+           source_key: str | None = None, geo: GeoFrame | None = None) -> list[Decoded]:
     """Decode one Zenoh sample into one :class:`Decoded` per track.
 
     Parameters
@@ -237,6 +280,9 @@ def decode(payload: bytes, now_s: float, limits: CodecLimits = CodecLimits(),
     limits : CodecLimits
     source_key : str, optional
         The key expression the sample arrived on, copied into each measurement.
+    geo : GeoFrame, optional
+        The vehicle's local frame (the autopilot's origin) for v2 global tracks; None:
+        they are held back (``Decoded.held``).
 
     Returns
     -------
@@ -246,14 +292,14 @@ def decode(payload: bytes, now_s: float, limits: CodecLimits = CodecLimits(),
         ``decoder error: ...`` (the fuzz tests assert it never happens).
     """
     try:
-        return _decode(payload, now_s, limits, source_key)
+        return _decode(payload, now_s, limits, source_key, geo)
     except Exception as exc:  # the codec is total: the loop must never see a raise
         log.exception("track decoder error")
         return [Decoded(None, f"decoder error: {type(exc).__name__}", None)]
 
 
 def _decode(payload: bytes, now_s: float, limits: CodecLimits,
-            source_key: str | None) -> list[Decoded]:
+            source_key: str | None, geo: GeoFrame | None) -> list[Decoded]:
     if not math.isfinite(now_s):
         return [Decoded(None, f"receive time {now_s} is not finite", None)]
     try:
@@ -261,7 +307,7 @@ def _decode(payload: bytes, now_s: float, limits: CodecLimits,
     except StrictJsonError as exc:
         return [Decoded(None, str(exc), None)]
     if not (isinstance(obj, dict) and "tracks" in obj):
-        return [_one(obj, now_s, limits, source_key)]
+        return [_one(obj, now_s, limits, source_key, "", geo)]
     extra = [k for k in obj if k != "tracks"]
     if extra:
         return [Decoded(None, f"unknown field {extra[0][:40]!r} in a batch (a batch holds "
@@ -274,91 +320,28 @@ def _decode(payload: bytes, now_s: float, limits: CodecLimits,
     if len(tracks) > limits.max_batch:
         return [Decoded(None, f"tracks: batch of {len(tracks)} tracks exceeds the limit of "
                         f"{limits.max_batch}", None)]
-    return [_one(t, now_s, limits, source_key, f"tracks[{i}]: ") for i, t in enumerate(tracks)]
+    return [_one(t, now_s, limits, source_key, f"tracks[{i}]: ", geo)
+            for i, t in enumerate(tracks)]
 
 
-# -------------------------------------------------------------------- encode
-def _listify(name: str, value: Sequence[float] | FloatArray | None,
-             length: int = 3) -> list[float] | None:
-    if value is None:
-        return None
-    out = [float(v) for v in np.asarray(value, dtype=float).reshape(-1)]
-    if len(out) != length or not all(math.isfinite(v) for v in out):
-        raise ValueError(f"{name}: expected {length} finite numbers, got {value!r}")
-    return out
+# the encoders live in apf_mav.io.encode (imported here so both paths work)
+from apf_mav.io.encode import (  # noqa: E402
+    encode_batch,
+    encode_global_track,
+    encode_track,
+    global_track_object,
+    measurement_to_json,
+    track_object,
+)
 
 
-def track_object(id: str, role: str, position: Sequence[float] | FloatArray,
-                 velocity: Sequence[float] | FloatArray | None = None,
-                 acceleration: Sequence[float] | FloatArray | None = None,
-                 stamp: float | None = None, position_std: float | None = None,
-                 velocity_std: float | None = None,
-                 shape: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The v1 JSON object for one track (see :func:`encode_track`), for building batches."""
-    obj: dict[str, Any] = {"schema": SCHEMA_V1, "id": id, "role": role, "frame": "local_ned",
-                           "position": _listify("position", position)}
-    for name, vec in (("velocity", velocity), ("acceleration", acceleration)):
-        if vec is not None:
-            obj[name] = _listify(name, vec)
-    for name, val in (("stamp", stamp), ("position_std", position_std),
-                      ("velocity_std", velocity_std)):
-        if val is not None:
-            obj[name] = float(val)
-    if shape is not None:
-        obj["shape"] = shape
-    return obj
-
-
-def encode_track(id: str, role: str, position: Sequence[float] | FloatArray,
-                 velocity: Sequence[float] | FloatArray | None = None,
-                 acceleration: Sequence[float] | FloatArray | None = None,
-                 stamp: float | None = None, position_std: float | None = None,
-                 velocity_std: float | None = None,
-                 shape: dict[str, Any] | None = None) -> bytes:
-    """Encode one track as a v1 message (UTF-8 JSON bytes).
-
-    Parameters
-    ----------
-    id : str
-        1-64 characters.
-    role : {'goal', 'obstacle'}
-    position, velocity, acceleration : 3 numbers
-        Local NED metres, m/s, m/s^2.
-    stamp : float, optional
-        UNIX epoch seconds; the receiver uses its receive time if omitted.
-    position_std, velocity_std : float, optional
-        1-sigma noise (m, m/s), > 0.
-    shape : dict, optional
-        ``{"type": "sphere", "radius": r}`` or ``{"type": "polygon", "vertices": [[x, y],
-        ...]}`` (convex, relative to position).
-
-    Raises
-    ------
-    ValueError
-        If the result would not pass :func:`decode` (apart from the stamp's age): the
-        message says which field is wrong.
-    """
-    obj = track_object(id, role, position, velocity, acceleration, stamp, position_std,
-                       velocity_std, shape)
+def check_track(obj: dict[str, Any]) -> str | None:
+    """Why the encoders' ``obj`` would not pass :func:`decode` whatever the stamp's age and
+    the receiver's origin, or None (a global track only the origin can place is fine)."""
     try:
         _track(obj, obj.get("stamp", 0.0), CodecLimits(), None)
+    except Held:
+        return None
     except Reject as exc:
-        raise ValueError(str(exc)) from None
-    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
-
-
-def encode_batch(tracks: Sequence[dict[str, Any]]) -> bytes:
-    """Encode ``{"tracks": [...]}`` from objects made by :func:`track_object`."""
-    return json.dumps({"tracks": list(tracks)}, separators=(",", ":"),
-                      allow_nan=False).encode()
-
-
-def measurement_to_json(m: Measurement) -> dict[str, Any]:
-    """A decoded measurement back as a v1 JSON object (what ``tracks echo`` prints)."""
-    shape: dict[str, Any] | None = None
-    if m.shape is not None and m.shape[0] == "sphere":
-        shape = {"type": "sphere", "radius": float(m.shape[1])}
-    elif m.shape is not None:
-        shape = {"type": "polygon", "vertices": np.asarray(m.shape[1]).tolist()}
-    return track_object(m.track_id, m.role, m.pos_ned_m, m.vel_ned_m_s, m.acc_ned_m_s2,
-                        m.stamp_s, m.pos_std_m, m.vel_std_m_s, shape)
+        return str(exc)
+    return None

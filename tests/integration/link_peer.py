@@ -70,6 +70,7 @@ class PeerAutopilot:
         self.offboard_mode = self.table[offb]
         self.custom_mode = self.table["LOITER"]
         self.commands: list[tuple[int, int, int, int]] = []  # (cmd, confirmation, sys, comp)
+        self.requests: list[int] = []  # message ids asked for with MAV_CMD_REQUEST_MESSAGE
         self._later: list[tuple[float, Any]] = []
         self.changed = threading.Condition(self.lock)
         self._stop = threading.Event()
@@ -156,6 +157,10 @@ class PeerAutopilot:
 
     def _on_command(self, m: Any) -> None:
         src = (m.get_srcSystem(), m.get_srcComponent())
+        if m.command == 512:  # MAV_CMD_REQUEST_MESSAGE (the link asks for its origin)
+            with self.lock:
+                self.requests.append(int(m.param1))
+            return  # this peer has no such message to give
         with self.lock:
             self.commands.append((m.command, m.confirmation, *src))
         if self.mav2 is not None:

@@ -201,7 +201,7 @@ def test_takeoff_then_loiter_at_mis_takeoff_alt(px4: tuple[MockAutopilot, ApClie
     assert ap.truth().landed
 
 
-def test_health_landed_state_and_flat_earth_global_position() -> None:
+def test_health_landed_state_and_wgs84_global_position() -> None:
     port = free_udp_port()
     north, east = 100.0, -50.0
     with MockAutopilot(_config(port), initial_position_ned=(north, east, 0.0)) as ap:
@@ -216,14 +216,21 @@ def test_health_landed_state_and_flat_earth_global_position() -> None:
             assert c.wait("EXTENDED_SYS_STATE").landed_state == m.MAV_LANDED_STATE_ON_GROUND
             g = c.wait("GLOBAL_POSITION_INT")
             home = ap.config.home
-            r = 6_378_137.0  # flat earth around home: dlat = n / R, dlon = e / (R cos lat0)
-            lat = home.lat_deg + math.degrees(north / r)
-            lon = home.lon_deg + math.degrees(east / (r * math.cos(math.radians(home.lat_deg))))
-            assert g.lat == round(lat * 1e7) and g.lon == round(lon * 1e7)
-            assert g.alt == round(home.alt_m * 1000) and g.relative_alt == 0
+            # WGS84 radii of curvature at home: meridian M, prime vertical N; 100 m away the
+            # first-order offsets dlat = n / M, dlon = e / (N cos lat0) are exact to < 1 mm
+            a, e2 = 6_378_137.0, 6.69437999014e-3
+            s2 = math.sin(math.radians(home.lat_deg)) ** 2
+            m_r = a * (1.0 - e2) / (1.0 - e2 * s2) ** 1.5
+            n_r = a / math.sqrt(1.0 - e2 * s2)
+            lat = home.lat_deg + math.degrees(north / m_r)
+            lon = home.lon_deg + math.degrees(east / (n_r * math.cos(math.radians(home.lat_deg))))
+            assert abs(g.lat - lat * 1e7) <= 1.0 and abs(g.lon - lon * 1e7) <= 1.0
+            # 112 m from home on the ellipsoid's tangent plane: the surface is 1 mm lower
+            assert abs(g.alt - home.alt_m * 1000) <= 2 and g.relative_alt == 0
             hp = c.wait("HOME_POSITION")
             assert (hp.latitude, hp.longitude) == (round(home.lat_deg * 1e7),
                                                    round(home.lon_deg * 1e7))
+            assert (hp.x, hp.y, hp.z) == (0.0, 0.0, 0.0)  # home is the origin at boot
             c.wait("ATTITUDE")
             c.wait("SYSTEM_TIME")
         finally:

@@ -113,13 +113,20 @@ REASONS = [
     ({k: v for k, v in good().items() if k != "id"}, "missing required field 'id'", True),
     ({k: v for k, v in good().items() if k != "schema"}, "missing required field 'schema'",
      True),
-    (good(schema="apf-mav/track/2"),
-     "schema: unknown schema 'apf-mav/track/2' (this decoder reads 'apf-mav/track/1')", True),
+    (good(schema="apf-mav/track/3"),
+     "schema: unknown schema 'apf-mav/track/3' (this decoder reads 'apf-mav/track/1' and "
+     "'apf-mav/track/2')", True),
     (good(id=""), "id: expected 1-64 characters, got 0", True),
     (good(id="x" * 65), "id: expected 1-64 characters, got 65", True),
     (good(id=7), "id: expected a string, got number", True),
     (good(role="target"), "role: unknown role 'target' (expected 'goal' or 'obstacle')", True),
-    (good(frame="enu"), "frame: unsupported frame 'enu' (only 'local_ned' for now)", True),
+    (good(frame="enu"), "frame: unsupported frame 'enu' (expected 'local_ned' or 'global')",
+     True),
+    (good(frame="global", altitude_ref="amsl"), "unknown field 'altitude_ref' (allowed: "
+     "schema, id, role, stamp, frame, position, velocity, acceleration, position_std, "
+     "velocity_std, shape)", True),
+    (good(frame="global"), "frame: 'global' needs schema 'apf-mav/track/2' (this message "
+     "says 'apf-mav/track/1')", True),
     (good(colour="red"), "unknown field 'colour' (allowed: schema, id, role, stamp, frame, "
      "position, velocity, acceleration, position_std, velocity_std, shape)", True),
     (good(position_std=-1.0), "position_std: -1 m is outside [0.001, 10000] m", True),

@@ -31,11 +31,11 @@ from __future__ import annotations
 
 from apf_mav.io.mavlink.interfaces import Commander, SetpointSink, TelemetrySource, VehicleLink
 from apf_mav.io.mavlink.settings import ConnectionSpec, LinkSettings, parse_connection_string
-from apf_mav.io.mavlink.types import CommandResult, LinkError, LinkStats, Telemetry
+from apf_mav.io.mavlink.types import CommandResult, LinkError, LinkStats, Telemetry, YawTarget
 
 __all__ = ["CommandResult", "Commander", "ConnectionSpec", "LinkError", "LinkSettings",
            "LinkStats", "SetpointSink", "Telemetry", "TelemetrySource", "VehicleLink",
-           "connect_link", "parse_connection_string"]
+           "YawTarget", "connect_link", "parse_connection_string"]
 
 
 def connect_link(settings: LinkSettings) -> VehicleLink:

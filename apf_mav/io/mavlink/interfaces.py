@@ -21,7 +21,7 @@ from typing import Protocol, Self, runtime_checkable
 import numpy as np
 
 from apf_mav.io.mavlink.settings import LinkSettings
-from apf_mav.io.mavlink.types import CommandResult, LinkStats, Telemetry
+from apf_mav.io.mavlink.types import CommandResult, LinkStats, Telemetry, YawTarget
 
 
 @runtime_checkable
@@ -47,10 +47,13 @@ class SetpointSink(Protocol):
     """Setpoints and the companion's heartbeat, sent from the control loop itself."""
 
     def send_velocity(self, vel_ned_m_s: np.ndarray, acc_ned_m_s2: np.ndarray | None = None,
-                      ) -> None:
+                      yaw: YawTarget | None = None) -> None:
         """Send one local-NED velocity setpoint (m/s), with acceleration feed-forward
-        (m/s^2) where the dialect takes it (never to an ArduPilot rover). type_mask 3527
-        (velocity only) or 3079 (velocity + acceleration). ValueError on a non-finite
+        (m/s^2) where the dialect takes it (never to an ArduPilot rover) and a yaw or yaw
+        rate where the vehicle honours it (not to rovers: PX4 ignores it, ArduPilot
+        steers along the velocity). type_mask from
+        :func:`~apf_mav.io.mavlink.protocol.velocity_mask` (3527 velocity only, 3079 with
+        acceleration, 2503 / 1479 with yaw / yaw rate, ...). ValueError on a non-finite
         value or a shape other than (3,); nothing is sent then."""
         ...
 

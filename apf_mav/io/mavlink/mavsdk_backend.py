@@ -12,9 +12,13 @@ MavlinkDirect), not the old gRPC API.
   (target_sysid, target_compid), and enter the same checks as the pymavlink backend's
   (:class:`~apf_mav.io.mavlink.state.AutopilotView`: finite, in range, aged by the
   autopilot's ``time_boot_ms``); MAVSDK writes a NaN as JSON null, which is refused.
-  Landed state, home and yaw from the Telemetry plugin.
+  Landed state from the Telemetry plugin; HOME_POSITION, GPS_GLOBAL_ORIGIN (requested
+  with MAV_CMD_REQUEST_MESSAGE until heard) and ATTITUDE through MavlinkDirect, into the
+  same checks.
 - Setpoints: ``Offboard.set_velocity_ned`` (MAVSDK sends type_mask 2503: velocity + yaw;
-  the yaw sent is the vehicle's yaw when the stream began, so it does not turn).
+  the yaw sent is the setpoint's yaw target when given, else the vehicle's yaw when the
+  stream began, so it does not turn). MAVSDK's velocity setpoint has no yaw *rate*: a
+  rate target is sent as the heading it reaches in one 0.05 s re-send period.
   MAVSDK offboard has no velocity + acceleration setpoint without a position target, so
   ``acc_ned_m_s2`` is checked but not sent.
 - MAVSDK re-sends the last setpoint at 20 Hz by itself from the first ``set_*`` call on.
@@ -57,6 +61,7 @@ from apf_mav.io.mavlink.mavsdk_commands import (
     CommandPool,
     Outcome,
     call,
+    command_long,
     direct_command,
     route_mavsdk_logs,
 )
@@ -67,6 +72,7 @@ from apf_mav.io.mavlink.types import (
     LinkError,
     LinkStats,
     Telemetry,
+    YawTarget,
     check_vector,
     resolved_future,
 )
@@ -108,6 +114,7 @@ class MavsdkLink(VehicleLink):
         self._last_sp_s: float | None = None  # None: MAVSDK is not re-sending anything
         self._braked = False
         self._stream_yaw_deg: float | None = None
+        self._origin_asked_s = -math.inf
         self._commands = CommandPool(self._stats, self._lock)
         self._closed = False
         self._stop = threading.Event()
@@ -135,6 +142,7 @@ class MavsdkLink(VehicleLink):
                     self._try_attach()
                 else:
                     self._watchdog(time.monotonic())
+                    self._request_origin(time.monotonic())
             except MavsdkError:  # a MAVSDK error must not kill the watchdog
                 log.exception("MAVSDK link thread")
 
@@ -152,9 +160,10 @@ class MavsdkLink(VehicleLink):
                            Offboard(chosen))
         plugins.direct.subscribe_message("HEARTBEAT", self._on_heartbeat)
         plugins.direct.subscribe_message("LOCAL_POSITION_NED", self._on_position)
+        plugins.direct.subscribe_message("HOME_POSITION", self._on_home)
+        plugins.direct.subscribe_message("GPS_GLOBAL_ORIGIN", self._on_origin)
+        plugins.direct.subscribe_message("ATTITUDE", self._on_attitude)
         plugins.telemetry.subscribe_landed_state(self._on_landed)
-        plugins.telemetry.subscribe_attitude_euler(self._on_attitude)
-        plugins.telemetry.subscribe_home(self._on_home)
         with self._lock:
             self._system, self._plugins = chosen, plugins
         log.info("MAVSDK: autopilot %d attached", self.settings.target_sysid)
@@ -231,34 +240,69 @@ class MavsdkLink(VehicleLink):
     def _on_landed(self, landed: Any, _ud: Any) -> None:
         self._view.on_landed(int(landed))
 
-    def _on_home(self, home: Any, _ud: Any) -> None:
-        alt = float(home.absolute_altitude_m)
-        if math.isfinite(alt):  # NaN is MAVSDK's "not known yet"
-            self._view.on_home(alt)
+    def _on_home(self, msg: MavlinkMessage, _ud: Any) -> None:
+        if not self._pinned(msg) or (f := self._fields(msg)) is None:
+            return
+        self._view.on_home_position(f.get("latitude"), f.get("longitude"), f.get("altitude"),
+                                    (f.get("x"), f.get("y"), f.get("z")))
 
-    def _on_attitude(self, euler: Any, _ud: Any) -> None:
-        yaw = float(euler.yaw_deg)
-        if math.isfinite(yaw) and abs(yaw) <= 360.0:
-            with self._lock:
-                self._yaw_deg = yaw
+    def _on_origin(self, msg: MavlinkMessage, _ud: Any) -> None:
+        if not self._pinned(msg) or (f := self._fields(msg)) is None:
+            return
+        self._view.on_global_origin(f.get("latitude"), f.get("longitude"), f.get("altitude"))
+
+    def _on_attitude(self, msg: MavlinkMessage, _ud: Any) -> None:
+        if not self._pinned(msg) or (f := self._fields(msg)) is None:
+            return
+        if self._view.on_attitude(f.get("yaw")):
+            tel = self._view.telemetry()
+            if tel is not None and tel.yaw_rad is not None:
+                with self._lock:
+                    self._yaw_deg = math.degrees(tel.yaw_rad)
+
+    def _request_origin(self, now: float) -> None:
+        """MAV_CMD_REQUEST_MESSAGE for GPS_GLOBAL_ORIGIN / HOME_POSITION while not heard,
+        every ``origin_request_s`` (fire and forget)."""
+        every = self.settings.origin_request_s
+        if every <= 0.0 or now - self._origin_asked_s < every:
+            return
+        self._origin_asked_s = now
+        with self._lock:
+            plugins = self._plugins
+        if plugins is None:
+            return
+        gps_missing, home_missing = self._view.origin_requested()
+        for missing, msg_id in ((gps_missing, p.MSG_ID_GPS_GLOBAL_ORIGIN),
+                                (home_missing, p.MSG_ID_HOME_POSITION)):
+            if missing:
+                plugins.direct.send_message(command_long(
+                    self.settings, p.MavCmd.REQUEST_MESSAGE, (float(msg_id),)))
 
     # ---------------------------------------------------------------- setpoints
     def send_velocity(self, vel_ned_m_s: np.ndarray, acc_ned_m_s2: np.ndarray | None = None,
-                      ) -> None:
-        """``Offboard.set_velocity_ned``; acceleration is checked but not sent (see the
-        module docstring). Feeds the watchdog. ValueError on non-finite input; dropped
-        (nothing to send to) before the autopilot is found."""
+                      yaw: YawTarget | None = None) -> None:
+        """``Offboard.set_velocity_ned``; acceleration is checked but not sent, a yaw
+        target becomes the setpoint's yaw (see the module docstring). Feeds the watchdog.
+        ValueError on non-finite input; dropped (nothing to send to) before the autopilot
+        is found."""
         vel = check_vector("vel_ned_m_s", vel_ned_m_s)
         if acc_ned_m_s2 is not None:
             check_vector("acc_ned_m_s2", acc_ned_m_s2)
         if self._closed:
             raise LinkError("the MAVLink link is closed")
+        dv = self._view.dialect_vehicle()
+        yaw_deg = None
+        if yaw is not None and (dv is None or p.yaw_honoured(*dv)):
+            yaw_deg = math.degrees(yaw.yaw_rad) if yaw.yaw_rad is not None else \
+                self._yaw_deg + math.degrees(float(yaw.yaw_rate_rad_s or 0.0)) * WATCH_S * 2.5
         with self._lock:
             if self._plugins is None:
                 self._stats.unsent_no_peer += 1
                 return
             self._last_sp_s = time.monotonic()
             self._braked = False
+            if yaw_deg is not None and math.isfinite(yaw_deg):
+                self._stream_yaw_deg = yaw_deg
         self._set_velocity(vel)
         with self._lock:
             self._stats.setpoints_sent += 1

@@ -60,9 +60,9 @@ def call(method: Callable[[], Any]) -> Outcome:
     return _R.ACCEPTED, ""
 
 
-def direct_command(direct: MavlinkDirect, settings: LinkSettings, command: int,
-                   params: tuple[float, ...]) -> Outcome:
-    """COMMAND_LONG through MavlinkDirect (MAVSDK matches the ACK and retries)."""
+def command_long(settings: LinkSettings, command: int,
+                 params: tuple[float, ...]) -> MavlinkMessage:
+    """A COMMAND_LONG to the pinned autopilot as a MavlinkDirect message."""
     full = list(params) + [0.0] * (7 - len(params))
     fields = {"target_system": settings.target_sysid,
               "target_component": settings.target_compid, "command": command,
@@ -71,10 +71,15 @@ def direct_command(direct: MavlinkDirect, settings: LinkSettings, command: int,
               # string "nan" would silently become 0.0 (lat/lon 0!)
               **{f"param{i + 1}": full[i] if math.isfinite(full[i]) else None
                  for i in range(7)}}
-    msg = MavlinkMessage("COMMAND_LONG", settings.own_sysid, settings.resolved_own_compid,
-                         settings.target_sysid, settings.target_compid, json.dumps(fields))
+    return MavlinkMessage("COMMAND_LONG", settings.own_sysid, settings.resolved_own_compid,
+                          settings.target_sysid, settings.target_compid, json.dumps(fields))
+
+
+def direct_command(direct: MavlinkDirect, settings: LinkSettings, command: int,
+                   params: tuple[float, ...]) -> Outcome:
+    """COMMAND_LONG through MavlinkDirect (MAVSDK matches the ACK and retries)."""
     try:
-        ack = direct.send_command(msg)
+        ack = direct.send_command(command_long(settings, command, params))
     except MavlinkDirectError as e:
         return None, e.result.name
     try:

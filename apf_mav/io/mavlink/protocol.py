@@ -248,6 +248,9 @@ def takeoff_params(dialect: str | None, alt_m: float,
     return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, float(alt_m))
 
 
+MSG_ID_GPS_GLOBAL_ORIGIN = 49
+MSG_ID_HOME_POSITION = 242
+
 # --------------------------------------------------------------------------------------
 # SET_POSITION_TARGET_LOCAL_NED
 # --------------------------------------------------------------------------------------
@@ -273,6 +276,7 @@ MASK_VELOCITY = 3527  # 0x0DC7: velocity only
 MASK_VELOCITY_YAW = 2503  # velocity + yaw (what MAVSDK's set_velocity_ned sends)
 MASK_VELOCITY_YAW_RATE = 1479
 MASK_VELOCITY_ACCEL = 3079  # velocity + acceleration feed-forward
+MASK_VELOCITY_ACCEL_YAW = 2055  # velocity + acceleration + yaw
 MASK_VELOCITY_ACCEL_YAW_RATE = 1031
 MASK_POSITION = 3576  # position only (velocity, acceleration, yaw, yaw rate ignored)
 ACCEL_IGNORE_BITS = TypeMask.IGNORE_AX | TypeMask.IGNORE_AY | TypeMask.IGNORE_AZ
@@ -283,6 +287,25 @@ MAV_FRAME_LOCAL_NED = 1
 MAV_FRAME_LOCAL_OFFSET_NED = 7  # ArduPilot only: position relative to the vehicle
 MAV_FRAME_BODY_NED = 8
 MAV_FRAME_BODY_OFFSET_NED = 9  # ArduPilot only: like BODY_NED
+
+
+def velocity_mask(accel: bool, yaw: bool, yaw_rate: bool) -> int:
+    """The type_mask of a velocity setpoint with acceleration feed-forward, a yaw angle or
+    a yaw rate (at most one of yaw and yaw rate)."""
+    if yaw and yaw_rate:
+        raise ValueError("a setpoint takes a yaw angle or a yaw rate, not both")
+    if accel:
+        return MASK_VELOCITY_ACCEL_YAW if yaw else (
+            MASK_VELOCITY_ACCEL_YAW_RATE if yaw_rate else MASK_VELOCITY_ACCEL)
+    return MASK_VELOCITY_YAW if yaw else (MASK_VELOCITY_YAW_RATE if yaw_rate
+                                          else MASK_VELOCITY)
+
+
+def yaw_honoured(dialect: str, vehicle: str) -> bool:
+    """Whether the autopilot turns to a setpoint's yaw (PROTOCOL.md): multicopters do; a
+    PX4 rover ignores it (only vx, vy are used) and an ArduPilot rover steers to
+    atan2(vy, vx), so neither is sent yaw."""
+    return vehicle != "rover"
 
 
 def accel_allowed(dialect: str, vehicle: str) -> bool:

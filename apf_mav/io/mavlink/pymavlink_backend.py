@@ -42,6 +42,7 @@ from apf_mav.io.mavlink.types import (
     LinkError,
     LinkStats,
     Telemetry,
+    YawTarget,
     check_vector,
     resolved_future,
 )
@@ -84,6 +85,7 @@ class PymavlinkLink(VehicleLink):
                                         settings.in_progress_timeout_s)
         self._stop = threading.Event()
         self._closed = False
+        self._origin_asked_s = -float("inf")
         self._thread = threading.Thread(target=self._run, name="mavlink-rx", daemon=True)
         self._thread.start()
         log.info("pymavlink link on %s as %d/%d, autopilot pinned to %d/%d, signing %s",
@@ -131,21 +133,38 @@ class PymavlinkLink(VehicleLink):
         return int((time.monotonic() - self._t0) * 1000) & 0xFFFFFFFF
 
     def send_velocity(self, vel_ned_m_s: np.ndarray, acc_ned_m_s2: np.ndarray | None = None,
-                      ) -> None:
+                      yaw: YawTarget | None = None) -> None:
         """One SET_POSITION_TARGET_LOCAL_NED, frame LOCAL_NED; see SetpointSink."""
         vel = check_vector("vel_ned_m_s", vel_ned_m_s)
         acc = None if acc_ned_m_s2 is None else check_vector("acc_ned_m_s2", acc_ned_m_s2)
         dv = self._view.dialect_vehicle()
-        if acc is not None and (dv is None or p.accel_allowed(*dv)):
-            mask, a = p.MASK_VELOCITY_ACCEL, acc
-        else:
-            mask, a = p.MASK_VELOCITY, np.zeros(3)
+        use_acc = acc is not None and (dv is None or p.accel_allowed(*dv))
+        a = acc if use_acc and acc is not None else np.zeros(3)
+        if yaw is not None and dv is not None and not p.yaw_honoured(*dv):
+            yaw = None  # a rover: PX4 ignores it, ArduPilot steers along the velocity
+        angle = yaw.yaw_rad if yaw is not None else None
+        rate = yaw.yaw_rate_rad_s if yaw is not None else None
+        mask = p.velocity_mask(use_acc, angle is not None, rate is not None)
         msg = self._mav.set_position_target_local_ned_encode(
             self._time_boot_ms(), self.settings.target_sysid, self.settings.target_compid,
             p.MAV_FRAME_LOCAL_NED, mask, 0.0, 0.0, 0.0,
             float(vel[0]), float(vel[1]), float(vel[2]),
-            float(a[0]), float(a[1]), float(a[2]), 0.0, 0.0)
+            float(a[0]), float(a[1]), float(a[2]), float(angle or 0.0), float(rate or 0.0))
         self._send(msg, "setpoint")
+
+    def _request_origin(self, now: float) -> None:
+        """Ask for GPS_GLOBAL_ORIGIN / HOME_POSITION while not heard (every
+        ``origin_request_s``); fire and forget (an ACK is matched to no command)."""
+        every = self.settings.origin_request_s
+        if every <= 0.0 or now - self._origin_asked_s < every or self._closed \
+                or self._view.dialect_vehicle() is None:
+            return
+        self._origin_asked_s = now
+        gps_missing, home_missing = self._view.origin_requested()
+        for missing, msg_id in ((gps_missing, p.MSG_ID_GPS_GLOBAL_ORIGIN),
+                                (home_missing, p.MSG_ID_HOME_POSITION)):
+            if missing:
+                self._send_command_long(p.MavCmd.REQUEST_MESSAGE, 0, (float(msg_id),))
 
     def stop_setpoints(self) -> None:
         """Nothing to stop: this backend sends a setpoint only when asked."""
@@ -218,6 +237,7 @@ class PymavlinkLink(VehicleLink):
                     for data, source in self._transport.receive():
                         self._on_chunk(data, source)
                 self._commands.poll()
+                self._request_origin(time.monotonic())
             except OSError as e:  # the transport failed in a way it did not handle itself
                 if self._stop.is_set():
                     break
@@ -269,7 +289,12 @@ class PymavlinkLink(VehicleLink):
         elif mtype == "COMMAND_ACK":
             self._commands.on_ack(msg.command, msg.result)
         elif mtype == "HOME_POSITION":
-            self._view.on_home(msg.altitude / 1000.0)
+            self._view.on_home_position(msg.latitude, msg.longitude, msg.altitude,
+                                        (msg.x, msg.y, msg.z))
+        elif mtype == "GPS_GLOBAL_ORIGIN":
+            self._view.on_global_origin(msg.latitude, msg.longitude, msg.altitude)
+        elif mtype == "ATTITUDE":
+            self._view.on_attitude(msg.yaw)
         elif mtype == "STATUSTEXT":
             log.info("autopilot says: %s", msg.text)
 

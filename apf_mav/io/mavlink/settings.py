@@ -146,6 +146,12 @@ class LinkSettings(BaseModel):
     setpoint_watchdog_s: MAVSDK backend only: if ``send_velocity`` is not called for this
         long while offboard is active, the backend sets zero velocity and then hands over
         to the hold mode (MAVSDK would otherwise re-send the last setpoint forever).
+    use_home_origin: when the autopilot sends no GPS_GLOBAL_ORIGIN, take the local
+        origin HOME_POSITION implies (for global tracks); default on.
+    origin_request_s: until GPS_GLOBAL_ORIGIN and HOME_POSITION are heard, ask for them
+        (MAV_CMD_REQUEST_MESSAGE) this often; both autopilots send them only when they
+        change (PX4 re-checks GPS_GLOBAL_ORIGIN at 0.1-1 Hz, ArduPilot on set), so a
+        companion that starts later must ask. 0 = never ask.
 
     Build it with ``LinkSettings(...)`` or ``model_validate``; ``model_copy(update=...)``
     skips validation and would keep the old parsed URL.
@@ -170,6 +176,8 @@ class LinkSettings(BaseModel):
     command_retries: int = Field(3, ge=0, le=10)
     in_progress_timeout_s: float = Field(10.0, gt=0.0, le=120.0)
     setpoint_watchdog_s: float = Field(0.5, gt=0.0, le=10.0)
+    use_home_origin: bool = True
+    origin_request_s: float = Field(2.0, ge=0.0, le=60.0)
 
     _connection: ConnectionSpec = PrivateAttr()
     _peer: Address | None = PrivateAttr(default=None)

@@ -3,14 +3,22 @@
 Both backends feed an :class:`AutopilotView` from their receive path (pymavlink's
 receive thread, MAVSDK's callbacks) and read :class:`Telemetry` from it. Every value the
 companion uses is checked here, once: a NaN, an infinity or a physically absurd number
-in LOCAL_POSITION_NED, EXTENDED_SYS_STATE or HOME_POSITION is dropped and counted
+in LOCAL_POSITION_NED, EXTENDED_SYS_STATE, HOME_POSITION, GPS_GLOBAL_ORIGIN or ATTITUDE is
+dropped and counted
 (``telemetry_invalid``) and never reaches :class:`Telemetry`; a position sample older
 than ``telemetry_max_age_s`` on arrival, by the autopilot's own clock
 (:mod:`apf_mav.io.mavlink.clock`), is dropped and counted (``telemetry_stale``).
 
 Ranges (physical bounds for any multicopter or rover this companion flies):
 ``|x|, |y|, |z| <= 100 km`` in the local frame, ``|vx|, |vy|, |vz| <= 150 m/s``, home
-altitude ``-1 km .. 20 km`` AMSL, ``landed_state`` one of MAV_LANDED_STATE.
+and origin altitude ``-1 km .. 20 km`` AMSL, latitude within 90 and longitude within 180
+degrees, home's local position within the local bounds, yaw within 2 pi, ``landed_state``
+one of MAV_LANDED_STATE.
+
+The local frame's geodetic origin (:attr:`Telemetry.origin`) is GPS_GLOBAL_ORIGIN's when the
+autopilot sent one (PX4 and ArduPilot both do, when it is set or changes, and on request);
+until then the one HOME_POSITION implies (home moved back by its x, y, z), with
+``use_home_origin``; ``origin_requested`` tells the backend whether to ask for them.
 """
 
 from __future__ import annotations
@@ -23,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from apf_mav.estimation.geodetic import GeoOrigin, origin_from_home
 from apf_mav.io.mavlink.clock import AutopilotClock, ClockVerdict
 from apf_mav.io.mavlink.protocol import (
     MAV_MODE_FLAG_SAFETY_ARMED,
@@ -55,6 +64,13 @@ def finite_within(values: Sequence[object], limit: float) -> tuple[float, ...] |
     return tuple(out)
 
 
+def _lat_lon(lat_e7: object, lon_e7: object) -> tuple[float, float] | None:
+    """(lat_deg, lon_deg) from degE7 integers, None if not a WGS84 position."""
+    lat = int_within(lat_e7, -900_000_000, 900_000_000)
+    lon = int_within(lon_e7, -1_800_000_000, 1_800_000_000)
+    return None if lat is None or lon is None else (lat / 1e7, lon / 1e7)
+
+
 def int_within(value: object, lo: int, hi: int) -> int | None:
     """``value`` as an int in ``lo..hi``, else None (JSON may carry floats or nulls)."""
     if isinstance(value, bool):
@@ -79,6 +95,9 @@ class _Heard:
     vel: tuple[float, ...] = (0.0, 0.0, 0.0)
     landed: bool | None = None
     home_alt_amsl_m: float | None = None
+    home_origin: GeoOrigin | None = None
+    gps_origin: GeoOrigin | None = None
+    yaw_rad: float | None = None
 
 
 class AutopilotView:
@@ -161,6 +180,60 @@ class AutopilotView:
             self._heard.home_alt_amsl_m = alt[0]
         return True
 
+    def on_home_position(self, lat_e7: object, lon_e7: object, alt_mm: object,
+                         local_ned_m: Sequence[object] = (0.0, 0.0, 0.0)) -> bool:
+        """HOME_POSITION in full (degE7, mm AMSL, its local x, y, z in m); False (counted)
+        if a field is invalid. Gives the home altitude and the origin it implies."""
+        alt = finite_within((alt_mm,), 1e8)
+        geo = _lat_lon(lat_e7, lon_e7)
+        local = finite_within(local_ned_m, MAX_ABS_POSITION_M) if len(local_ned_m) == 3 \
+            else None
+        if alt is None or geo is None or local is None:
+            with self._cond:
+                self._stats.telemetry_invalid += 1
+            return False
+        if not self.on_home(alt[0] / 1000.0):
+            return False
+        origin = origin_from_home(geo[0], geo[1], alt[0] / 1000.0,
+                                  (local[0], local[1], local[2]))
+        with self._cond:
+            self._heard.home_origin = origin
+        return True
+
+    def on_global_origin(self, lat_e7: object, lon_e7: object, alt_mm: object) -> bool:
+        """GPS_GLOBAL_ORIGIN (degE7, mm AMSL); False (counted) if a field is invalid."""
+        lo, hi = HOME_ALT_RANGE_M
+        alt = finite_within((alt_mm,), 1e8)
+        geo = _lat_lon(lat_e7, lon_e7)
+        with self._cond:
+            if alt is None or geo is None or not lo <= alt[0] / 1000.0 <= hi:
+                self._stats.telemetry_invalid += 1
+                return False
+            self._heard.gps_origin = GeoOrigin(geo[0], geo[1], alt[0] / 1000.0,
+                                               "gps_global_origin")
+        return True
+
+    def on_attitude(self, yaw_rad: object) -> bool:
+        """ATTITUDE.yaw (rad); False (counted) if not a finite angle within 2 pi."""
+        yaw = finite_within((yaw_rad,), 2.0 * math.pi + 1e-6)
+        with self._cond:
+            if yaw is None:
+                self._stats.telemetry_invalid += 1
+                return False
+            self._heard.yaw_rad = math.remainder(yaw[0], 2.0 * math.pi)
+        return True
+
+    def origin_requested(self) -> tuple[bool, bool]:
+        """(GPS_GLOBAL_ORIGIN missing, HOME_POSITION missing): what to request."""
+        with self._cond:
+            return self._heard.gps_origin is None, self._heard.home_origin is None
+
+    def _origin(self) -> GeoOrigin | None:
+        h = self._heard
+        if h.gps_origin is not None:
+            return h.gps_origin
+        return h.home_origin if self._settings.use_home_origin else None
+
     # ------------------------------------------------------------------ readers
     def telemetry(self) -> Telemetry | None:
         now = time.monotonic()
@@ -177,7 +250,8 @@ class AutopilotView:
                 landed=h.landed, dialect=dialect, vehicle=vehicle, mav_type=h.mav_type,
                 sysid=self._settings.target_sysid, compid=self._settings.target_compid,
                 heartbeat_age_s=now - h.hb_time_s, position_age_s=now - h.pos_time_s,
-                home_alt_amsl_m=h.home_alt_amsl_m, autopilot_time_s=h.boot_s)
+                home_alt_amsl_m=h.home_alt_amsl_m, autopilot_time_s=h.boot_s,
+                origin=self._origin(), yaw_rad=h.yaw_rad)
 
     def wait_autopilot(self, timeout_s: float) -> bool:
         with self._cond:

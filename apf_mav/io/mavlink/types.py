@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from apf_mav.estimation.geodetic import GeoOrigin
 from apf_mav.io.mavlink.protocol import Dialect, MavResult, VehicleKind, result_name
 
 
@@ -45,6 +46,9 @@ class Telemetry:
         autopilot's clock (``now - time_s``): a sample that sat in a buffer is old.
     home_alt_amsl_m: home altitude AMSL (m) from HOME_POSITION, None until heard.
     autopilot_time_s: the sample's ``time_boot_ms`` in seconds (the autopilot's clock).
+    origin: the local frame's geodetic origin: GPS_GLOBAL_ORIGIN when heard, else the one
+        HOME_POSITION implies (home moved back by its local x, y, z), else None.
+    yaw_rad: heading from ATTITUDE (rad, from north, clockwise), None until heard.
     """
 
     time_s: float
@@ -63,6 +67,22 @@ class Telemetry:
     position_age_s: float
     home_alt_amsl_m: float | None = None
     autopilot_time_s: float | None = None
+    origin: GeoOrigin | None = None
+    yaw_rad: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class YawTarget:
+    """The heading part of a setpoint: ``yaw_rad`` a heading to turn to (rad from north,
+    clockwise), or ``yaw_rate_rad_s`` a turn rate; exactly one is set, finite."""
+
+    yaw_rad: float | None = None
+    yaw_rate_rad_s: float | None = None
+
+    def __post_init__(self) -> None:
+        given = [v for v in (self.yaw_rad, self.yaw_rate_rad_s) if v is not None]
+        if len(given) != 1 or not all(np.isfinite(v) for v in given):
+            raise ValueError(f"a yaw target is one finite yaw or yaw rate, got {self!r}")
 
 
 @dataclass(frozen=True, slots=True)
