@@ -118,7 +118,8 @@ class FlightLink:
 
     # ------------------------------------------------------------------ setpoints
     def send_velocity(self, vel_ned_m_s: np.ndarray, acc_ned_m_s2: np.ndarray | None = None,
-                      ) -> None:
+                      yaw: object = None) -> None:
+        del yaw  # this double flies no heading
         vel = np.asarray(vel_ned_m_s, float)
         if vel.shape != (3,) or not np.all(np.isfinite(vel)):
             raise ValueError(f"vel_ned_m_s must be 3 finite numbers, got {vel}")

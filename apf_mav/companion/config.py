@@ -35,6 +35,7 @@ from apf_mav.companion.authority import (
     operator_acl,
 )
 from apf_mav.companion.goal_gate import GoalSection
+from apf_mav.companion.interop_sections import GeodeticSection, YawSection
 from apf_mav.companion.sections import (
     EngageSection,
     FailsafeSection,
@@ -47,6 +48,7 @@ from apf_mav.companion.sections import (
 from apf_mav.core.params import PlannerConfig, PlannerConfigError
 from apf_mav.estimation.config import EstimationConfig
 from apf_mav.io.mavlink import LinkSettings
+from apf_mav.io.ros2.config import Ros2Settings
 from apf_mav.io.zenoh_settings import ZenohSettings
 
 __all__ = ["CommandsSection", "CompanionConfig", "ConfigError", "EngageSection",
@@ -75,6 +77,9 @@ class CompanionConfig(Strict):
     log: LogSection = Field(default_factory=LogSection)
     commands: CommandsSection = Field(default_factory=CommandsSection)
     goal: GoalSection = Field(default_factory=GoalSection)
+    geodetic: GeodeticSection = Field(default_factory=GeodeticSection)
+    yaw: YawSection = Field(default_factory=YawSection)
+    ros2: Ros2Settings = Field(default_factory=Ros2Settings)
 
     @field_validator("planner")
     @classmethod
@@ -179,6 +184,7 @@ _SECTIONS: dict[str, type[BaseModel]] = {
     "failsafe": FailsafeSection, "status": StatusSection, "log": LogSection,
     "mavlink": LinkSettings, "zenoh": ZenohSettings, "estimation": EstimationConfig,
     "commands": CommandsSection, "goal": GoalSection,
+    "geodetic": GeodeticSection, "yaw": YawSection, "ros2": Ros2Settings,
 }
 _KEYED = re.compile(r"^([a-z_][a-z_0-9]*(?:\.[a-z_][a-z_0-9]*)+): (.*)$", re.DOTALL)
 

@@ -49,6 +49,7 @@ class _Reference:
     pos_ned_m: np.ndarray
     stamp_s: float
     used_s: float  # tick wall time it was last confirmed
+    from_global: bool = False  # converted from WGS84 (moves with the local origin)
 
 
 class GoalGate:
@@ -87,9 +88,16 @@ class GoalGate:
         if ref is None or now_s - ref.used_s > self.section.reacquire_after_s \
                 or m.stamp_s >= ref.stamp_s:
             self._ref = _Reference(np.array(m.pos_ned_m, dtype=float), float(m.stamp_s),
-                                   now_s)
+                                   now_s, m.from_global)
         else:
             ref.used_s = now_s
+
+    def rebase_global(self, rotation: np.ndarray, translation: np.ndarray) -> None:
+        """The local origin moved (``p' = R p + t``): a reference taken from a global goal
+        moves with the frame, as its track does (a local one stays, as its track does)."""
+        ref = self._ref
+        if ref is not None and ref.from_global:
+            ref.pos_ned_m = np.asarray(rotation, float) @ ref.pos_ned_m + translation
 
     def rebase(self, step_s: float) -> None:
         """A wall-clock step of ``step_s``: the reference's times move with it."""

@@ -27,11 +27,12 @@ from apf_mav.companion.sources import Received
 from apf_mav.core.planner import Obstacles, TargetState
 from apf_mav.estimation import Measurement, TrackTable
 from apf_mav.estimation.convert import goal_target, newest_goal, snapshot_obstacles
+from apf_mav.estimation.geodetic import GeoFrame, GeoOrigin
 from apf_mav.io.codec import CodecLimits, decode
 
 log = logging.getLogger(__name__)
 
-REJECT_KINDS = ("codec", "role", "goal", "table", "command", "unauthorized", "telemetry")
+REJECT_KINDS = ("codec", "role", "goal", "table", "command", "unauthorized", "telemetry", "held")
 _REFUSE_ALL = CommandAuthority("acl", False, "no command authority configured")
 
 
@@ -58,18 +59,25 @@ class TrackIntake:
 
     ``rejected`` counts samples not used, by kind (``codec``, ``role``, ``goal`` (held
     back by the goal gate), ``table``, ``command`` (malformed), ``unauthorized`` (a
-    command while nobody is authorised to send one); ``telemetry`` is counted by the
+    command while nobody is authorised to send one), ``held`` (a global track before the
+    vehicle's origin, or home altitude, is known); ``telemetry`` is counted by the
     tick); ``last_goal_s`` is the stamp (UNIX s) of the newest goal measurement the table
     accepted. ``authority`` decides whether commands are taken at all
     (:mod:`apf_mav.companion.authority`; default: none are); ``goal_gate`` holds back
-    implausible goals (:mod:`apf_mav.companion.goal_gate`).
+    implausible goals (:mod:`apf_mav.companion.goal_gate`). ``goal_keys``: further keys
+    that may carry this vehicle's goal (the ROS 2 goal topics); ``geoid_height_m``: for
+    ``ellipsoid`` altitudes of global tracks (``[geodetic]``).
     """
 
     def __init__(self, table: TrackTable, goal_key: str, own_fleet_key: str,
                  fleet_prefix: str, authority: CommandAuthority = _REFUSE_ALL,
-                 goal_gate: GoalGate | None = None) -> None:
+                 goal_gate: GoalGate | None = None, goal_keys: frozenset[str] = frozenset(),
+                 geoid_height_m: float | None = None) -> None:
         self.table = table
         self.goal_key = goal_key
+        self.goal_keys = frozenset({goal_key}) | goal_keys
+        self.geo: GeoFrame | None = None  # the vehicle's local frame (global tracks)
+        self._geoid_height_m = geoid_height_m
         self.own_fleet_key = own_fleet_key
         self.fleet_prefix = fleet_prefix
         self.authority = authority
@@ -93,12 +101,12 @@ class TrackIntake:
         for key, payload, recv_s in received:
             if key == self.own_fleet_key:
                 continue
-            for d in decode(payload, recv_s, self.limits, source_key=key):
+            for d in decode(payload, recv_s, self.limits, source_key=key, geo=self.geo):
                 m = d.measurement
                 if m is None:
-                    self.reject("codec", key, d.reason or "rejected")
+                    self.reject("held" if d.held else "codec", key, d.reason or "rejected")
                     continue
-                if m.role == "goal" and key != self.goal_key:
+                if m.role == "goal" and key not in self.goal_keys:
                     self.reject("role", key, f"goal tracks are taken only from {self.goal_key}")
                     continue
                 if m.role == "goal" and self._goal_held_back(m, key, recv_s):
@@ -138,6 +146,30 @@ class TrackIntake:
     def goal_age_s(self, now_wall_s: float) -> float | None:
         last = self.last_goal_s
         return None if last is None else max(0.0, now_wall_s - last)
+
+    def set_frame(self, origin: GeoOrigin | None, home_alt_amsl_m: float | None) -> None:
+        """The autopilot's local origin (and home altitude) for global tracks, every tick.
+
+        When the origin moved (an EKF reset, or GPS_GLOBAL_ORIGIN replacing the origin
+        HOME_POSITION implied), the tracks converted from WGS84 are re-based into the new
+        frame first (:meth:`TrackTable.rebase_global`), so they stay where they are on
+        the Earth and the next global measurement meets its track.
+        """
+        old = self.geo
+        if origin is None:
+            return  # keep the last frame: telemetry may just be late
+        if old is not None and not origin.moved_from(old.origin) \
+                and old.home_alt_amsl_m == home_alt_amsl_m:
+            return
+        new = GeoFrame(origin, home_alt_amsl_m, self._geoid_height_m)
+        if old is not None and origin.moved_from(old.origin):
+            rotation, translation = old.rebase_to(new)
+            self.table.rebase_global(rotation, translation)
+            self.goal_gate.rebase_global(rotation, translation)
+        elif old is None:
+            log.info("local origin %.7f, %.7f, %.2f m AMSL (%s): global tracks accepted",
+                     origin.lat_deg, origin.lon_deg, origin.alt_amsl_m, origin.source)
+        self.geo = new
 
     def observe_clocks(self, wall_s: float, mono_s: float) -> None:
         """A wall-clock step re-bases the table's stamps and the goal's age with them."""

@@ -30,7 +30,7 @@ from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass
 from types import TracebackType
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -40,10 +40,12 @@ from apf_mav.companion.engagement import Action, State
 from apf_mav.companion.loop import DeadlineScheduler, Scheduler, TickInfo
 from apf_mav.companion.record import Recorder
 from apf_mav.companion.reporter import Publish, Reporter
+from apf_mav.companion.ros_parts import MergedSource, RosTrackSource, Tee
 from apf_mav.companion.sources import TrackSource, ZenohTrackSource
 from apf_mav.companion.tick import Tick, TickInputs, TickOutputs
 from apf_mav.io import zenoh_io
 from apf_mav.io.mavlink import CommandResult, VehicleLink, connect_link
+from apf_mav.io.ros2 import RosBridge
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +60,13 @@ class Parts:
     link: VehicleLink
     status_out: Publish
     fleet_out: Publish | None = None
+    setpoint_out: SetpointTap | None = None  # each setpoint sent, also here (ROS 2)
+
+
+class SetpointTap(Protocol):
+    """Somewhere each sent setpoint is also published (the ROS 2 bridge's output)."""
+
+    def publish_setpoint(self, vel_ned_m_s: np.ndarray, t_s: float) -> None: ...
 
 
 def open_parts(cfg: CompanionConfig, clock: Clock, stack: contextlib.ExitStack) -> Parts:
@@ -69,19 +78,25 @@ def open_parts(cfg: CompanionConfig, clock: Clock, stack: contextlib.ExitStack) 
     keys = [zenoh_io.key_goal(prefix, name), zenoh_io.key_obstacles(prefix)]
     if cfg.status.fleet_subscribe:
         keys.append(zenoh_io.key_fleet_all(prefix))
-    source = ZenohTrackSource(session, keys, zenoh_io.key_command(prefix, name),
+    source: TrackSource = ZenohTrackSource(session, keys, zenoh_io.key_command(prefix, name),
                               cfg.status.subscriber_capacity, clock)
     stack.callback(source.close)
     status = stack.enter_context(zenoh_io.TrackPublisher(session,
                                                          zenoh_io.key_status(prefix, name)))
     fleet = (stack.enter_context(zenoh_io.TrackPublisher(
         session, zenoh_io.key_fleet_state(prefix, name))) if cfg.status.fleet_publish else None)
+    status_out: Publish = status
+    tap: SetpointTap | None = None
+    if cfg.ros2.enabled:  # ROS 2 topics in, status and setpoints out, same session
+        bridge = stack.enter_context(RosBridge(session, cfg.ros2))
+        source = MergedSource((source, RosTrackSource(bridge.input, clock)))
+        status_out, tap = Tee(status, bridge.output), bridge.output
     link = connect_link(cfg.mavlink)
     stack.callback(link.close)
     log.info("companion %s up: %s link %s, goal on %s, %s at %.0f Hz", name,
              cfg.mavlink.backend, cfg.mavlink.url, keys[0], cfg.vehicle.dialect,
              cfg.loop.rate_hz)
-    return Parts(source, link, status, fleet)
+    return Parts(source, link, status_out, fleet, tap)
 
 
 class Companion:
@@ -189,6 +204,9 @@ class Companion:
                             shutdown=self._stop.is_set())
         outputs = self.tick.step(inputs)
         self._apply(link, outputs)
+        if parts.setpoint_out is not None and outputs.setpoint is not None:
+            parts.setpoint_out.publish_setpoint(outputs.setpoint.vel_ned_m_s,
+                                                inputs.clock.wall_s)
         if self._reporter is not None:
             self._reporter.report(self.tick, inputs, outputs, lambda: link.stats)
         if self.recorder is not None:
@@ -221,7 +239,8 @@ class Companion:
             # (a no-op for the pymavlink backend, which only sends what we send)
             link.stop_setpoints()
         if out.setpoint is not None:
-            link.send_velocity(out.setpoint.vel_ned_m_s, out.setpoint.acc_ned_m_s2)
+            link.send_velocity(out.setpoint.vel_ned_m_s, out.setpoint.acc_ned_m_s2,
+                               out.setpoint.yaw)
         if out.heartbeat_ok is not None:
             link.send_heartbeat(out.heartbeat_ok)
 

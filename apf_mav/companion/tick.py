@@ -58,10 +58,11 @@ from apf_mav.companion.intake import TrackIntake, TrackView
 from apf_mav.companion.loop import Every, RateMeter, TickInfo
 from apf_mav.companion.setpoints import VehicleGeometry, setpoint_vectors
 from apf_mav.companion.sources import Drained
+from apf_mav.companion.yaw import YawPolicy
 from apf_mav.core.planner import Planner, PlannerError, PlanStep, RobotState
 from apf_mav.estimation import TrackTable
 from apf_mav.io import zenoh_io
-from apf_mav.io.mavlink import Telemetry
+from apf_mav.io.mavlink import Telemetry, YawTarget
 
 log = logging.getLogger(__name__)
 
@@ -85,10 +86,12 @@ class TickInputs:
 @dataclass(frozen=True, slots=True)
 class SetpointOut:
     """A velocity setpoint in local NED, m/s, with acceleration feed-forward (m/s^2) or
-    None; both (3,) and finite."""
+    None; both (3,) and finite. ``yaw``: the heading target by the ``[yaw]`` policy (None:
+    the autopilot keeps its own)."""
 
     vel_ned_m_s: np.ndarray
     acc_ned_m_s2: np.ndarray | None
+    yaw: YawTarget | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -135,7 +138,9 @@ class Tick:
         self.intake = TrackIntake(TrackTable(cfg.estimation), self.goal_key,
                                   zenoh_io.key_fleet_state(prefix, self.vehicle),
                                   f"{prefix}/fleet/", cfg.command_authority,
-                                  GoalGate(cfg.goal))
+                                  GoalGate(cfg.goal), cfg.ros2.goal_keys(),
+                                  cfg.geodetic.geoid_height_m)
+        self.yaw = YawPolicy(cfg.yaw, rover=cfg.vehicle.type == "rover")
         self.geometry = VehicleGeometry.from_config(cfg)
         self.rate = RateMeter()
         self.setpoints_sent = 0
@@ -165,6 +170,8 @@ class Tick:
         tel, position_ok = inp.telemetry, self._position_ok(inp.telemetry)
         if tel is not None and position_ok:  # ranks threats should the table be full
             self.intake.table.set_vehicle(tel.pos_ned_m, tel.vel_ned_m_s)
+        if tel is not None:  # the origin first: a move re-bases the global tracks
+            self.intake.set_frame(tel.origin, tel.home_alt_amsl_m)
         self.intake.ingest(inp.drained.tracks)
         command = self.intake.command(inp.drained.commands)
         view = self.intake.view(now.wall_s, self.ndim)
@@ -178,6 +185,8 @@ class Tick:
         decision = self.machine.step(obs)
         setpoint, stop = self._setpoint(decision, field, tel if position_ok else None)
         setpoint = self._paced(setpoint, decision.setpoint, now.mono_s)
+        setpoint = self._with_yaw(setpoint, stop, tel if position_ok else None, view,
+                                  now.mono_s)
         flown = plan if decision.setpoint == Setpoint.FIELD else None
         if flown is not None:
             self.last_plan = flown
@@ -285,6 +294,18 @@ class Tick:
                 raise RuntimeError(f"no vectors for setpoint {decision.setpoint}")
             out = SetpointOut(vectors[0], vectors[1])
         return out, False
+
+    def _with_yaw(self, out: SetpointOut | None, stopped: bool, tel: Telemetry | None,
+                  view: TrackView, now_m: float) -> SetpointOut | None:
+        """The setpoint with its ``[yaw]`` heading (the stream's end resets the policy)."""
+        if out is None:
+            if stopped:
+                self.yaw.release()
+            return out
+        pos = tel.pos_ned_m if tel is not None else np.zeros(3)
+        target = self.yaw.target(now_m, tel.yaw_rad if tel is not None else None, pos,
+                                 view.goal_pos_ned_m, out.vel_ned_m_s)
+        return out if target is None else dataclasses.replace(out, yaw=target)
 
     def _note_state(self, decision: Decision) -> None:
         if decision.state != self._last_state:

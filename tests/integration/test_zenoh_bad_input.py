@@ -80,7 +80,8 @@ CASES: list[tuple[str, Callable[[], bytes], str]] = [
     ("top level number", raw(b"42"), r"expected a JSON object, got number"),
     ("missing schema", j(schema=_DROP), r"missing required field 'schema'"),
     ("unknown schema", j(schema="apf-mav/track/9"),
-     r"schema: unknown schema 'apf-mav/track/9' \(this decoder reads 'apf-mav/track/1'\)"),
+     r"schema: unknown schema 'apf-mav/track/9' \(this decoder reads 'apf-mav/track/1' and "
+     r"'apf-mav/track/2'\)"),
     ("schema not a string", j(schema=1), r"schema: expected a string, got number"),
     ("missing id", j(id=_DROP), r"missing required field 'id'"),
     ("empty id", j(id=""), r"id: expected 1-64 characters, got 0"),
@@ -100,7 +101,7 @@ CASES: list[tuple[str, Callable[[], bytes], str]] = [
     ("acceleration element null", j(acceleration=[0, None, 0]),
      r"acceleration\[1\]: expected a number, got null"),
     ("unknown frame", j(frame="enu"),
-     r"frame: unsupported frame 'enu' \(only 'local_ned' for now\)"),
+     r"frame: unsupported frame 'enu' \(expected 'local_ned' or 'global'\)"),
     ("unknown field", j(colour="red"), r"unknown field 'colour' \(allowed: .*\)"),
     ("negative position_std", j(position_std=-0.1),
      r"position_std: -0.1 m is outside \[0.001, 10000\] m"),
