@@ -141,7 +141,7 @@ def run_sitl(cfg: SitlConfig, stop: threading.Event) -> int:
             return 2
         with session:
             world = World(scenario, session, {n: ap.truth for n, ap in autopilots.items()},
-                          cfg.world, monitor=cfg.monitor)
+                          cfg.world, monitor=cfg.monitor, home=cfg.autopilot.home)
             world.start()
             try:
                 _wait(world, stop, cfg.monitor.log_interval_s)

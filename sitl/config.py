@@ -98,6 +98,12 @@ class WorldConfig(_Strict):
         Rate of the world status on ``<prefix>/world/status`` (0 = off).
     out_dir : str | None
         Where ``summary.json`` and ``trajectory.csv`` go; None = write nothing.
+    frame : {"local_ned", "global"}
+        Publish the tracks in local NED (track message v1) or as WGS84 global tracks
+        (v2) around the autopilot's home (``[autopilot.home]``, which is the mock's local
+        origin), so a companion must place them with the origin it hears.
+    altitude_ref : {"amsl", "relative_home"}
+        The altitude reference of global tracks.
     """
 
     scenario: Annotated[str, Field(min_length=1)] = "yin2009_fig12"
@@ -120,6 +126,8 @@ class WorldConfig(_Strict):
     plane_z_ned_m: Annotated[float, Field(allow_inf_nan=False)] = 0.0
     status_rate_hz: Annotated[float, Field(ge=0.0, le=100.0)] = 1.0
     out_dir: str | None = None
+    frame: Literal["local_ned", "global"] = "local_ned"
+    altitude_ref: Literal["amsl", "relative_home"] = "amsl"
 
 
 class MonitorConfig(_Strict):

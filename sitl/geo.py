@@ -17,11 +17,16 @@ unrotated); the companion's own re-base (:meth:`apf_mav.estimation.TrackTable
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pymap3d
 
+from apf_mav.io.codec import global_track_object
+from apf_mav.io.globaltrack import GeoFrame, GeoOrigin
 from sitl.autopilot_config import HomeConfig
 from sitl.dynamics import Vec
+from sitl.sensor import TrackSample
 
 
 class MockGeo:
@@ -55,3 +60,26 @@ class MockGeo:
         p = pos_home_ned_m
         lat, lon, alt = pymap3d.ned2geodetic(float(p[0]), float(p[1]), float(p[2]), *self.home)
         return float(lat), float(lon), float(alt)
+
+
+def home_frame(home: HomeConfig) -> GeoFrame:
+    """The local frame whose origin is ``home`` (the mock's origin at boot)."""
+    return GeoFrame(GeoOrigin(home.lat_deg, home.lon_deg, home.alt_m, "configured"),
+                    home_alt_amsl_m=home.alt_m)
+
+
+def global_track(ms: TrackSample, shape: dict[str, Any] | None, frame: GeoFrame,
+                 altitude_ref: str) -> dict[str, Any]:
+    """A world sample (home-frame NED) as a v2 global track object: its WGS84 point,
+    the altitude by ``altitude_ref`` (``amsl``, or ``relative_home``: above home, the
+    frame's origin), its velocity rotated into NED at the point (exact)."""
+    lat, lon, alt = frame.from_ned(ms.pos_ned_m)
+    if altitude_ref == "relative_home":
+        alt -= frame.origin.alt_amsl_m
+    vel = None
+    if ms.vel_ned_m_s is not None:
+        vel = frame.rotation_from(lat, lon).T @ np.asarray(ms.vel_ned_m_s, dtype=float)
+    return global_track_object(ms.track_id, ms.role, lat, lon, alt, altitude_ref,
+                               velocity=vel, stamp=ms.stamp_s,
+                               position_std=ms.position_std_m,
+                               velocity_std=ms.velocity_std_m_s, shape=shape)

@@ -56,7 +56,9 @@ import numpy as np
 from apf_mav.io.codec import encode_track
 from apf_mav.io.zenoh_io import TrackPublisher, key_goal, key_obstacle
 from apf_mav.scenario import Kinematics, Motion, PolygonShape, Scenario
+from sitl.autopilot_config import HomeConfig
 from sitl.config import MonitorConfig, ScenarioSitlExtras, WorldConfig
+from sitl.geo import global_track, home_frame
 from sitl.monitor import Monitor, TruthSample, VehiclePlan
 from sitl.sensor import SensorSettings, TrackSample, TrackSensor
 
@@ -180,13 +182,16 @@ class World:
     settings : the ``[world]`` table.
     seed : the sensor seed; None = ``settings.seed``.
     monitor : the ``[monitor]`` table.
+    home : the autopilots' home (``[autopilot.home]``: their local origin at boot), around
+        which ``frame = "global"`` tracks are published; default :class:`HomeConfig`'s.
     """
 
     def __init__(self, scenario: Scenario, zenoh_session: Any,
                  vehicle_truth: TruthSource | Mapping[str, TruthSource],
                  settings: WorldConfig, seed: int | None = None, *,
-                 monitor: MonitorConfig | None = None) -> None:
+                 monitor: MonitorConfig | None = None, home: HomeConfig | None = None) -> None:
         self.scenario = scenario
+        self._geo = home_frame(home or HomeConfig()) if settings.frame == "global" else None
         self.settings = settings
         self.monitor_settings = monitor or MonitorConfig()
         self._session = zenoh_session
@@ -441,6 +446,11 @@ class World:
         while self._pending and self._pending[0][0] <= now:
             _, _, ms = heapq.heappop(self._pending)
             tr_shape = self._shapes[ms.key]
+            if self._geo is not None:  # WGS84 around the autopilot's home (message v2)
+                obj = global_track(ms, tr_shape, self._geo, self.settings.altitude_ref)
+                self._publishers[ms.key].put(json.dumps(obj, separators=(",", ":")).encode())
+                self.published += 1
+                continue
             payload = encode_track(
                 ms.track_id, ms.role, [float(x) for x in ms.pos_ned_m],
                 velocity=None if ms.vel_ned_m_s is None else [float(x) for x in ms.vel_ned_m_s],

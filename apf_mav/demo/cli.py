@@ -59,6 +59,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="MAVLink 2 signing on both ends (pymavlink backend): a fresh "
                         "key in DIR/config/mavlink.key, given to the companion through "
                         "$APF_MAV_SIGNING_KEY_FILE")
+    parser.add_argument("--global", dest="global_tracks", action="store_true",
+                        help="the world publishes the goal and obstacles as WGS84 global "
+                        "tracks (message v2) around the autopilot's home; each companion "
+                        "places them with the origin its autopilot announces")
     parser.add_argument("--router", action="store_true",
                         help="run an `apf-mav router` and make every process a Zenoh "
                         "client of it (as a fleet deployment does)")
@@ -100,7 +104,8 @@ def _options(args: argparse.Namespace) -> DemoOptions:
                        dialect=args.dialect, vehicle=args.vehicle, loss=args.loss,
                        delay_ms=args.delay_ms, duration_s=args.duration,
                        takeoff_altitude_m=args.takeoff_altitude, seed=args.seed,
-                       signing=args.signing, router=args.router)
+                       signing=args.signing, router=args.router,
+                       global_tracks=args.global_tracks)
 
 
 def _session_settings(configs: DemoConfigs) -> Any:

@@ -57,6 +57,7 @@ class DemoOptions:
     seed: int
     signing: bool = False
     router: bool = False
+    global_tracks: bool = False  # the world publishes WGS84 tracks (message v2)
 
 
 @dataclass(frozen=True, slots=True)
@@ -149,6 +150,8 @@ def sitl_config(opts: DemoOptions, scenario_path: Path, names: list[str],
         "out_dir": str(opts.out), "plane_z_ned_m": 0.0, "zenoh": zenoh}
     if opts.duration_s is not None:
         world["duration_s"] = opts.duration_s
+    if opts.global_tracks:
+        world["frame"] = "global"
     cfg: dict[str, Any] = {"autopilot": autopilot, "world": world}
     if len(names) > 1:
         cfg["vehicles"] = [{"name": n, "autopilot": {

@@ -78,11 +78,20 @@ class GeoOrigin:
 
 def origin_from_home(lat_deg: float, lon_deg: float, alt_amsl_m: float,
                      home_local_ned_m: tuple[float, float, float]) -> GeoOrigin:
-    """The local origin implied by HOME_POSITION: the home point moved back by home's
-    local position (HOME_POSITION.x, y, z; PX4 fills them, ArduPilot sends zeros, making
-    home the origin)."""
-    x, y, z = home_local_ned_m
-    lat, lon, alt = pymap3d.ned2geodetic(-x, -y, -z, lat_deg, lon_deg, alt_amsl_m)
+    """The local origin implied by HOME_POSITION: the point whose NED frame puts home at
+    its local position (HOME_POSITION.x, y, z; PX4 fills them, ArduPilot sends zeros,
+    making home the origin). Found by moving home back by (x, y, z), then correcting for
+    the two frames' different axes (a few fixed-point steps: each shrinks the error by
+    about distance / 6371 km)."""
+    target = np.array(home_local_ned_m, dtype=float)
+    lat, lon, alt = lat_deg, lon_deg, alt_amsl_m
+    step = -target
+    for _ in range(4):
+        lat, lon, alt = pymap3d.ned2geodetic(*step, lat, lon, alt)
+        got = np.array(pymap3d.geodetic2ned(lat_deg, lon_deg, alt_amsl_m, lat, lon, alt))
+        step = got - target  # home lands at `got`: move the origin along the error
+        if float(np.max(np.abs(step))) < 1e-6:
+            break
     return GeoOrigin(float(lat), float(lon), float(alt), "home_position")
 
 

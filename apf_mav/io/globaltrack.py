@@ -23,9 +23,12 @@ from apf_mav.estimation.geodetic import (
     AltitudeRef,
     GeoError,
     GeoFrame,
+    GeoOrigin,
 )
 from apf_mav.estimation.types import FloatArray
 from apf_mav.io.fields import Reject, choice, json_type, number
+
+__all__ = ["GeoFrame", "GeoOrigin", "Held", "geodetic_position", "to_local"]
 
 NO_ORIGIN = ("global track held back: no local origin yet (the autopilot has sent no "
              "GPS_GLOBAL_ORIGIN or HOME_POSITION)")

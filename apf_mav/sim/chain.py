@@ -36,6 +36,7 @@ from apf_mav.companion.service import Companion, Parts
 from apf_mav.io.mavlink import VehicleLink
 from apf_mav.scenario import Scenario
 from apf_mav.sim.world_source import SimulatedWorldSource
+from sitl.autopilot_config import HomeConfig
 from sitl.sensor import SensorSettings
 
 
@@ -88,17 +89,21 @@ class Chain:
         or ``"immediate"``.
     duration_s : scenario seconds before the stop request (default the scenario's).
     max_s : simulated seconds after which the chain stops whatever happened.
+    global_home : the world publishes WGS84 global tracks around this home (the
+        simulated autopilot's ``[autopilot.home]``); None: local NED tracks.
     """
 
     def __init__(self, cfg: CompanionConfig, scenario: Scenario,
                  make_link: Callable[[ManualClock], VehicleLink], *,
                  sensor: SensorSettings | None = None, seed: int = 0,
                  start_on: Literal["engaged", "immediate"] = "engaged",
-                 duration_s: float | None = None, max_s: float = 600.0) -> None:
+                 duration_s: float | None = None, max_s: float = 600.0,
+                 global_home: HomeConfig | None = None) -> None:
         self.cfg = cfg
         self.clock = ManualClock()
         self.world = SimulatedWorldSource(scenario, self.clock, vehicles=(cfg.vehicle.name,),
-                                          sensor=sensor, seed=seed, prefix=cfg.zenoh.prefix)
+                                          sensor=sensor, seed=seed, prefix=cfg.zenoh.prefix,
+                                          global_home=global_home)
         self.link = make_link(self.clock)
         self.status_out, self.fleet_out = Collect(), Collect()
         self.recorder = MemoryRecorder()

@@ -29,6 +29,8 @@ from apf_mav.companion.sources import Drained, Received
 from apf_mav.io.codec import track_object
 from apf_mav.io.zenoh_io import key_command, key_goal, key_obstacle
 from apf_mav.scenario import Kinematics, Motion, PolygonShape, Scenario
+from sitl.autopilot_config import HomeConfig
+from sitl.geo import global_track, home_frame
 from sitl.sensor import SensorSettings, TrackSample, TrackSensor
 from sitl.world import plan_vehicles
 
@@ -56,11 +58,16 @@ class SimulatedWorldSource:
     prefix : the Zenoh key prefix the keys are built with.
     plane_z_ned_m : z (down) of a 2-D scenario's plane.
     command_vehicle : whose command key :meth:`command` samples arrive on.
+    global_home : publish WGS84 global tracks (message v2) around this home (the
+        simulated autopilot's ``[autopilot.home]``) with ``altitude_ref``; None: local NED.
     """
 
     def __init__(self, scenario: Scenario, clock: Clock, *, vehicles: Sequence[str] = ("uav1",),
                  sensor: SensorSettings | None = None, seed: int = 0, prefix: str = "apf",
-                 plane_z_ned_m: float = 0.0, command_vehicle: str | None = None) -> None:
+                 plane_z_ned_m: float = 0.0, command_vehicle: str | None = None,
+                 global_home: HomeConfig | None = None, altitude_ref: str = "amsl") -> None:
+        self._geo = None if global_home is None else home_frame(global_home)
+        self._altitude_ref = altitude_ref
         self.scenario = scenario
         self.clock = clock
         self.plans = plan_vehicles(scenario, list(vehicles))
@@ -147,6 +154,9 @@ class SimulatedWorldSource:
                     self._seq += 1
 
     def _encode(self, ms: TrackSample) -> bytes:
+        if self._geo is not None:
+            obj = global_track(ms, self._shapes[ms.key], self._geo, self._altitude_ref)
+            return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
         # the v1 object as encode_track builds it; checked once, where the tick decodes it
         obj = track_object(
             ms.track_id, ms.role, ms.pos_ned_m, velocity=ms.vel_ned_m_s, stamp=ms.stamp_s,

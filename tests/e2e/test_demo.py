@@ -5,7 +5,8 @@ collisions with both MAVLink backends (pymavlink on a PX4 multicopter and on an
 ArduCopter: GUIDED takeoff, then velocity targets; MAVSDK on an ArduPilot rover), and
 again with 10 % loss and 50 ms delay injected on the MAVLink link (both directions). Three
 vehicles with their own companions cross without an inter-vehicle collision, as peers
-and as clients of one Zenoh router."""
+and as clients of one Zenoh router. With ``--global`` the goal and obstacles are WGS84
+tracks (message v2) and the capture is the same."""
 
 from __future__ import annotations
 
@@ -39,6 +40,21 @@ def _demo(out: Path, *extra: str, duration: str = DURATION_S,
     return subprocess.run(
         [sys.executable, "-m", "apf_mav", "demo", "--out", str(out), "--duration",
          duration, *extra], capture_output=True, text=True, timeout=200, check=False)
+
+
+def test_demo_with_global_tracks_captures_without_collision(tmp_path: Path) -> None:
+    """The goal and the obstacles as WGS84 tracks (message v2, AMSL) around the mock's
+    home: the companion places them with the GPS_GLOBAL_ORIGIN it asked the autopilot for."""
+    res = _demo(tmp_path, "--global")
+    logs = {p.name: p.read_text(errors="replace")[-3000:] for p in tmp_path.glob("*.log")}
+    assert res.returncode == 0, (res.stdout[-3000:], res.stderr[-2000:], logs)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["captured"] is True and summary["collisions"] == 0
+    assert summary["min_clearance_m"] > 0.0
+    sitl = tomllib.loads((tmp_path / "config" / "sitl.toml").read_text())
+    assert sitl["world"]["frame"] == "global"
+    companion_log = (tmp_path / "companion_uav1.log").read_text(errors="replace")
+    assert "global tracks accepted" in companion_log
 
 
 @pytest.mark.parametrize(("backend", "dialect", "vehicle", "loss", "delay_ms"), MATRIX,

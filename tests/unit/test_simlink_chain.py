@@ -3,8 +3,10 @@
 with the demo's companion config, on the PX4 and the ArduPilot multicopter. The link
 answers commands over its simulated wire (ACKs on a later tick), hears the autopilot
 through the mock's telemetry schedule and goes through the same failsafes, so this is
-the online flight's timing, offline. Captured with 0 collisions; the speed-up is printed
-(speed is measured in the bench, not asserted here)."""
+the online flight's timing, offline. Captured with 0 collisions, with the world's tracks in
+local NED and as WGS84 global tracks (message v2) placed with the simulated autopilot's
+GPS_GLOBAL_ORIGIN; the speed-up is printed (speed is measured in the bench, not asserted
+here)."""
 
 from __future__ import annotations
 
@@ -29,8 +31,9 @@ pytestmark = pytest.mark.unit
 DURATION_S = 10.0
 
 
-@pytest.mark.parametrize("dialect", ["px4", "ardupilot"])
-def test_fig12_offline_through_the_simulated_link(dialect: str) -> None:
+@pytest.mark.parametrize(("dialect", "frame"), [("px4", "local_ned"), ("ardupilot", "local_ned"),
+                                               ("px4", "global"), ("ardupilot", "global")])
+def test_fig12_offline_through_the_simulated_link(dialect: str, frame: str) -> None:
     sc = load_scenario("yin2009_fig12")
     opts = DemoOptions("yin2009_fig12", Path("unused"), "pymavlink", dialect, "multicopter",
                        0.0, 0.0, DURATION_S, 2.5, 0)
@@ -47,7 +50,7 @@ def test_fig12_offline_through_the_simulated_link(dialect: str) -> None:
         return links[-1]
 
     chain = Chain(cfg, sc, make_link, sensor=SensorSettings(rate_hz=20.0),
-                  duration_s=DURATION_S)
+                  duration_s=DURATION_S, global_home=apc.home if frame == "global" else None)
     monitor = Monitor(sc, [plan], record_rows=False)
 
     def watch(c: Chain) -> None:
@@ -65,5 +68,9 @@ def test_fig12_offline_through_the_simulated_link(dialect: str) -> None:
           f"{result.speedup:.0f}x real time ({result.cpu_speedup:.0f}x per CPU second)")
     assert result.exit_code == 0
     assert summary["collisions"] == 0 and summary["captured"] is True
+    intake = chain.companion.tick.intake
+    assert intake.rejected["codec"] == 0 and intake.rejected["role"] == 0
+    if frame == "global":  # placed with the origin the link heard (the mock's home)
+        assert intake.geo is not None and intake.geo.origin.lat_deg == apc.home.lat_deg
     assert result.records[-1].outputs.decision.state == State.STOPPED
     assert links[0].truth().mode == chain.companion.tick.machine.params.hold_mode
