@@ -86,6 +86,18 @@ def add_publish_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--epoch", type=float, default=None,
                    help="UNIX time of the motion's t = 0 (default: now)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--global", dest="global_ref", type=float, nargs=3, default=None,
+                   metavar=("LAT", "LON", "ALT"),
+                   help="send WGS84 global tracks (message v2): the motion's metres are NED "
+                   "around this point (degrees, metres AMSL; e.g. the vehicle's home), each "
+                   "sample converted to latitude, longitude, altitude")
+    p.add_argument("--altitude-ref", choices=("amsl", "relative_home", "ellipsoid"),
+                   default="amsl", help="altitude reference of --global tracks: amsl, "
+                   "relative_home (above the --global point, taken as home) or ellipsoid "
+                   "(needs --geoid-height)")
+    p.add_argument("--geoid-height", type=float, default=None, metavar="M",
+                   help="the geoid's height above the ellipsoid at the --global point, for "
+                   "--altitude-ref ellipsoid")
     p.add_argument("--wait-matched", type=float, default=0.0, metavar="S",
                    help="wait up to S seconds for a subscriber before the first sample")
     _stop_after(p)
@@ -248,6 +260,36 @@ def _truth(args: argparse.Namespace, t: float) -> tuple[Any, Any]:
     return p0 + v0 * t + 0.5 * a0 * t * t, v0 + a0 * t
 
 
+def _encoder(args: argparse.Namespace) -> Any:
+    """``encode_track`` for local tracks; with ``--global``, the same call signature
+    turning the local-NED sample into a v2 global track around the ``--global`` point."""
+    from apf_mav.io.codec import encode_global_track, encode_track
+    from apf_mav.io.globaltrack import GeoFrame, GeoOrigin
+
+    if args.global_ref is None:
+        return encode_track
+    lat0, lon0, alt0 = args.global_ref
+    if not (abs(lat0) <= 90.0 and abs(lon0) <= 180.0 and -1e4 <= alt0 <= 1e5):
+        raise ValueError(f"--global {lat0} {lon0} {alt0} is not a WGS84 point (lat within "
+                         "90, lon within 180 degrees, altitude -1e4..1e5 m)")
+    if args.altitude_ref == "ellipsoid" and args.geoid_height is None:
+        raise ValueError("--altitude-ref ellipsoid needs --geoid-height (no geoid model is "
+                         "available offline)")
+    frame = GeoFrame(GeoOrigin(lat0, lon0, alt0, "configured"))
+
+    def encode(id: str, role: str, pos: Any, velocity: Any = None, **kw: Any) -> bytes:
+        lat, lon, alt = frame.from_ned(pos)
+        if args.altitude_ref == "relative_home":
+            alt -= alt0
+        elif args.altitude_ref == "ellipsoid":
+            alt += args.geoid_height
+        vel = None if velocity is None else frame.rotation_from(lat, lon).T @ velocity
+        return encode_global_track(id, role, lat, lon, alt, args.altitude_ref,
+                                   velocity=vel, **kw)
+
+    return encode
+
+
 def run_publish(args: argparse.Namespace) -> int:
     """Publish the synthetic track at ``--rate-hz`` until Ctrl-C, --count or --duration."""
     import logging
@@ -255,8 +297,13 @@ def run_publish(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from apf_mav.io.codec import encode_track
     from apf_mav.io.zenoh_io import TrackPublisher, key_goal, key_obstacle, open_session
+
+    try:
+        encode = _encoder(args)
+    except ValueError as exc:
+        print(f"apf-mav tracks publish: {exc}", file=sys.stderr)
+        return 2
 
     log = logging.getLogger("apf_mav.tracks.publish")
     settings = _settings(args)
@@ -286,7 +333,7 @@ def run_publish(args: argparse.Namespace) -> int:
             if args.send_velocity:
                 vel_out = vel + (rng.normal(0.0, args.velocity_noise_std, 3)
                                  if args.velocity_noise_std else 0.0)
-            pub.put(encode_track(
+            pub.put(encode(
                 args.id, args.role, pos, velocity=vel_out, stamp=stamp,
                 position_std=args.noise_std or None,
                 velocity_std=(args.velocity_noise_std or None) if args.send_velocity else None,

@@ -206,3 +206,41 @@ def test_echo_by_default_shows_track_keys_not_status(zenoh_endpoint):
     assert sorted(line["key"] for line in lines) == [
         "apf/fleet/uav2/state", "apf/uav1/goal", "apf/world/obstacles/o1"]
     assert all(line["accepted"] for line in lines)
+
+
+@pytest.mark.parametrize("altitude_ref", ["amsl", "relative_home"])
+def test_publish_global_tracks_in_process(zenoh_endpoint, altitude_ref):
+    """`tracks publish --global LAT LON ALT`: v2 global tracks of the local motion around
+    that point; a receiver whose origin is that point places each sample where the local
+    motion was at its stamp (to a micrometre), with the motion's velocity."""
+    import numpy as np
+
+    from apf_mav.io.codec import decode
+    from apf_mav.io.globaltrack import GeoFrame, GeoOrigin
+    from apf_mav.io.zenoh_io import TrackSubscriber, key_obstacles
+
+    home = (47.397742, 8.545594, 488.0)
+    frame = GeoFrame(GeoOrigin(*home), home_alt_amsl_m=home[2])
+    epoch = time.time()
+    with open_session(loopback_settings(connect=zenoh_endpoint)) as session, \
+            TrackSubscriber(session, [key_obstacles("apf")], capacity=64) as sub:
+        rc = main(["-q", "tracks", "publish", "--listen", zenoh_endpoint, "--global",
+                   *map(str, home), "--altitude-ref", altitude_ref, "--position", "30",
+                   "-20", "-5", "--velocity", "1", "2", "0", "--send-velocity",
+                   "--epoch", repr(epoch), "--rate-hz", "100", "--count", "10",
+                   "--wait-matched", "60", "--id", "g1"])
+        assert rc == 0
+        got, raw = [], []
+        deadline = time.monotonic() + 20.0
+        while len(got) < 10 and time.monotonic() < deadline:
+            for _, p, r in sub.drain():
+                raw.append(json.loads(p))
+                got += [d.measurement for d in decode(p, r, geo=frame)]
+            time.sleep(0.01)
+    assert len(got) == 10 and all(m is not None and m.from_global for m in got)
+    assert all(o["schema"] == "apf-mav/track/2" and o["altitude_ref"] == altitude_ref
+               for o in raw)
+    for m in got:
+        t = m.stamp_s - epoch
+        np.testing.assert_allclose(m.pos_ned_m, [30.0 + t, -20.0 + 2.0 * t, -5.0], atol=1e-6)
+        np.testing.assert_allclose(m.vel_ned_m_s, [1.0, 2.0, 0.0], atol=1e-9)

@@ -250,3 +250,30 @@ def test_without_the_rebase_the_next_sample_would_be_gated() -> None:
     assert d.measurement is not None
     assert table.ingest(d.measurement, NOW + 0.5)[0] is False
     assert table.counters["rejected_gate"] == 1
+
+
+def test_the_intake_holds_back_then_places_then_rebases() -> None:
+    from apf_mav.companion.intake import TrackIntake
+
+    intake = TrackIntake(TrackTable(EstimationConfig(ndim=2)), "apf/uav1/goal",
+                         "apf/fleet/uav1/state", "apf/fleet/")
+    lat, lon, alt = 47.3986, 8.5470, 490.0
+
+    def sample(t: float) -> tuple[str, bytes, float]:
+        return ("apf/uav1/goal", encode_global_track("goal", "goal", lat, lon, alt, "amsl",
+                                                     stamp=t), t)
+
+    intake.ingest([sample(NOW)])  # no origin yet: held back and counted, not an error
+    assert intake.rejected["held"] == 1 and intake.rejected["codec"] == 0
+    assert len(intake.table) == 0
+    intake.set_frame(ZURICH, 488.0)
+    intake.ingest([sample(NOW + 0.1), sample(NOW + 0.2)])
+    assert len(intake.table) == 1 and intake.last_goal_s == NOW + 0.2
+    moved = GeoOrigin(47.3990, 8.5480, 480.0)
+    intake.set_frame(moved, 488.0)       # the EKF reset
+    intake.set_frame(moved, 488.0)       # the same origin again: nothing more
+    assert intake.table.counters["origin_rebases"] == 1
+    view = intake.view(NOW + 0.2, 2)
+    assert view.goal_pos_ned_m is not None
+    np.testing.assert_allclose(view.goal_pos_ned_m[:2],
+                               GeoFrame(moved).to_ned(lat, lon, alt, "amsl")[:2], atol=0.05)
