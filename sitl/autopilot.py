@@ -70,15 +70,18 @@ class MockAutopilot(HandlersMixin):
         LOITER (PX4 AUTO_LOITER, ArduCopter LOITER); a rover is put on the ground.
     seed
         Seeds wind gusts and fault injection (with ``config.faults.seed``).
+    initial_yaw_rad
+        The heading at start (rad from north, clockwise).
     """
 
     def __init__(self, config: AutopilotConfig, *,
-                 initial_position_ned: object | None = None, seed: int = 0) -> None:
+                 initial_position_ned: object | None = None, seed: int = 0,
+                 initial_yaw_rad: float = 0.0) -> None:
         self.config = config
         self.seed = seed
         self.params = ParamStore(config.dialect, config.vehicle, config.params)
         start = VehicleState.at_rest((0.0, 0.0, 0.0) if initial_position_ned is None
-                                     else initial_position_ned)
+                                     else initial_position_ned, float(initial_yaw_rad))
         self._logic = FlightLogic(config, self.params, start, seed=seed)
         self._lock = threading.Lock()
         self._tx_lock = threading.Lock()

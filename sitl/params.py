@@ -67,6 +67,8 @@ _PX4_MC = (
     _f("MPC_Z_VEL_P_ACC", 4.0, 2.0, 15.0, "1/s", "vertical velocity loop P gain"),
     _f("MPC_Z_VEL_I_ACC", 2.0, 0.2, 3.0, "1/s^2", "vertical velocity loop I gain"),
     _f("MC_ROLL_P", 6.5, 0.0, 12.0, "1/s", "attitude P gain (the tilt follows with 1/P)"),
+    _f("MC_YAWRATE_MAX", 200.0, 0.0, 1800.0, "deg/s", "yaw rate limit (turning to a "
+       "setpoint's yaw)"),
     _f("MPC_ACC_UP_MAX", 4.0, 1.0, 15.0, "m/s^2", "upward acceleration limit"),
     _f("MPC_ACC_DOWN_MAX", 3.0, 1.0, 15.0, "m/s^2", "downward acceleration limit"),
     _f("MPC_TKO_SPEED", 1.5, 1.0, 5.0, "m/s", "takeoff climb speed"),
@@ -95,6 +97,7 @@ _AP_COPTER = (
     _f("PSC_VELZ_P", 5.0, 1.0, 8.0, "1/s", "vertical velocity loop P gain"),
     _f("ANGLE_MAX", 3000.0, 1000.0, 8000.0, "cdeg", "maximum lean angle"),
     _f("ATC_INPUT_TC", 0.15, 0.0, 1.0, "s", "attitude input time constant"),
+    _f("ATC_SLEW_YAW", 6000.0, 500.0, 18000.0, "cdeg/s", "yaw target slew rate limit"),
     _f("LAND_SPEED", 50.0, 30.0, 200.0, "cm/s", "final landing descent speed"),
     _f("RTL_ALT", 1500.0, 200.0, 300000.0, "cm", "return altitude above home"),
 )
@@ -234,14 +237,14 @@ class ParamStore:
             return VehicleLimits(g("MPC_XY_VEL_MAX"), g("MPC_Z_VEL_MAX_UP"),
                                  g("MPC_Z_VEL_MAX_DN"), g("MPC_ACC_HOR_MAX"),
                                  g("MPC_ACC_UP_MAX"), g("MPC_ACC_DOWN_MAX"),
-                                 g("MPC_TKO_SPEED"), g("MPC_LAND_SPEED"), math.pi,
-                                 g("RTL_RETURN_ALT"))
+                                 g("MPC_TKO_SPEED"), g("MPC_LAND_SPEED"),
+                                 math.radians(g("MC_YAWRATE_MAX")), g("RTL_RETURN_ALT"))
         if "WPNAV_SPEED" in names:
             return VehicleLimits(g("WPNAV_SPEED") / 100, g("WPNAV_SPEED_UP") / 100,
                                  g("WPNAV_SPEED_DN") / 100, g("WPNAV_ACCEL") / 100,
                                  g("WPNAV_ACCEL_Z") / 100, g("WPNAV_ACCEL_Z") / 100,
-                                 g("WPNAV_SPEED_UP") / 100, g("LAND_SPEED") / 100, math.pi,
-                                 g("RTL_ALT") / 100)
+                                 g("WPNAV_SPEED_UP") / 100, g("LAND_SPEED") / 100,
+                                 math.radians(g("ATC_SLEW_YAW") / 100), g("RTL_ALT") / 100)
         speed, accel, turn = (("RO_SPEED_LIM", "RO_ACCEL_LIM", "RO_YAW_RATE_LIM")
                               if "RO_SPEED_LIM" in names
                               else ("WP_SPEED", "ATC_ACCEL_MAX", "ACRO_TURN_RATE"))

@@ -2,9 +2,10 @@
 
 :class:`YawPolicy` turns the policy into a heading target each tick: the *desired*
 heading (the held one, the goal's bearing, the commanded velocity's direction, or a
-fixed one), then the *commanded* heading moved toward it by at most
-``max_rate_deg_s * dt`` the short way round. The commanded heading starts from the
-vehicle's own (ATTITUDE.yaw), so taking the vehicle never makes it snap round. Rovers get
+fixed one), then the *commanded* heading: the vehicle's own heading (ATTITUDE.yaw) moved
+toward the desired one by at most ``max_rate_deg_s * dt`` the short way round. So taking
+the vehicle never makes it snap round, and a target never runs ahead of a vehicle that
+cannot turn yet (on the ground) to be caught up at the autopilot's own, faster rate. Rovers get
 no yaw (PX4's rover ignores it, ArduPilot's steers along the velocity: PROTOCOL.md), and
 nothing is sent before the vehicle's heading is known.
 """
@@ -66,7 +67,11 @@ class YawPolicy:
         desired = self._desired(pos_ned_m, goal_pos_ned_m, vel_cmd_ned_m_s)
         dt = 0.0 if self._last_s is None else max(0.0, now_s - self._last_s)
         self._last_s = now_s
-        self._cmd = turn_toward(self._cmd, desired, self._max_rate * dt)
+        # one step from where the vehicle points (the last command while its heading is
+        # unknown): the target never runs ahead of a vehicle that cannot turn yet (on the
+        # ground), so the vehicle's own turn never exceeds the limit
+        base = self._cmd if yaw_rad is None else wrap_pi(yaw_rad)
+        self._cmd = turn_toward(base, desired, self._max_rate * dt)
         return YawTarget(yaw_rad=self._cmd)
 
     def _desired(self, pos: np.ndarray, goal: np.ndarray | None, vel: np.ndarray) -> float:
