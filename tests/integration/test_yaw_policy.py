@@ -118,7 +118,7 @@ def test_hold_keeps_the_heading_it_found(flight) -> None:  # type: ignore[no-unt
 def test_face_goal_turns_to_the_goals_bearing(flight) -> None:  # type: ignore[no-untyped-def]
     client, ap = flight
     samples = attitude_while_flying(client, ap, 5.0)
-    t, y, truth = samples[-1]
+    _, y, truth = samples[-1]
     bearing = math.degrees(math.atan2(GOAL[1] - truth.pos_ned_m[1],
                                       GOAL[0] - truth.pos_ned_m[0]))
     assert abs(wrap_deg(y - bearing)) < 3.0
