@@ -183,7 +183,9 @@ class TrackIntake:
         """The tracks at ``t_s``: the expired ones pruned, then one snapshot."""
         self.table.prune(t_s)
         snap = self.table.snapshot(t_s)
-        row = newest_goal(snap, self.goal_key)
+        # goal tracks enter only from goal_keys (ingest's role policy): with more than one
+        # goal key (ROS 2 goal topics), the newest of them is the goal
+        row = newest_goal(snap, self.goal_key if len(self.goal_keys) == 1 else None)
         obstacle = snap.roles == "obstacle"
         fleet = int(np.count_nonzero(obstacle & np.array(
             [self.is_fleet(k) for k in snap.source_keys], dtype=bool)))

@@ -25,6 +25,7 @@ it never raises, whatever the bytes (fuzzed in ``tests/property/test_fuzz_inputs
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 from dataclasses import dataclass
@@ -257,13 +258,15 @@ def _one(obj: Any, now_s: float, limits: CodecLimits, source_key: str | None,
 
 def decode_object(obj: Any, now_s: float, limits: CodecLimits = CodecLimits(),
                   source_key: str | None = None, geo: GeoFrame | None = None) -> Decoded:
-    """Judge one already-parsed track object exactly as :func:`decode` judges a track of
-    a payload (the ROS 2 bridge builds such objects from CDR messages). Never raises."""
+    """Judge one track object exactly as :func:`decode` judges a payload holding it: it is
+    written as JSON and decoded, so a NaN or infinity in it meets the strict parser (the
+    ROS 2 bridge's messages take this path, as bytes). Never raises."""
     try:
-        return _one(obj, now_s, limits, source_key, "", geo)
-    except Exception as exc:  # total, like decode
-        log.exception("track decoder error")
-        return Decoded(None, f"decoder error: {type(exc).__name__}", None)
+        payload = json.dumps(obj, separators=(",", ":")).encode()
+    except (TypeError, ValueError) as exc:
+        return Decoded(None, f"not a JSON track object: {exc}", None)
+    out = decode(payload, now_s, limits, source_key, geo)
+    return out[0] if len(out) == 1 else Decoded(None, "expected one track, got a batch", None)
 
 
 def decode(payload: bytes, now_s: float, limits: CodecLimits = CodecLimits(),
