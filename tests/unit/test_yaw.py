@@ -97,3 +97,20 @@ def test_hold_face_goal_face_velocity() -> None:
     assert slow is not None and slow.yaw_rad == pytest.approx(-0.75 * math.pi)
     vel.release()
     assert vel.target(3.0, 0.2, Z, None, Z).yaw_rad == pytest.approx(0.2)  # type: ignore[union-attr]
+
+
+def test_config_sections_refuse_bad_values_by_key() -> None:
+    from apf_mav.companion.config import ConfigError, config_from_dict
+
+    base = {"vehicle": {"name": "uav1"}}
+    for extra, where in (({"yaw": {"mode": "spin"}}, "yaw.mode"),
+                         ({"yaw": {"max_rate_deg_s": 0}}, "yaw.max_rate_deg_s"),
+                         ({"geodetic": {"geoid_height_m": 500.0}}, "geodetic.geoid_height_m"),
+                         ({"ros2": {"subscribe": [{"topic": "bad topic", "role": "goal",
+                                                   "id": "g"}]}}, "ros2.subscribe.0.topic"),
+                         ({"ros2": {"domain_id": 300}}, "ros2.domain_id")):
+        with pytest.raises(ConfigError) as err:
+            config_from_dict({**base, **extra}, env={})
+        assert any(loc == where for loc, _ in err.value.problems), err.value.problems
+    cfg = config_from_dict({**base, "yaw": {"mode": "face_goal"}}, env={})
+    assert cfg.yaw.mode == "face_goal" and cfg.ros2.enabled is False
