@@ -38,7 +38,6 @@ MavlinkDirect), not the old gRPC API.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import threading
@@ -51,7 +50,7 @@ from typing import Any
 import numpy as np
 from mavsdk import Configuration, Mavsdk, MavsdkError
 from mavsdk.plugins.action import Action
-from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
+from mavsdk.plugins.mavlink_direct import MavlinkDirect
 from mavsdk.plugins.offboard import Offboard, VelocityNedYaw
 from mavsdk.plugins.telemetry import Telemetry as MsTelemetry
 
@@ -65,6 +64,7 @@ from apf_mav.io.mavlink.mavsdk_commands import (
     direct_command,
     route_mavsdk_logs,
 )
+from apf_mav.io.mavlink.mavsdk_feed import DirectFeed
 from apf_mav.io.mavlink.settings import LinkSettings
 from apf_mav.io.mavlink.state import AutopilotView
 from apf_mav.io.mavlink.types import (
@@ -108,9 +108,9 @@ class MavsdkLink(VehicleLink):
         self._lock = threading.Lock()
         self._stats = LinkStats()
         self._view = AutopilotView(settings, self._stats)
+        self._feed = DirectFeed(settings, self._view, self._stats, self._lock)
         self._plugins: _Plugins | None = None
         self._system: Any = None
-        self._yaw_deg = math.nan
         self._last_sp_s: float | None = None  # None: MAVSDK is not re-sending anything
         self._braked = False
         self._stream_yaw_deg: float | None = None
@@ -158,12 +158,8 @@ class MavsdkLink(VehicleLink):
             return
         plugins = _Plugins(MsTelemetry(chosen), Action(chosen), MavlinkDirect(chosen),
                            Offboard(chosen))
-        plugins.direct.subscribe_message("HEARTBEAT", self._on_heartbeat)
-        plugins.direct.subscribe_message("LOCAL_POSITION_NED", self._on_position)
-        plugins.direct.subscribe_message("HOME_POSITION", self._on_home)
-        plugins.direct.subscribe_message("GPS_GLOBAL_ORIGIN", self._on_origin)
-        plugins.direct.subscribe_message("ATTITUDE", self._on_attitude)
-        plugins.telemetry.subscribe_landed_state(self._on_landed)
+        self._feed.subscribe(plugins.direct)
+        plugins.telemetry.subscribe_landed_state(self._feed.on_landed)
         with self._lock:
             self._system, self._plugins = chosen, plugins
         log.info("MAVSDK: autopilot %d attached", self.settings.target_sysid)
@@ -202,63 +198,10 @@ class MavsdkLink(VehicleLink):
         return custom == table[p.OFFBOARD_MODE[dv[0]]]
 
     # ---------------------------------------------------------------- callbacks (MAVSDK)
-    def _pinned(self, msg: MavlinkMessage) -> bool:
-        ok = (msg.system_id, msg.component_id) == (self.settings.target_sysid,
-                                                   self.settings.target_compid)
-        with self._lock:
-            self._stats.received += 1
-            if not ok:
-                self._stats.foreign += 1
-        return ok
-
-    def _fields(self, msg: MavlinkMessage) -> dict[str, Any] | None:
-        try:
-            fields = json.loads(msg.fields_json)
-        except (TypeError, ValueError):
-            fields = None
-        if not isinstance(fields, dict):
-            with self._lock:
-                self._stats.telemetry_invalid += 1
-            return None
-        return fields
-
-    def _on_heartbeat(self, msg: MavlinkMessage, _ud: Any) -> None:
-        now = time.monotonic()
-        if not self._pinned(msg) or (f := self._fields(msg)) is None:
-            return
-        self._view.on_heartbeat(f.get("custom_mode"), f.get("base_mode"), f.get("autopilot"),
-                                f.get("type"), now)
-
-    def _on_position(self, msg: MavlinkMessage, _ud: Any) -> None:
-        now = time.monotonic()
-        if not self._pinned(msg) or (f := self._fields(msg)) is None:
-            return
-        self._view.on_local_position(f.get("time_boot_ms"),
-                                     (f.get("x"), f.get("y"), f.get("z")),
-                                     (f.get("vx"), f.get("vy"), f.get("vz")), now)
-
-    def _on_landed(self, landed: Any, _ud: Any) -> None:
-        self._view.on_landed(int(landed))
-
-    def _on_home(self, msg: MavlinkMessage, _ud: Any) -> None:
-        if not self._pinned(msg) or (f := self._fields(msg)) is None:
-            return
-        self._view.on_home_position(f.get("latitude"), f.get("longitude"), f.get("altitude"),
-                                    (f.get("x"), f.get("y"), f.get("z")))
-
-    def _on_origin(self, msg: MavlinkMessage, _ud: Any) -> None:
-        if not self._pinned(msg) or (f := self._fields(msg)) is None:
-            return
-        self._view.on_global_origin(f.get("latitude"), f.get("longitude"), f.get("altitude"))
-
-    def _on_attitude(self, msg: MavlinkMessage, _ud: Any) -> None:
-        if not self._pinned(msg) or (f := self._fields(msg)) is None:
-            return
-        if self._view.on_attitude(f.get("yaw")):
-            tel = self._view.telemetry()
-            if tel is not None and tel.yaw_rad is not None:
-                with self._lock:
-                    self._yaw_deg = math.degrees(tel.yaw_rad)
+    def _vehicle_yaw_deg(self) -> float:
+        """The vehicle's heading (ATTITUDE), degrees; NaN before it is heard."""
+        yaw = self._view.yaw_rad()
+        return math.nan if yaw is None else math.degrees(yaw)
 
     def _request_origin(self, now: float) -> None:
         """MAV_CMD_REQUEST_MESSAGE for GPS_GLOBAL_ORIGIN / HOME_POSITION while not heard,
@@ -294,7 +237,8 @@ class MavsdkLink(VehicleLink):
         yaw_deg = None
         if yaw is not None and (dv is None or p.yaw_honoured(*dv)):
             yaw_deg = math.degrees(yaw.yaw_rad) if yaw.yaw_rad is not None else \
-                self._yaw_deg + math.degrees(float(yaw.yaw_rate_rad_s or 0.0)) * WATCH_S * 2.5
+                self._vehicle_yaw_deg() + math.degrees(float(yaw.yaw_rate_rad_s or 0.0)) \
+                * WATCH_S * 2.5
         with self._lock:
             if self._plugins is None:
                 self._stats.unsent_no_peer += 1
@@ -310,7 +254,7 @@ class MavsdkLink(VehicleLink):
     def _set_velocity(self, vel: np.ndarray) -> None:
         with self._lock:
             if self._stream_yaw_deg is None:
-                yaw = self._yaw_deg
+                yaw = self._vehicle_yaw_deg()
                 self._stream_yaw_deg = yaw if math.isfinite(yaw) else 0.0
             yaw_deg = self._stream_yaw_deg
         setpoint = VelocityNedYaw(float(vel[0]), float(vel[1]), float(vel[2]), yaw_deg)

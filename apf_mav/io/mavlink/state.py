@@ -276,6 +276,11 @@ class AutopilotView:
         with self._cond:
             return None if self._heard.hb_time_s is None else self._heard.custom_mode
 
+    def yaw_rad(self) -> float | None:
+        """The last ATTITUDE.yaw (rad), None before it is heard."""
+        with self._cond:
+            return self._heard.yaw_rad
+
     def home_alt_amsl_m(self) -> float | None:
         with self._cond:
             return self._heard.home_alt_amsl_m
