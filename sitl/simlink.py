@@ -50,6 +50,7 @@ from apf_mav.io.mavlink.types import (
     Telemetry,
     YawTarget,
     check_vector,
+    origin_fields,
     resolved_future,
 )
 from sitl import commands as cmd
@@ -258,7 +259,8 @@ class SimulatedVehicleLink(VehicleLink):
             mav_type=_MAV_TYPE[self._rules.vehicle], sysid=self.settings.target_sysid,
             compid=self.settings.target_compid, heartbeat_age_s=self._now - h.hb_s,
             position_age_s=self._now - h.pos_s, home_alt_amsl_m=h.home_alt_m,
-            autopilot_time_s=h.boot_s, origin=h.origin, yaw_rad=h.yaw_rad)
+            autopilot_time_s=h.boot_s, yaw_rad=h.yaw_rad,
+            **origin_fields(h.origin))  # type: ignore[arg-type]
 
     def wait_autopilot(self, timeout_s: float) -> bool:
         """Advance the clock until a heartbeat and a position are heard (or timeout_s)."""

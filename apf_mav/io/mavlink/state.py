@@ -43,7 +43,7 @@ from apf_mav.io.mavlink.protocol import (
     vehicle_of,
 )
 from apf_mav.io.mavlink.settings import LinkSettings
-from apf_mav.io.mavlink.types import LinkStats, Telemetry
+from apf_mav.io.mavlink.types import LinkStats, Telemetry, origin_fields
 
 MAX_ABS_POSITION_M = 100_000.0
 MAX_ABS_VELOCITY_M_S = 150.0
@@ -251,7 +251,7 @@ class AutopilotView:
                 sysid=self._settings.target_sysid, compid=self._settings.target_compid,
                 heartbeat_age_s=now - h.hb_time_s, position_age_s=now - h.pos_time_s,
                 home_alt_amsl_m=h.home_alt_amsl_m, autopilot_time_s=h.boot_s,
-                origin=self._origin(), yaw_rad=h.yaw_rad)
+                yaw_rad=h.yaw_rad, **origin_fields(self._origin()))  # type: ignore[arg-type]
 
     def wait_autopilot(self, timeout_s: float) -> bool:
         with self._cond:

@@ -46,8 +46,10 @@ class Telemetry:
         autopilot's clock (``now - time_s``): a sample that sat in a buffer is old.
     home_alt_amsl_m: home altitude AMSL (m) from HOME_POSITION, None until heard.
     autopilot_time_s: the sample's ``time_boot_ms`` in seconds (the autopilot's clock).
-    origin: the local frame's geodetic origin: GPS_GLOBAL_ORIGIN when heard, else the one
-        HOME_POSITION implies (home moved back by its local x, y, z), else None.
+    origin_lat_deg, origin_lon_deg, origin_alt_amsl_m, origin_source: the local frame's
+        geodetic origin (:attr:`origin`): GPS_GLOBAL_ORIGIN when heard, else the one
+        HOME_POSITION implies (home moved back by its local x, y, z), else None. Plain
+        fields, so every recorder of the snapshot keeps them as numbers.
     yaw_rad: heading from ATTITUDE (rad, from north, clockwise), None until heard.
     """
 
@@ -67,8 +69,30 @@ class Telemetry:
     position_age_s: float
     home_alt_amsl_m: float | None = None
     autopilot_time_s: float | None = None
-    origin: GeoOrigin | None = None
+    origin_lat_deg: float | None = None
+    origin_lon_deg: float | None = None
+    origin_alt_amsl_m: float | None = None
+    origin_source: str | None = None
     yaw_rad: float | None = None
+
+    @property
+    def origin(self) -> GeoOrigin | None:
+        """The local frame's geodetic origin, or None before one is known."""
+        if (self.origin_lat_deg is None or self.origin_lon_deg is None
+                or self.origin_alt_amsl_m is None):
+            return None
+        source = self.origin_source if self.origin_source in (
+            "gps_global_origin", "home_position", "configured") else "gps_global_origin"
+        return GeoOrigin(self.origin_lat_deg, self.origin_lon_deg, self.origin_alt_amsl_m,
+                         source)  # type: ignore[arg-type]
+
+
+def origin_fields(origin: GeoOrigin | None) -> dict[str, object]:
+    """The :class:`Telemetry` fields of ``origin`` (all None without one)."""
+    if origin is None:
+        return {}
+    return {"origin_lat_deg": origin.lat_deg, "origin_lon_deg": origin.lon_deg,
+            "origin_alt_amsl_m": origin.alt_amsl_m, "origin_source": origin.source}
 
 
 @dataclass(frozen=True, slots=True)
