@@ -7,8 +7,9 @@ tick time **once**, giving the planner's inputs (:class:`TrackView`).
 
 ``view`` is the only reader of the table: one explicit ``prune`` and one ``snapshot`` per
 tick (stacked arrays, no object per track), turned into the planner's goal and obstacles
-by :mod:`apf_mav.estimation.convert`. ``ingest`` is where samples are coalesced by track
-id (only the newest of a track matters) once the drain is budgeted.
+by :mod:`apf_mav.estimation.convert`. ``ingest`` coalesces by track id (an obstacle's
+newest sample of the tick; a goal's samples all, in stamp order) and ingests the rest in
+one batch; the drain before it is bounded by the track source.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from apf_mav.io.codec import CodecLimits, decode
 log = logging.getLogger(__name__)
 
 REJECT_KINDS = ("codec", "role", "goal", "table", "command", "unauthorized", "telemetry", "held")
+COUNT_KINDS = ("accepted", "coalesced", "own")
 _REFUSE_ALL = CommandAuthority("acl", False, "no command authority configured")
 
 
@@ -90,6 +92,9 @@ class TrackIntake:
         # the config's skew budget and max age reach the codec (issue 12 item 9)
         self.limits = CodecLimits.for_estimation(table.config)
         self.rejected: dict[str, int] = dict.fromkeys(REJECT_KINDS, 0)
+        #: tracks ``accepted`` by the table, obstacle samples ``coalesced`` into a newer one
+        #: of the same track in the same tick, samples of our ``own`` fleet key ignored
+        self.counts: dict[str, int] = dict.fromkeys(COUNT_KINDS, 0)
         self.last_goal_s: float | None = None
         self._logged = 0
 
@@ -97,28 +102,66 @@ class TrackIntake:
         return key is not None and key.startswith(self.fleet_prefix)
 
     def ingest(self, received: Sequence[Received]) -> None:
-        """Decode and ingest every sample (receive time = its ``recv_wall_s``)."""
+        """Decode every sample, coalesce, and fold the survivors into the table
+        (receive time = each sample's ``recv_wall_s``).
+
+        Coalescing (issue 12 item 7): of an obstacle track's samples in one tick only the
+        newest stamp reaches the filter (the others are counted ``coalesced``), all of them
+        in one batch; a goal track's samples all do, one by one in stamp order through the
+        goal gate (each is information for its filter).
+        """
+        ms: list[Measurement] = []
+        nows: list[float] = []
+        goals: list[tuple[Measurement, str, float]] = []
+        newest: dict[tuple[str, str], int] = {}
+        counts = self.counts
         for key, payload, recv_s in received:
             if key == self.own_fleet_key:
+                counts["own"] += 1
                 continue
             for d in decode(payload, recv_s, self.limits, source_key=key, geo=self.geo):
                 m = d.measurement
                 if m is None:
                     self.reject("held" if d.held else "codec", key, d.reason or "rejected")
                     continue
-                if m.role == "goal" and key not in self.goal_keys:
-                    self.reject("role", key, f"goal tracks are taken only from {self.goal_key}")
+                if m.role == "goal":
+                    if key not in self.goal_keys:
+                        self.reject("role", key,
+                                    f"goal tracks are taken only from {self.goal_key}")
+                        continue
+                    goals.append((m, key, recv_s))
                     continue
-                if m.role == "goal" and self._goal_held_back(m, key, recv_s):
+                at = newest.get((key, m.track_id))
+                if at is not None:
+                    counts["coalesced"] += 1
+                    if m.stamp_s >= ms[at].stamp_s:  # ties: the later arrival
+                        ms[at], nows[at] = m, recv_s
                     continue
-                accepted, reason = self.table.ingest(m, recv_s)
-                if not accepted:
-                    self.reject("table", key, reason or "not accepted")
-                elif m.role == "goal":
-                    self.goal_gate.use(m, recv_s)
-                    # the goal's age is that of its newest measurement (its stamp), so a
-                    # stale goal brakes within goal_stale_s + one tick of its last sample
-                    self.last_goal_s = max(self.last_goal_s or -math.inf, m.stamp_s)
+                newest[(key, m.track_id)] = len(ms)
+                ms.append(m)
+                nows.append(recv_s)
+        # the goal's samples one by one, in stamp order (stable: ties keep their arrival
+        # order), each through the goal gate (which follows the goal it let through)
+        for m, key, recv_s in sorted(goals, key=lambda g: g[0].stamp_s):
+            if self._goal_held_back(m, key, recv_s):
+                continue
+            accepted, reason = self.table.ingest(m, recv_s)
+            if not accepted:
+                self.reject("table", key, reason or "not accepted")
+                continue
+            counts["accepted"] += 1
+            self.goal_gate.use(m, recv_s)
+            # the goal's age is that of its newest measurement (its stamp), so a
+            # stale goal brakes within goal_stale_s + one tick of its last sample
+            self.last_goal_s = max(self.last_goal_s or -math.inf, m.stamp_s)
+        if not ms:
+            return
+        # the obstacles in one batch, in arrival order
+        for m, (accepted, reason) in zip(ms, self.table.ingest_many(ms, nows), strict=True):
+            if not accepted:
+                self.reject("table", m.source_key or "?", reason or "not accepted")
+            else:
+                counts["accepted"] += 1
 
     def _goal_held_back(self, m: Measurement, key: str, now_s: float) -> bool:
         """The goal gate: True (counted as ``goal``) when ``m`` is implausible."""

@@ -55,12 +55,14 @@ class Reporter:
         self._radius_m = cfg.planner_config.vehicle.robot_radius_m
         self._status_due = Every(1.0 / cfg.status.rate_hz)
         self._fleet_due = Every(1.0 / cfg.status.fleet_rate_hz)
+        self._early = 0  # early ticks (a new sample before the deadline) seen so far
 
     def report(self, tick: Tick, inp: TickInputs, out: TickOutputs,
                stats: Callable[[], LinkStats | None] = lambda: None) -> None:
         """Publish what is due this tick; ``stats`` gives the link's counters (read only
         when a status goes out)."""
         now, tel = inp.clock, inp.telemetry
+        self._early += inp.info.early
         fresh = (tel is not None and out.position_ok
                  and tel.position_age_s <= self.cfg.failsafe.telemetry_stale_s)
         if self.fleet_out is not None and fresh and tel is not None \
@@ -100,7 +102,16 @@ class Reporter:
             velocity_ned_m_s=_rounded(tel.vel_ned_m_s) if tel and out.position_ok else None,
             planner_mode=shown.mode if shown is not None else None, link=link_counts(stats),
             stalls=tick.stalls, catchup_skipped=tick.catchup_skipped,
-            commands=intake.authority.as_dict())
+            commands=intake.authority.as_dict(),
+            intake=intake_counts(inp, intake.counts), early_ticks=self._early)
+
+
+def intake_counts(inp: TickInputs, counts: dict[str, int]) -> dict[str, int]:
+    """Where every track sample went: the source's inbox (``received``, ``taken``,
+    ``superseded``, ``overflow``, ``pending``, when the source counts) and the intake's
+    (``accepted`` tracks, ``coalesced``, ``own``); the rest is in ``rejected``."""
+    inbox = inp.drained.inbox
+    return {**(inbox.as_dict() if inbox is not None else {}), **counts}
 
 
 def _rounded(v: np.ndarray) -> list[float]:

@@ -64,6 +64,17 @@ class LoopSection(Strict):
     max_climb_m_s: Annotated[float, Field(gt=0.0, le=10.0)] = 1.0
     heartbeat_hz: Annotated[float, Field(ge=1.0, le=10.0)] = 1.0
     planner_dt_s: Annotated[float, Field(gt=0.0, le=2.0)] = 0.3
+    wake_on_sample: bool = True
+    min_spacing_s: Annotated[float, Field(ge=0.001, le=0.1)] = 0.003
+    max_rate_hz: Annotated[float, Field(ge=1.0, le=200.0)] = 100.0
+
+    @model_validator(mode="after")
+    def _max_rate(self) -> LoopSection:
+        if self.max_rate_hz < self.rate_hz:
+            raise ValueError(f"max_rate_hz = {self.max_rate_hz:g} is below rate_hz = "
+                             f"{self.rate_hz:g} (it bounds the deadlines' ticks plus the "
+                             "early ones)")
+        return self
 
 
 class EngageSection(Strict):

@@ -37,11 +37,11 @@ import numpy as np
 from apf_mav.companion.clock import SYSTEM_CLOCK, Clock, ClockReading
 from apf_mav.companion.config import CompanionConfig
 from apf_mav.companion.engagement import Action, State
-from apf_mav.companion.loop import DeadlineScheduler, Scheduler, TickInfo
+from apf_mav.companion.loop import DeadlineScheduler, Doorbell, EarlyTicks, Scheduler, TickInfo
 from apf_mav.companion.record import Recorder
 from apf_mav.companion.reporter import Publish, Reporter
 from apf_mav.companion.ros_parts import MergedSource, RosTrackSource, Tee
-from apf_mav.companion.sources import TrackSource, ZenohTrackSource
+from apf_mav.companion.sources import DrainLimits, TrackSource, ZenohTrackSource
 from apf_mav.companion.tick import Tick, TickInputs, TickOutputs
 from apf_mav.io import zenoh_io
 from apf_mav.io.mavlink import CommandResult, VehicleLink, connect_link
@@ -69,17 +69,21 @@ class SetpointTap(Protocol):
     def publish_setpoint(self, vel_ned_m_s: np.ndarray, t_s: float) -> None: ...
 
 
-def open_parts(cfg: CompanionConfig, clock: Clock, stack: contextlib.ExitStack) -> Parts:
+def open_parts(cfg: CompanionConfig, clock: Clock, stack: contextlib.ExitStack,
+               on_sample: Callable[[], None] | None = None) -> Parts:
     """Open Zenoh (session, track source, publishers) and the MAVLink link; each is
-    registered on ``stack`` so closing it closes them, newest first."""
+    registered on ``stack`` so closing it closes them, newest first. ``on_sample`` is
+    called on Zenoh's thread after each track sample arrived (the loop's doorbell)."""
     prefix, name = cfg.zenoh.prefix, cfg.vehicle.name
     session = zenoh_io.open_session(cfg.zenoh)
     stack.callback(session.close)
     keys = [zenoh_io.key_goal(prefix, name), zenoh_io.key_obstacles(prefix)]
     if cfg.status.fleet_subscribe:
         keys.append(zenoh_io.key_fleet_all(prefix))
-    source: TrackSource = ZenohTrackSource(session, keys, zenoh_io.key_command(prefix, name),
-                              cfg.status.subscriber_capacity, clock)
+    limits = DrainLimits(capacity=cfg.status.subscriber_capacity)
+    source: TrackSource = ZenohTrackSource(session, keys[0], keys[1:],
+                                           zenoh_io.key_command(prefix, name), limits, clock,
+                                           on_sample)
     stack.callback(source.close)
     status = stack.enter_context(zenoh_io.TrackPublisher(session,
                                                          zenoh_io.key_status(prefix, name)))
@@ -111,7 +115,8 @@ class Companion:
     parts : Parts, optional
         Given parts instead of opening Zenoh and the MAVLink link at startup.
     scheduler : Scheduler, optional
-        Default: deadlines at ``loop.rate_hz`` on ``clock.monotonic``.
+        Default: deadlines at ``loop.rate_hz`` on ``clock.monotonic``, and with
+        ``loop.wake_on_sample`` early ticks for new samples (:class:`EarlyTicks`).
     recorder : Recorder, optional
         Receives every tick's (inputs, outputs).
     """
@@ -127,14 +132,20 @@ class Companion:
         self._given = parts
         self._parts: Parts | None = None
         self._reporter: Reporter | None = None
-        self._scheduler = scheduler or DeadlineScheduler(cfg.loop.rate_hz, clock.monotonic)
+        self._bell = Doorbell()
+        loop = cfg.loop
+        early = (EarlyTicks(loop.min_spacing_s, loop.max_rate_hz - loop.rate_hz)
+                 if loop.wake_on_sample else None)
+        self._scheduler = scheduler or DeadlineScheduler(loop.rate_hz, clock.monotonic,
+                                                         bell=self._bell, early=early)
         self._stop = threading.Event()
         self._stack = contextlib.ExitStack()
 
     # ------------------------------------------------------------------ lifecycle
     def startup(self) -> None:
         """Open the parts that were not given."""
-        parts = self._given or open_parts(self.cfg, self.clock, self._stack)
+        ring = self._bell.ring if self.cfg.loop.wake_on_sample else None
+        parts = self._given or open_parts(self.cfg, self.clock, self._stack, ring)
         self._parts = parts
         self._reporter = Reporter(self.cfg, parts.status_out, parts.fleet_out)
 
@@ -156,8 +167,10 @@ class Companion:
         self.shutdown()
 
     def request_stop(self) -> None:
-        """Ask for a shutdown (safe from a signal handler: it only sets a flag)."""
+        """Ask for a shutdown (safe from a signal handler: it sets a flag and rings the
+        loop's doorbell, so the braking tick runs at once)."""
         self._stop.set()
+        self._bell.ring_urgent()
 
     @property
     def state(self) -> State:

@@ -1,82 +1,153 @@
 """The track-source seam: where a tick's track samples and operator commands come from.
 
-A :class:`TrackSource` hands over, without blocking, everything that arrived since the
-last call as one :class:`Drained` record: raw payloads with their key and receive time,
-exactly what the tick decodes (so a recorder can store it and a replay feed it back).
-Online that is :class:`ZenohTrackSource` (ring channels: Zenoh's threads never wait for
-the loop and never run our code); offline, :class:`apf_mav.sim.world_source
+A :class:`TrackSource` hands over, without blocking, what arrived since the last call as
+one :class:`Drained` record: raw payloads with their key and receive time, exactly what
+the tick decodes (so a recorder can store it and a replay feed it back). Online that is
+:class:`ZenohTrackSource`; offline, :class:`apf_mav.sim.world_source
 .SimulatedWorldSource` builds the same messages from a scenario.
 
-Where the work per tick is bounded (a flood must not starve the loop), this is the place:
-a source's ``drain`` takes at most its capacity per key expression and counts what the
-ring dropped; coalescing by track id happens in the tick's intake.
+The work per tick is bounded here (a flood must not starve the loop, issue 12 item 7):
+Zenoh hands every sample to an :class:`~apf_mav.companion.inbox.Inbox` (a callback that
+only counts and stores under a short lock: bounded in samples and bytes, the newest
+samples of a key kept, every drop counted), and each :meth:`ZenohTrackSource.drain` takes
+at most :class:`DrainLimits` ``max_samples`` / ``max_bytes``, the goal's samples first.
+Coalescing by track id (only a track's newest sample reaches the filter, a goal's samples
+all do) is the tick's intake's (:mod:`apf_mav.companion.intake`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import logging
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
 from apf_mav.companion.clock import Clock
-from apf_mav.io import zenoh_io
+from apf_mav.companion.inbox import Inbox, InboxCounts, Received
 
-#: ``(key, payload, recv_wall_s)``: the Zenoh key, the raw bytes, and the UNIX time the
-#: sample was taken from the source (an upper bound of its arrival).
-Received = tuple[str, bytes, float]
+log = logging.getLogger(__name__)
+
+__all__ = ["DrainLimits", "Drained", "Received", "TrackSource", "ZenohTrackSource"]
 
 
 @dataclass(frozen=True, slots=True)
 class Drained:
     """What one drain returned: track samples and operator-command samples, oldest first
-    per key expression."""
+    per key; ``inbox``: the source's counters right after this drain (None for a source
+    that drops nothing, e.g. the simulated world)."""
 
     tracks: tuple[Received, ...] = ()
     commands: tuple[Received, ...] = ()
+    inbox: InboxCounts | None = None
 
 
 class TrackSource(Protocol):
     """Track samples and operator commands for one vehicle."""
 
     def drain(self) -> Drained:
-        """Everything received since the last call. Never blocks."""
+        """What was received since the last call (bounded per call). Never blocks."""
         ...
 
     def close(self) -> None: ...
 
 
+@dataclass(frozen=True, slots=True)
+class DrainLimits:
+    """Bounds of the online source.
+
+    ``capacity`` / ``max_bytes_held``: samples and payload bytes held between two ticks
+    for the obstacle and fleet keys (the goal's inbox holds ``goal_capacity``);
+    ``per_key``: newest samples kept per key (a key that carries several track ids one
+    sample each needs one per id and tick); ``max_samples`` / ``max_bytes``: taken per
+    tick, goal first (about 1000 tracks of 250 bytes: a few milliseconds of decode).
+    """
+
+    capacity: int = 1024
+    max_bytes_held: int = 1 << 20
+    per_key: int = 32
+    goal_capacity: int = 64
+    max_samples: int = 1024
+    max_bytes: int = 256 << 10
+
+
 class ZenohTrackSource:
-    """Track and command samples from Zenoh subscribers on ring channels.
+    """Track and command samples from Zenoh subscribers, through counted inboxes.
 
     Parameters
     ----------
     session : zenoh.Session
         Open; the caller closes it after this source.
+    goal_key : str
+        This vehicle's goal key (its own inbox, taken first every tick).
     track_keys : sequence of str
-        Key expressions of the goal, obstacle and fleet tracks.
+        Key expressions of the obstacle and fleet tracks.
     command_key : str
         The vehicle's operator command key.
-    capacity : int
-        Ring size per track key expression (oldest dropped first when full).
+    limits : DrainLimits
     clock : Clock
-        Stamps the receive time (``wall()``) of each drain.
+        Stamps each sample's receive time (``wall()``) as it arrives.
+    on_sample : callable, optional
+        Called (on Zenoh's callback thread) after each track sample was stored: the
+        loop's doorbell (it must only set a flag).
     """
 
-    def __init__(self, session: Any, track_keys: Sequence[str], command_key: str,
-                 capacity: int, clock: Clock) -> None:
+    def __init__(self, session: Any, goal_key: str, track_keys: Sequence[str],
+                 command_key: str, limits: DrainLimits, clock: Clock,
+                 on_sample: Callable[[], None] | None = None) -> None:
+        self.limits = limits
         self._clock = clock
-        self._tracks = zenoh_io.TrackSubscriber(session, list(track_keys), capacity)
+        self.goal = Inbox(limits.goal_capacity, limits.goal_capacity, limits.max_bytes_held,
+                          on_sample)
+        self.tracks = Inbox(limits.capacity, limits.per_key, limits.max_bytes_held,
+                            on_sample)
+        self.commands = Inbox(16, 16, 1 << 16)
+        self._subs: list[Any] = []
         try:
-            self._commands = zenoh_io.TrackSubscriber(session, [command_key], 16)
+            self._subscribe(session, goal_key, self.goal)
+            for key in track_keys:
+                self._subscribe(session, key, self.tracks)
+            self._subscribe(session, command_key, self.commands)
         except BaseException:
-            self._tracks.close()
+            self.close()
             raise
 
+    def _subscribe(self, session: Any, keyexpr: str, inbox: Inbox) -> None:
+        import zenoh
+
+        wall = self._clock.wall
+        put = inbox.put
+        put_kind = zenoh.SampleKind.PUT
+
+        def on_sample(sample: Any) -> None:  # Zenoh's thread: count and store, nothing else
+            if sample.kind == put_kind:
+                put(str(sample.key_expr), sample.payload.to_bytes(), wall())
+
+        try:
+            # indirect (the default): Zenoh hands samples to a Python thread of its own
+            # through a bounded queue (a slow consumer slows the sender, never grows memory)
+            self._subs.append(session.declare_subscriber(keyexpr,
+                                                         zenoh.handlers.Callback(on_sample)))
+        except zenoh.ZError as exc:
+            raise ValueError(f"cannot subscribe to {keyexpr!r}: {exc}") from None
+
     def drain(self) -> Drained:
-        now = self._clock.wall()
-        return Drained(tuple((k, p, now) for k, p, _ in self._tracks.drain()),
-                       tuple((k, p, now) for k, p, _ in self._commands.drain()))
+        lim = self.limits
+        goal = self.goal.take(lim.goal_capacity, lim.max_bytes)
+        used = sum(len(p) for _, p, _ in goal)
+        rest = self.tracks.take(max(1, lim.max_samples - len(goal)),
+                                max(1, lim.max_bytes - used))
+        commands = self.commands.take(16, 1 << 16)
+        return Drained(tuple(goal + rest), tuple(commands), self.counts())
+
+    def counts(self) -> InboxCounts:
+        """The track inboxes' counters, summed (commands are counted by the intake)."""
+        a, b = self.goal.counts(), self.tracks.counts()
+        return InboxCounts(a.received + b.received, a.taken + b.taken,
+                           a.superseded + b.superseded, a.overflow + b.overflow,
+                           a.pending + b.pending)
 
     def close(self) -> None:
-        self._tracks.close()
-        self._commands.close()
+        """Undeclare the subscribers (idempotent)."""
+        for sub in self._subs:
+            sub.undeclare()
+        self._subs = []

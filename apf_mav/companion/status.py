@@ -45,6 +45,8 @@ class StatusInputs:
     stalls: int = 0
     catchup_skipped: int = 0
     commands: dict[str, Any] | None = None
+    intake: dict[str, int] | None = None
+    early_ticks: int = 0
 
 
 def _finite_or_none(x: float | None) -> float | None:
@@ -66,9 +68,11 @@ def status_message(s: StatusInputs) -> bytes:
         "armed": s.armed,
         "loop": {"rate_hz": s.target_rate_hz, "measured_rate_hz": round(s.measured_rate_hz, 2),
                  "ticks": s.ticks, "overruns": s.overruns, "skipped": s.skipped,
-                 "stalls": s.stalls, "catchup_skipped": s.catchup_skipped},
+                 "stalls": s.stalls, "catchup_skipped": s.catchup_skipped,
+                 "early": s.early_ticks},
         "tracks": {"goal": s.goal_tracks, "obstacles": s.obstacle_tracks,
                    "fleet": s.fleet_tracks},
+        "intake": s.intake,
         "rejected": dict(s.rejected),
         "estimation": dict(s.estimation),
         "goal_age_s": _finite_or_none(s.goal_age_s),

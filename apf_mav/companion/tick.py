@@ -164,7 +164,8 @@ class Tick:
         if not self._started:  # the machine's clock starts with the first tick
             self.machine.state = dataclasses.replace(self.machine.state, since_s=now.mono_s)
             self._started = True
-        self.rate.tick(now.mono_s)
+        if not inp.info.early:  # the loop's rate is that of its deadlines
+            self.rate.tick(now.mono_s)
         stalled = self._stalled(inp.info)
         self.intake.observe_clocks(now.wall_s, now.mono_s)  # a wall-clock step: re-base
         tel, position_ok = inp.telemetry, self._position_ok(inp.telemetry)
@@ -184,7 +185,7 @@ class Tick:
             obs = dataclasses.replace(obs, planner_error=error)
         decision = self.machine.step(obs)
         setpoint, stop = self._setpoint(decision, field, tel if position_ok else None)
-        setpoint = self._paced(setpoint, decision.setpoint, now.mono_s)
+        setpoint = self._paced(setpoint, decision.setpoint, now.mono_s, inp.info.early)
         setpoint = self._with_yaw(setpoint, stop, tel if position_ok else None, view,
                                   now.mono_s)
         flown = plan if decision.setpoint == Setpoint.FIELD else None
@@ -209,13 +210,18 @@ class Tick:
                     self.stalls)
         return True
 
-    def _paced(self, out: SetpointOut | None, kind: Setpoint,
-               now_m: float) -> SetpointOut | None:
-        """No burst: a setpoint of the same kind as one sent less than half a period ago
-        is not sent again (a catch-up tick run at once after a late one); a change of kind
-        (a brake) always goes out at once."""
+    def _paced(self, out: SetpointOut | None, kind: Setpoint, now_m: float,
+               early: bool = False) -> SetpointOut | None:
+        """No burst: a deadline tick's setpoint of the same kind as the last deadline
+        tick's, sent less than half a period ago, is not sent again (a catch-up tick run at
+        once after a late one); a change of kind (a brake) always goes out at once. An
+        early tick's setpoint (a new sample's, between deadlines) always goes out: the
+        scheduler keeps those ``loop.min_spacing_s`` apart and within ``loop.max_rate_hz``."""
         if out is None:
             return None
+        if early:
+            self.setpoints_sent += 1
+            return out
         last = self._last_sent
         if last is not None and last[1] == kind and now_m - last[0] < 0.5 * self._period_s:
             self.catchup_skipped += 1

@@ -141,7 +141,7 @@ def test_status_message_is_json_without_nan() -> None:
     assert body["schema"] == "apf-mav/status/1" and body["state"] == "ENGAGED"
     assert body["loop"] == {"rate_hz": 20.0, "measured_rate_hz": 19.96, "ticks": 100,
                             "overruns": 1, "skipped": 2, "stalls": 0,
-                            "catchup_skipped": 0}
+                            "catchup_skipped": 0, "early": 0}
     assert body["distance_to_goal_m"] is None and body["min_clearance_m"] is None
     assert body["tracks"] == {"goal": 1, "obstacles": 2, "fleet": 0}
 
