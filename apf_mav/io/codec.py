@@ -225,6 +225,9 @@ def _track(obj: Any, now_s: float, limits: CodecLimits, source_key: str | None,
            geo: GeoFrame | None = None) -> Measurement:
     if not isinstance(obj, dict):
         raise Reject(f"expected a JSON object, got {json_type(obj)}")
+    fast = _common_track(obj, now_s, limits, source_key)
+    if fast is not None:
+        return fast
     track_id, role, is_global = _check_header(obj)
     fix = geodetic_position(obj) if is_global else None
     pos = None if is_global else vector(obj["position"], "position", 3,
@@ -243,6 +246,62 @@ def _track(obj: Any, now_s: float, limits: CodecLimits, source_key: str | None,
                        vel_ned_m_s=vel, acc_ned_m_s2=acc, pos_std_m=pos_std,
                        vel_std_m_s=vel_std, shape=shape, source_key=source_key,
                        from_global=fix is not None)
+
+
+_POS_B, _VEL_B, _ACC_B = (VECTOR_BOUNDS[k][0] for k in ("position", "velocity", "acceleration"))
+
+
+def _vec3(value: Any, bound: float) -> bool:
+    """True for the usual list of three floats within ``bound`` (NaN and inf fail)."""
+    if type(value) is not list or len(value) != 3:
+        return False
+    a, b, c = value
+    return (type(a) is float and type(b) is float and type(c) is float
+            and -bound <= a <= bound and -bound <= b <= bound and -bound <= c <= bound)
+
+
+def _common_track(obj: dict[str, Any], now_s: float, limits: CodecLimits,
+                  source_key: str | None) -> Measurement | None:
+    """The well-formed common track (a point or a sphere, float fields in range) in one
+    pass, or None: then the field-by-field path decides, with its reason. Accepts exactly
+    what that path accepts, with the same values (the tests compare the two)."""
+    if not _FIELD_SET.issuperset(obj):
+        return None
+    get = obj.get
+    track_id, role, pos = get("id"), get("role"), get("position")
+    if (get("schema") != SCHEMA_V1 or type(track_id) is not str
+            or not 1 <= len(track_id) <= ID_MAX_CHARS or role not in ROLES
+            or get("frame", "local_ned") not in _FRAMES_OR_NONE or not _vec3(pos, _POS_B)):
+        return None
+    vel, acc, pstd, vstd = get("velocity"), get("acceleration"), get("position_std"), \
+        get("velocity_std")
+    if not ((vel is None or _vec3(vel, _VEL_B)) and (acc is None or _vec3(acc, _ACC_B))
+            and (pstd is None or (type(pstd) is float and B.MIN_STD <= pstd
+                                  <= B.MAX_POSITION_STD_M))
+            and (vstd is None or (type(vstd) is float and B.MIN_STD <= vstd
+                                  <= B.MAX_VELOCITY_STD_M_S))):
+        return None
+    shape: Shape = None
+    sh = get("shape")
+    if sh is not None:
+        if (type(sh) is not dict or len(sh) != 2 or sh.get("type") != "sphere"
+                or type(r := sh.get("radius")) is not float or not 0.0 <= r <= B.MAX_RADIUS_M):
+            return None
+        shape = ("sphere", r)
+    stamp = get("stamp")
+    if stamp is None:
+        stamp = now_s
+    elif (type(stamp) is not float or not B.MIN_STAMP_S <= stamp <= B.MAX_STAMP_S
+          or not -limits.max_age_s <= stamp - now_s <= limits.skew_budget_s):
+        return None
+    return Measurement(track_id=track_id, role="goal" if role == "goal" else "obstacle",
+                       stamp_s=stamp, pos_ned_m=np.array(pos),
+                       vel_ned_m_s=None if vel is None else np.array(vel),
+                       acc_ned_m_s2=None if acc is None else np.array(acc), pos_std_m=pstd,
+                       vel_std_m_s=vstd, shape=shape, source_key=source_key)
+
+
+_FRAMES_OR_NONE = ("local_ned", None)  # the fast path's frames: v1 knows no other
 
 
 def _one(obj: Any, now_s: float, limits: CodecLimits, source_key: str | None,

@@ -5,14 +5,26 @@ kilobytes of ``[`` raises ``RecursionError`` (or worse, runs close to the interp
 stack limit) inside ``json.loads``. :func:`bounds_problem` refuses such a payload from its
 bytes alone: it measures the bracket depth outside JSON strings, vectorised with numpy,
 in time linear in the payload (no regular expression that could backtrack).
+
+Fast path (issue 13 item 6: parsing was most of a track's decode cost): a payload without
+a backslash is parsed by ``orjson`` (strict RFC 8259: it refuses NaN/Infinity, invalid
+UTF-8, numbers overflowing to infinity, trailing garbage) and accepted only if it has no
+duplicate keys, which ``orjson`` does not check: without backslashes every ``"`` opens or
+closes a string, so the colons outside strings are exactly the object members written,
+and the parsed objects must hold as many. Anything else (a backslash, a run of 19 digits
+that may be an integer beyond 64 bits, which orjson would make a float, a payload
+``orjson`` refuses, a duplicate) takes the standard library's strict path below, which
+gives the precise reason; the two accept exactly the same payloads with the same values.
 """
 
 from __future__ import annotations
 
 import json
+import re
 from typing import Any
 
 import numpy as np
+import orjson
 
 _QUOTE, _BACKSLASH = ord('"'), ord("\\")
 _OPEN = (ord("["), ord("{"))
@@ -86,6 +98,57 @@ def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
 _DECODER = json.JSONDecoder(parse_constant=_parse_constant, object_pairs_hook=_no_duplicates)
 
 
+_CONTAINERS = (dict, list)
+
+
+def _members(obj: Any) -> int:
+    """How many object members (key: value pairs) the parsed document holds (recursion
+    as deep as the document, which :func:`bounds_problem` bounded)."""
+    if type(obj) is dict:
+        n = len(obj)
+        for v in obj.values():
+            t = type(v)
+            if t is dict:
+                n += _members(v)
+            elif t is list:
+                for x in v:
+                    if type(x) in _CONTAINERS:
+                        n += _members(x)
+        return n
+    n = 0
+    for x in obj:
+        if type(x) in _CONTAINERS:
+            n += _members(x)
+    return n
+
+
+#: 19 digits in a row: maybe an integer beyond 64 bits, which orjson turns into a float
+_LONG_DIGITS = re.compile(rb"[0-9]{19}")
+
+
+def _fast(data: bytes) -> Any:
+    """The parsed document if the fast path may accept it, else ``_SLOW``."""
+    if b"\\" in data or _LONG_DIGITS.search(data) is not None:
+        return _SLOW
+    try:
+        obj = orjson.loads(data)
+    except orjson.JSONDecodeError:
+        return _SLOW
+    if type(obj) not in _CONTAINERS:
+        return obj  # a scalar document has no keys
+    members = _members(obj)
+    colons = data.count(b":")
+    if colons != members:
+        # colons inside strings do not count (no backslash: every quote toggles a string)
+        colons = sum(seg.count(b":") for seg in data.split(b'"')[::2])
+        if colons != members:
+            return _SLOW  # a duplicate key: the strict path names it
+    return obj
+
+
+_SLOW = object()
+
+
 def loads_strict(payload: bytes, max_bytes: int, max_depth: int) -> Any:
     """Parse untrusted JSON bytes, raising only :class:`StrictJsonError` with a reason.
 
@@ -99,6 +162,9 @@ def loads_strict(payload: bytes, max_bytes: int, max_depth: int) -> Any:
     if problem is not None:
         raise StrictJsonError(problem)
     data = bytes(payload)
+    obj = _fast(data)
+    if obj is not _SLOW:
+        return obj
     if not data.strip():
         raise StrictJsonError("empty payload")
     try:

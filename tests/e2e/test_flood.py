@@ -39,7 +39,13 @@ from waiting import Feed
 
 from apf_mav.demo.configs import to_toml
 from apf_mav.io.codec import encode_track
-from apf_mav.io.zenoh_io import TrackPublisher, key_goal, key_status, loopback_settings, open_session
+from apf_mav.io.zenoh_io import (
+    TrackPublisher,
+    key_goal,
+    key_status,
+    loopback_settings,
+    open_session,
+)
 from sitl.autopilot import MockAutopilot
 from sitl.autopilot_config import AutopilotConfig
 
