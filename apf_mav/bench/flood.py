@@ -19,6 +19,7 @@ import argparse
 import json
 import math
 import sys
+import threading
 import time
 from typing import Any
 
@@ -58,10 +59,11 @@ def main(argv: list[str] | None = None) -> int:
         pubs = [session.declare_publisher(
             f"{args.prefix}/world/obstacles/flood{k}",
             congestion_control=zenoh.CongestionControl.BLOCK) for k in range(n_keys)]
-        probe = pubs[0]
-        deadline = time.monotonic() + args.wait_matched
-        while not probe.matching_status.matching and time.monotonic() < deadline:
-            time.sleep(0.01)
+        matched = threading.Event()
+        listener = pubs[0].declare_matching_listener(
+            lambda status: matched.set() if status.matching else None)
+        matched.wait(args.wait_matched)
+        listener.undeclare()
         base = _tracks(n_keys * batch)
         sent = samples = 0
         t0 = time.monotonic()
