@@ -80,8 +80,8 @@ def main(argv: list[str] | None = None) -> int:
                 group = base[key * batch:(key + 1) * batch]
                 for tr in group:
                     tr["stamp"] = stamp
-                payload = (json.dumps(group[0]) if batch == 1
-                           else json.dumps({"tracks": group})).encode()
+                payload = json.dumps(group[0] if batch == 1 else {"tracks": group},
+                                     separators=(",", ":")).encode()
                 pubs[key].put(payload)
                 sent += len(group)
                 samples += 1

@@ -1,20 +1,27 @@
-"""The samples held between two ticks: bounded, fair, and every drop counted.
+"""The samples held between two ticks: bounded, coalesced, fair, and every drop counted.
 
 Zenoh calls :meth:`Inbox.put` for every sample it receives (on its own callback thread);
 the loop calls :meth:`Inbox.take` once per tick. Nothing is dropped silently (issue 12
 item 7: a ring channel dropped 316k of 434k flood samples and no counter showed it):
 
 - ``received``: every sample ``put``, counted under the lock as it arrives;
-- ``superseded``: a sample replaced by a newer one of the same key before a tick took it
-  (each key holds at most ``per_key`` samples, the newest; a key publishing one track,
-  the usual case, needs only its newest sample, since the filter folds in one measurement
-  per track per tick anyway);
+- ``superseded``: a sample replaced before a tick took it: by a newer sample of the same
+  track on the same key (with ``coalesce``: only a track's newest sample matters, the
+  filter folds in one measurement per track and tick), or as the oldest of a key holding
+  ``per_key`` samples already;
 - ``overflow``: a sample refused because the inbox already held ``capacity`` samples or
   ``max_bytes`` bytes of payload (memory stays bounded whatever arrives);
 - ``taken``: handed to the tick, which decodes and counts each one (accepted, rejected by
-  kind, or superseded by a newer sample of the same track in the same tick).
+  kind, or coalesced into a newer sample of the same track in the same tick).
 
 At every moment ``received == taken + superseded + overflow + pending``.
+
+Coalescing before decoding (:func:`peek_track_id`): a payload without a backslash that
+names exactly one key ``"id"`` with a string value is one track message with that id (a valid message has
+its id there and nowhere else: without escapes no string can contain that text), so two
+such samples of a key with the same id are the same track's; any other payload (a batch,
+escapes, odd spacing) is held as its own sample. Samples compete only within their key
+(one source), so a source can only ever supersede its own samples.
 
 Fairness: :meth:`take` hands out at most ``max_samples`` samples and ``max_bytes`` bytes
 per tick (the tick's work is bounded), whole keys in the order they first became pending;
@@ -24,13 +31,26 @@ so under a flood every key is still served within a few ticks.
 
 from __future__ import annotations
 
+import itertools
+import re
 import threading
-from collections import OrderedDict, deque
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 
 #: ``(key, payload, recv_wall_s)``: the Zenoh key, the raw bytes, the UNIX time of arrival.
 Received = tuple[str, bytes, float]
+
+#: the key "id" and its string value (JSON whitespace allowed around the colon)
+_ID = re.compile(rb'"id"[ \t\r\n]*:[ \t\r\n]*"([^"]*)"')
+
+
+def peek_track_id(payload: bytes) -> bytes | None:
+    """The track id of a one-track message (see the module docstring), or None."""
+    if b"\\" in payload:
+        return None
+    found = _ID.findall(payload)
+    return found[0] if len(found) == 1 else None
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,7 +70,7 @@ class InboxCounts:
 
 
 class Inbox:
-    """Samples by key, newest kept, bounded in count and bytes (see the module docstring).
+    """Samples by key and track, bounded in count and bytes (see the module docstring).
 
     Parameters
     ----------
@@ -60,12 +80,15 @@ class Inbox:
         Most samples held per key (the newest; >= 1).
     max_bytes : int
         Most payload bytes held at once.
+    coalesce : bool
+        Keep only the newest sample of a track per key (obstacles); False keeps every
+        sample (a goal's samples are each information for its filter).
     on_put : callable, optional
         Called after each sample was stored (rings the loop's doorbell); runs on the
         caller's thread, so it must only set a flag.
     """
 
-    def __init__(self, capacity: int, per_key: int, max_bytes: int,
+    def __init__(self, capacity: int, per_key: int, max_bytes: int, *, coalesce: bool,
                  on_put: Callable[[], None] | None = None) -> None:
         if capacity < 1 or per_key < 1 or max_bytes < 1:
             raise ValueError(f"capacity, per_key and max_bytes must be >= 1, got "
@@ -73,9 +96,12 @@ class Inbox:
         self.capacity = capacity
         self.per_key = per_key
         self.max_bytes = max_bytes
+        self.coalesce = coalesce
         self._on_put = on_put
         self._lock = threading.Lock()
-        self._held: OrderedDict[str, deque[tuple[bytes, float]]] = OrderedDict()
+        # key -> {track id (bytes) or a unique int: (payload, recv_wall_s)}, both in order
+        self._held: OrderedDict[str, dict[bytes | int, tuple[bytes, float]]] = OrderedDict()
+        self._unique = itertools.count()
         self._n = 0
         self._bytes = 0
         self._received = self._taken = self._superseded = self._overflow = 0
@@ -83,29 +109,36 @@ class Inbox:
     def put(self, key: str, payload: bytes, recv_wall_s: float) -> None:
         """Hold one sample (any thread; never blocks beyond the short lock)."""
         size = len(payload)
+        track = peek_track_id(payload) if self.coalesce else None
         with self._lock:
             self._received += 1
-            q = self._held.get(key)
-            if q is not None and len(q) >= self.per_key:
-                old, _ = q.popleft()  # this key's oldest gives way to its newest
+            slots = self._held.get(key)
+            if slots is not None and track is not None and track in slots:
+                old, _ = slots[track]  # the same track's older sample: replaced in place
                 self._superseded += 1
                 self._n -= 1
                 self._bytes -= len(old)
-            while q and (self._n >= self.capacity or self._bytes + size > self.max_bytes):
-                old, _ = q.popleft()  # full: the key's own older samples go first
-                self._superseded += 1
-                self._n -= 1
-                self._bytes -= len(old)
+                del slots[track]
+            while slots and (len(slots) >= self.per_key or self._n >= self.capacity
+                             or self._bytes + size > self.max_bytes):
+                self._drop_oldest(slots)  # full: the key's own older samples go first
             if self._n >= self.capacity or self._bytes + size > self.max_bytes:
                 self._overflow += 1
                 return
-            if q is None:
-                q = self._held[key] = deque()
-            q.append((payload, recv_wall_s))
+            if slots is None:
+                slots = self._held[key] = {}
+            slots[track if track is not None else next(self._unique)] = (payload, recv_wall_s)
             self._n += 1
             self._bytes += size
         if self._on_put is not None:
             self._on_put()
+
+    def _drop_oldest(self, slots: dict[bytes | int, tuple[bytes, float]]) -> None:
+        first = next(iter(slots))
+        old, _ = slots.pop(first)
+        self._superseded += 1
+        self._n -= 1
+        self._bytes -= len(old)
 
     def take(self, max_samples: int, max_bytes: int) -> list[Received]:
         """At most ``max_samples`` samples and ``max_bytes`` payload bytes (the first
@@ -116,22 +149,19 @@ class Inbox:
         used = 0
         with self._lock:
             while self._held:
-                key, q = next(iter(self._held.items()))
-                size = sum(len(p) for p, _ in q)
-                if len(out) + len(q) > max_samples or (out and used + size > max_bytes):
+                key, slots = next(iter(self._held.items()))
+                size = sum(len(p) for p, _ in slots.values())
+                if len(out) + len(slots) > max_samples or (out and used + size > max_bytes):
                     if out:
                         break  # the next tick starts with this key
-                    while len(q) > 1 and (len(q) > max_samples or size > max_bytes):
-                        old, _ = q.popleft()
-                        self._superseded += 1
-                        self._n -= 1
-                        self._bytes -= len(old)
-                        size -= len(old)
+                    while len(slots) > 1 and (len(slots) > max_samples or size > max_bytes):
+                        size -= len(slots[next(iter(slots))][0])
+                        self._drop_oldest(slots)
                 del self._held[key]
-                for payload, recv_s in q:
+                for payload, recv_s in slots.values():
                     out.append((key, payload, recv_s))
                 used += size
-                self._n -= len(q)
+                self._n -= len(slots)
                 self._bytes -= size
             self._taken += len(out)
         return out

@@ -8,8 +8,8 @@ the tick decodes (so a recorder can store it and a replay feed it back). Online 
 
 The work per tick is bounded here (a flood must not starve the loop, issue 12 item 7):
 Zenoh hands every sample to an :class:`~apf_mav.companion.inbox.Inbox` (a callback that
-only counts and stores under a short lock: bounded in samples and bytes, the newest
-samples of a key kept, every drop counted), and each :meth:`ZenohTrackSource.drain` takes
+only counts and stores under a short lock: bounded in samples and bytes, an obstacle
+track's newest sample kept per key, before any decoding; every drop counted), and each :meth:`ZenohTrackSource.drain` takes
 at most :class:`DrainLimits` ``max_samples`` / ``max_bytes``, the goal's samples first.
 Coalescing by track id (only a track's newest sample reaches the filter, a goal's samples
 all do) is the tick's intake's (:mod:`apf_mav.companion.intake`).
@@ -57,14 +57,15 @@ class DrainLimits:
 
     ``capacity`` / ``max_bytes_held``: samples and payload bytes held between two ticks
     for the obstacle and fleet keys (the goal's inbox holds ``goal_capacity``);
-    ``per_key``: newest samples kept per key (a key that carries several track ids one
-    sample each needs one per id and tick); ``max_samples`` / ``max_bytes``: taken per
-    tick, goal first (about 1000 tracks of 250 bytes: a few milliseconds of decode).
+    ``per_key``: samples kept per key (one per track id, its newest, for one-track
+    messages; a key carrying many ids needs one per id); ``max_samples`` / ``max_bytes``:
+    taken per tick, goal first (about 1000 tracks of 250 bytes: a few milliseconds of
+    decode).
     """
 
     capacity: int = 1024
     max_bytes_held: int = 1 << 20
-    per_key: int = 32
+    per_key: int = 256
     goal_capacity: int = 64
     max_samples: int = 1024
     max_bytes: int = 256 << 10
@@ -97,10 +98,10 @@ class ZenohTrackSource:
         self.limits = limits
         self._clock = clock
         self.goal = Inbox(limits.goal_capacity, limits.goal_capacity, limits.max_bytes_held,
-                          on_sample)
+                          coalesce=False, on_put=on_sample)
         self.tracks = Inbox(limits.capacity, limits.per_key, limits.max_bytes_held,
-                            on_sample)
-        self.commands = Inbox(16, 16, 1 << 16)
+                            coalesce=True, on_put=on_sample)
+        self.commands = Inbox(16, 16, 1 << 16, coalesce=False)
         self._subs: list[Any] = []
         try:
             self._subscribe(session, goal_key, self.goal)

@@ -139,7 +139,7 @@ def test_a_stop_request_ticks_at_once() -> None:
 
 # ---------------------------------------------------------------------- the inbox
 def test_inbox_keeps_the_newest_per_key_and_counts_the_rest() -> None:
-    box = Inbox(capacity=100, per_key=2, max_bytes=10_000)
+    box = Inbox(capacity=100, per_key=2, max_bytes=10_000, coalesce=False)
     for k in range(5):
         box.put("a", b"a%d" % k, float(k))
     box.put("b", b"b0", 9.0)
@@ -150,7 +150,7 @@ def test_inbox_keeps_the_newest_per_key_and_counts_the_rest() -> None:
 
 
 def test_inbox_bounds_count_and_bytes() -> None:
-    box = Inbox(capacity=3, per_key=8, max_bytes=10)
+    box = Inbox(capacity=3, per_key=8, max_bytes=10, coalesce=False)
     for key in "abcd":
         box.put(key, b"xx", 0.0)  # the fourth key finds the inbox full
     box.put("a", b"yy", 1.0)  # a key already held gives way to its own newest
@@ -162,7 +162,7 @@ def test_inbox_bounds_count_and_bytes() -> None:
 
 
 def test_inbox_take_is_budgeted_and_fair() -> None:
-    box = Inbox(capacity=100, per_key=4, max_bytes=10_000)
+    box = Inbox(capacity=100, per_key=4, max_bytes=10_000, coalesce=False)
     for key in "abc":
         for k in range(3):
             box.put(key, b"%s%d" % (key.encode(), k), 0.0)
@@ -180,13 +180,30 @@ def test_inbox_take_is_budgeted_and_fair() -> None:
     assert (c.superseded, c.pending) == (2, 0)
 
 
+def test_inbox_coalesces_one_track_messages_by_id_before_decoding() -> None:
+    box = Inbox(capacity=100, per_key=8, max_bytes=10_000, coalesce=True)
+    msgs = [("k", b'{"id":"a","n":1}'), ("k", b'{"id":"b","n":1}'), ("k", b'{"id":"a","n":2}'),
+            ("j", b'{"id":"a","n":3}'),  # another key: another source, kept
+            ("k", b'{"tracks":[{"id":"a"},{"id":"b"}]}'),  # a batch: held as itself
+            ("k", b'{"id":"a","s":"\\u0041"}'),  # escapes: held as itself
+            ("k", b'{"id" : "b", "n": 2}'),  # JSON whitespace: the same track b
+            ("k", b'{"id":"a","x":{"id":"b"}}')]  # two ids: held as itself
+    for key, payload in msgs:
+        box.put(key, payload, 0.0)
+    got = [(k, p) for k, p, _ in box.take(100, 10_000)]
+    assert got == [("k", b'{"id":"a","n":2}'), *msgs[4:6], ("k", b'{"id" : "b", "n": 2}'),
+                   msgs[7], ("j", b'{"id":"a","n":3}')]
+    c = box.counts()
+    assert (c.received, c.superseded, c.taken) == (8, 2, 6)
+
+
 def test_inbox_counts_add_up_under_concurrent_puts() -> None:
-    box = Inbox(capacity=64, per_key=4, max_bytes=1 << 20)
+    box = Inbox(capacity=64, per_key=4, max_bytes=1 << 20, coalesce=True)
     n_threads, per_thread = 4, 5000
 
     def flood(t: int) -> None:
         for k in range(per_thread):
-            box.put(f"t{t}/{k % 50}", b"x" * (k % 7 + 1), 0.0)
+            box.put(f"t{t}/{k % 50}", b'{"id":"%d"}' % (k % 7), 0.0)
 
     threads = [threading.Thread(target=flood, args=(t,)) for t in range(n_threads)]
     for th in threads:
