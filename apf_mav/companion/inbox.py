@@ -17,11 +17,11 @@ item 7: a ring channel dropped 316k of 434k flood samples and no counter showed 
 At every moment ``received == taken + superseded + overflow + pending``.
 
 Coalescing before decoding (:func:`peek_track_id`): a payload without a backslash that
-names exactly one key ``"id"`` with a string value is one track message with that id (a valid message has
-its id there and nowhere else: without escapes no string can contain that text), so two
-such samples of a key with the same id are the same track's; any other payload (a batch,
-escapes, odd spacing) is held as its own sample. Samples compete only within their key
-(one source), so a source can only ever supersede its own samples.
+names exactly one key ``"id"`` with a string value is one track message with that id (a
+valid message has its id there and nowhere else: without escapes no string can contain
+that text), so two such samples of a key with the same id are the same track's; any
+other payload (a batch, escapes, two ids) is held as its own sample. Samples compete
+only within their key (one source), so a source can only ever supersede its own samples.
 
 Fairness: :meth:`take` hands out at most ``max_samples`` samples and ``max_bytes`` bytes
 per tick (the tick's work is bounded), whole keys in the order they first became pending;
@@ -55,18 +55,20 @@ def peek_track_id(payload: bytes) -> bytes | None:
 
 @dataclass(frozen=True, slots=True)
 class InboxCounts:
-    """The inbox's counters (see the module docstring)."""
+    """The inbox's counters (see the module docstring); ``goal_received``: of
+    ``received``, the samples on the vehicle's goal key (a source with a goal inbox)."""
 
     received: int = 0
     taken: int = 0
     superseded: int = 0
     overflow: int = 0
     pending: int = 0
+    goal_received: int = 0
 
     def as_dict(self) -> dict[str, int]:
         return {"received": self.received, "taken": self.taken,
                 "superseded": self.superseded, "overflow": self.overflow,
-                "pending": self.pending}
+                "pending": self.pending, "goal_received": self.goal_received}
 
 
 class Inbox:

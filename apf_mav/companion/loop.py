@@ -101,8 +101,9 @@ class EarlyTicks:
     A sample that rings the doorbell gets a tick at once, unless that would come within
     ``min_spacing_s`` of the previous tick (it then waits out the spacing), or the extra
     ticks would exceed ``extra_hz`` on average (a token bucket of ``burst`` ticks: it
-    waits for the next token), or either wait would end within ``min_spacing_s`` of the
-    next deadline (the deadline's tick serves it). The deadline grid itself never moves,
+    waits for the next token), or either wait would end within ``min_spacing_s`` (or 1.5
+    times what the recent ticks took) of the next deadline (the deadline's tick serves
+    it, on time). The deadline grid itself never moves,
     so the regular ticks keep their rate and their timing; the vehicle sees at most
     ``rate_hz + extra_hz`` setpoints a second on average (plus the burst), never two
     closer than ``min_spacing_s``.
@@ -149,6 +150,7 @@ class DeadlineScheduler:
         self._started = False
         self._next_s = 0.0
         self._last_s = -math.inf
+        self._busy_s = 0.0
         self._tokens = early.burst if early is not None else 0.0
         self._tokens_at = -math.inf
         self.index = 0
@@ -162,6 +164,10 @@ class DeadlineScheduler:
         now = self._clock()
         if not self._started:
             self._started, self._next_s = True, now
+        # how long the ticks take (a decaying maximum): an early tick must leave room for
+        # itself before the next deadline, or it would make that deadline's tick late
+        self._busy_s = max(now - self._last_s, 0.9 * self._busy_s) if self._last_s > -math.inf \
+            else 0.0
         skipped = 0
         if now > self._next_s:  # the previous tick ran past this tick's deadline: overrun
             # run this tick at once (late), on the latest deadline already passed; the
@@ -216,7 +222,7 @@ class DeadlineScheduler:
             if e.extra_hz <= 0.0:
                 return None
             at += (1.0 - tokens) / e.extra_hz
-        if self._next_s - at < e.min_spacing_s:
+        if self._next_s - at < max(e.min_spacing_s, 1.5 * self._busy_s):
             return None
         return at
 

@@ -41,7 +41,7 @@ from apf_mav.companion.loop import DeadlineScheduler, Doorbell, EarlyTicks, Sche
 from apf_mav.companion.record import Recorder
 from apf_mav.companion.reporter import Publish, Reporter
 from apf_mav.companion.ros_parts import MergedSource, RosTrackSource, Tee
-from apf_mav.companion.sources import DrainLimits, TrackSource, ZenohTrackSource
+from apf_mav.companion.sources import DrainLimits, Paced, TrackSource, ZenohTrackSource
 from apf_mav.companion.tick import Tick, TickInputs, TickOutputs
 from apf_mav.io import zenoh_io
 from apf_mav.io.mavlink import CommandResult, VehicleLink, connect_link
@@ -216,6 +216,9 @@ class Companion:
                             autopilot_alive=link.autopilot_alive(),
                             shutdown=self._stop.is_set())
         outputs = self.tick.step(inputs)
+        if isinstance(parts.source, Paced):  # the drain's budget follows the tick's cost
+            parts.source.pace(self.clock.monotonic() - info.started_s,
+                              self._scheduler.period_s)
         self._apply(link, outputs)
         if parts.setpoint_out is not None and outputs.setpoint is not None:
             parts.setpoint_out.publish_setpoint(outputs.setpoint.vel_ned_m_s,

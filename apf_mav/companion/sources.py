@@ -9,8 +9,11 @@ the tick decodes (so a recorder can store it and a replay feed it back). Online 
 The work per tick is bounded here (a flood must not starve the loop, issue 12 item 7):
 Zenoh hands every sample to an :class:`~apf_mav.companion.inbox.Inbox` (a callback that
 only counts and stores under a short lock: bounded in samples and bytes, an obstacle
-track's newest sample kept per key, before any decoding; every drop counted), and each :meth:`ZenohTrackSource.drain` takes
-at most :class:`DrainLimits` ``max_samples`` / ``max_bytes``, the goal's samples first.
+track's newest sample kept per key, before any decoding; every drop counted), and each
+:meth:`ZenohTrackSource.drain` takes at most :class:`DrainLimits` ``max_samples`` /
+``max_bytes``, the goal's samples first, and fewer while the ticks take more than
+``busy_share`` of the period (:meth:`ZenohTrackSource.pace`: the loop keeps its deadlines
+on a busy machine; what is left is superseded by newer samples, counted).
 Coalescing by track id (only a track's newest sample reaches the filter, a goal's samples
 all do) is the tick's intake's (:mod:`apf_mav.companion.intake`).
 """
@@ -20,14 +23,14 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 from apf_mav.companion.clock import Clock
 from apf_mav.companion.inbox import Inbox, InboxCounts, Received
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DrainLimits", "Drained", "Received", "TrackSource", "ZenohTrackSource"]
+__all__ = ["DrainLimits", "Drained", "Paced", "Received", "TrackSource", "ZenohTrackSource"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -69,6 +72,17 @@ class DrainLimits:
     goal_capacity: int = 64
     max_samples: int = 1024
     max_bytes: int = 256 << 10
+    min_samples: int = 32
+    busy_share: float = 0.5
+
+
+@runtime_checkable
+class Paced(Protocol):
+    """A source whose per-tick budget follows how long the ticks take."""
+
+    def pace(self, busy_s: float, period_s: float) -> None:
+        """The tick that just ran took ``busy_s`` of a ``period_s`` period."""
+        ...
 
 
 class ZenohTrackSource:
@@ -97,6 +111,7 @@ class ZenohTrackSource:
                  on_sample: Callable[[], None] | None = None) -> None:
         self.limits = limits
         self._clock = clock
+        self._budget = float(limits.max_samples)
         self.goal = Inbox(limits.goal_capacity, limits.goal_capacity, limits.max_bytes_held,
                           coalesce=False, on_put=on_sample)
         self.tracks = Inbox(limits.capacity, limits.per_key, limits.max_bytes_held,
@@ -135,17 +150,36 @@ class ZenohTrackSource:
         lim = self.limits
         goal = self.goal.take(lim.goal_capacity, lim.max_bytes)
         used = sum(len(p) for _, p, _ in goal)
-        rest = self.tracks.take(max(1, lim.max_samples - len(goal)),
-                                max(1, lim.max_bytes - used))
+        share = self._budget / lim.max_samples
+        rest = self.tracks.take(max(1, int(self._budget) - len(goal)),
+                                max(1, int(share * lim.max_bytes) - used))
         commands = self.commands.take(16, 1 << 16)
         return Drained(tuple(goal + rest), tuple(commands), self.counts())
+
+    def pace(self, busy_s: float, period_s: float) -> None:
+        """Adapt the per-tick budget so that ticks stay within ``busy_share`` of the
+        period (on a busy machine too): it shrinks by 30 % after a tick over that share,
+        grows by 10 % after one under half of it, within ``[min_samples, max_samples]``.
+        The budget decides only how many samples a drain takes (what it took is in the
+        :class:`Drained` record, so a replay sees exactly the same)."""
+        lim, b = self.limits, self._budget
+        if busy_s > lim.busy_share * period_s:
+            b *= 0.7
+        elif busy_s < 0.5 * lim.busy_share * period_s:
+            b = b * 1.1 + 1.0
+        self._budget = min(float(lim.max_samples), max(float(lim.min_samples), b))
+
+    @property
+    def budget(self) -> int:
+        """Track samples (goal included) the next drain may take."""
+        return int(self._budget)
 
     def counts(self) -> InboxCounts:
         """The track inboxes' counters, summed (commands are counted by the intake)."""
         a, b = self.goal.counts(), self.tracks.counts()
         return InboxCounts(a.received + b.received, a.taken + b.taken,
                            a.superseded + b.superseded, a.overflow + b.overflow,
-                           a.pending + b.pending)
+                           a.pending + b.pending, goal_received=a.received)
 
     def close(self) -> None:
         """Undeclare the subscribers (idempotent)."""

@@ -233,19 +233,23 @@ def test_flood_of_valid_tracks_keeps_the_rate_and_counts_every_drop(rig: Rig) ->
     assert rate >= 45.0
     assert gaps.max() <= 0.100
 
-    # every sample accounted for: stop the goal, wait until nothing is pending
+    # every sample accounted for: stop the goal, wait until every flood sample arrived
+    # and nothing is pending (the goal's first samples went out before the daemon ran:
+    # its inbox counts the goal samples it received)
     rig.goal.stop()
-    total = sent["tracks"] + rig.goal.sent
-    s = rig.wait_status(lambda s: s["intake"]["received"] == total
-                        and s["intake"]["pending"] == 0, 30.0, "all samples received")
+    s = rig.wait_status(lambda s: s["intake"]["received"] - s["intake"]["goal_received"]
+                        == sent["tracks"] and s["intake"]["pending"] == 0, 30.0,
+                        "all flood samples received")
     s = rig.wait_ticks(3, 10.0)
     i, rej = s["intake"], s["rejected"]
+    total = i["received"]
+    assert 0 < i["goal_received"] <= rig.goal.sent
     dropped = (i["superseded"] + i["overflow"] + i["coalesced"] + rej["codec"] + rej["role"]
                + rej["table"] + i["own"])
     print(f"received {i['received']}: accepted {i['accepted']}, superseded "
           f"{i['superseded']}, overflow {i['overflow']}, coalesced {i['coalesced']}, "
           f"rejected {rej}")
-    assert i["received"] == total and i["taken"] == total - i["superseded"] - i["overflow"]
+    assert i["pending"] == 0 and i["taken"] == total - i["superseded"] - i["overflow"]
     assert i["accepted"] + dropped == total
     after_mb = rss_mb(rig.proc.pid)
     print(f"daemon RSS {before_mb:.1f} MB before, {after_mb:.1f} MB after the flood")
