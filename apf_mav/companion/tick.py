@@ -254,8 +254,11 @@ class Tick:
         # latency compensation: extrapolate the telemetry to now with its velocity
         pos = tel.pos_ned_m + tel.vel_ned_m_s * min(tel.position_age_s, _EXTRAPOLATE_MAX_S)
         try:
-            plan = self.planner.step(RobotState(pos[:n], tel.vel_ned_m_s[:n]), view.goal,
-                                     view.obstacles, now_m, self.cfg.loop.planner_dt_s)
+            # validated where they entered (codec, table, link; the position above is
+            # checked finite): the planner's trusted entry (issue 13 item 1)
+            plan = self.planner.step_trusted(RobotState(pos[:n], tel.vel_ned_m_s[:n]),
+                                             view.goal, view.obstacles, now_m,
+                                             self.cfg.loop.planner_dt_s)
         except PlannerError as exc:
             log.error("planner error: %s", exc)
             return None, None, "planner"

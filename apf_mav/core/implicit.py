@@ -43,7 +43,7 @@ from apf_mav.core.repulsion import (
     closing_acc,
     repulsion_affine,
     repulsion_jacobian,
-    repulsion_terms,
+    repulsion_total,
 )
 
 Array = NDArray[np.float64]
@@ -75,7 +75,7 @@ class YinField:
                                     p.max_force)
         if self.rep is None:
             return f
-        return f + repulsion_terms(self.rep, a).total
+        return f + repulsion_total(self.rep, a)
 
     def jacobian(self, a: Array) -> Array:
         """dF/da (n, n) for ``k = 2``: ``-2 alpha_a I`` from (18) plus the repulsion's."""
@@ -91,7 +91,7 @@ def solve(field: YinField, a_prev: Array, mass: float,
     """``(a, F(a), converged)`` with ``m a = F(a)``, warm-started at ``a_prev`` (the steps
     of the module docstring)."""
     p, rep = field.att, field.rep
-    if rep is None or not np.any(rep.active):
+    if rep is None or not rep.active.any():
         a = attraction_only_acc(_constant_force(field), field.a_g, mass, p.alpha_a, p.k)
         return a, mass * a, True
     if p.k == 2.0:
@@ -117,6 +117,12 @@ def solve(field: YinField, a_prev: Array, mass: float,
                           continuous=rep.p.switch_width_a_m_s2 > 0.0)
 
 
+def _norm(v: Array) -> float:
+    """``np.linalg.norm`` of a vector, bit for bit (its own formula), without its call
+    overhead."""
+    return math.sqrt(float(v.dot(v)))
+
+
 def _constant_force(field: YinField) -> Array:
     """F without its ``a``-dependent terms: (16) + (17) + each obstacle in case 2."""
     if field.rep is None:
@@ -130,7 +136,7 @@ def _on(rep: RepulsionPrep, a: Array) -> NDArray[np.bool_]:
 
 
 def _accepted(a: Array, f: Array, mass: float, tol: float) -> bool:
-    return float(np.linalg.norm(a - f / mass)) <= tol * max(1.0, float(np.linalg.norm(a)))
+    return _norm(a - f / mass) <= tol * max(1.0, _norm(a))
 
 
 def affine_balance(field: YinField, on: NDArray[np.bool_],
@@ -153,7 +159,7 @@ def affine_balance(field: YinField, on: NDArray[np.bool_],
         a = np.asarray(np.linalg.solve(lhs, rhs), dtype=np.float64)
     except np.linalg.LinAlgError:
         return None
-    if not math.isfinite(float(np.linalg.norm(a))):
+    if not math.isfinite(_norm(a)):
         return None
     return a, field.force(a)
 
@@ -169,7 +175,7 @@ def attraction_only_acc(f_rest: Array, a_g: Array, mass: float, alpha_a: float,
     For k = 2: ``a = (F_rest + 2 alpha_a a_g) / (m + 2 alpha_a)``.
     """
     b = mass * a_g - f_rest
-    b_norm = float(np.linalg.norm(b))
+    b_norm = _norm(b)
     if b_norm == 0.0:
         return a_g.copy()
     if k == 2.0:
@@ -233,21 +239,21 @@ def newton_balance(force: Callable[[Array], Array], jacobian: Callable[[Array], 
         return a - force(a) / mass
 
     a, r = a_prev.copy(), a_prev - f_prev / mass
-    norm = float(np.linalg.norm(r))
+    norm = _norm(r)
     radius, stalls = math.inf, 0
     for _ in range(scheme.max_iter):
-        if norm <= scheme.tol_m_s2 * max(1.0, float(np.linalg.norm(a))) or stalls >= 3:
+        if norm <= scheme.tol_m_s2 * max(1.0, _norm(a)) or stalls >= 3:
             break
         before = norm
         jac = eye - jacobian(a) / mass if jacobian is not None else fd_jacobian(resid, a, r)
         step = _dogleg(jac, r, radius)
         cand = a + step
         r_cand = resid(cand)
-        n_cand = float(np.linalg.norm(r_cand))
-        predicted = norm * norm - float(np.linalg.norm(r + jac @ step)) ** 2
+        n_cand = _norm(r_cand)
+        predicted = norm * norm - _norm(r + jac @ step) ** 2
         actual = norm * norm - n_cand * n_cand if math.isfinite(n_cand) else -math.inf
         ratio = actual / predicted if predicted > 0.0 else -math.inf
-        step_norm = float(np.linalg.norm(step))
+        step_norm = _norm(step)
         if ratio < 0.25:
             radius = 0.25 * step_norm
         elif ratio > 0.75 and step_norm >= 0.99 * radius:
@@ -256,9 +262,9 @@ def newton_balance(force: Callable[[Array], Array], jacobian: Callable[[Array], 
             a, r, norm = cand, r_cand, n_cand
         if not continuous:
             stalls = stalls + 1 if norm > 0.5 * before else 0
-        if radius <= 1e-12 * max(1.0, float(np.linalg.norm(a))):
+        if radius <= 1e-12 * max(1.0, _norm(a)):
             break
-    converged = norm <= scheme.tol_m_s2 * max(1.0, float(np.linalg.norm(a)))
+    converged = norm <= scheme.tol_m_s2 * max(1.0, _norm(a))
     return a, mass * (a - r), converged
 
 
@@ -270,7 +276,7 @@ def _dogleg(jac: Array, r: Array, radius: float) -> Array:
         newton = -np.asarray(np.linalg.solve(jac, r), dtype=np.float64)
     except np.linalg.LinAlgError:
         newton = None
-    n_norm = float(np.linalg.norm(newton)) if newton is not None else math.inf
+    n_norm = _norm(newton) if newton is not None else math.inf
     if newton is not None and n_norm <= radius:
         return newton
     if not math.isfinite(n_norm):
@@ -280,7 +286,7 @@ def _dogleg(jac: Array, r: Array, radius: float) -> Array:
     if g2 == 0.0 or jg2 == 0.0:
         return np.zeros_like(r)
     cauchy = -(g2 / jg2) * grad                        # the model's minimum along -grad
-    c_norm = float(np.linalg.norm(cauchy))
+    c_norm = _norm(cauchy)
     if newton is None or c_norm >= radius:
         return cauchy * (min(radius, c_norm) / c_norm)
     # from the Cauchy point toward the Newton point, to the boundary: |c + t d| = radius
@@ -293,7 +299,7 @@ def _dogleg(jac: Array, r: Array, radius: float) -> Array:
 def fd_jacobian(resid: Callable[[Array], Array], a: Array, r: Array) -> Array:
     """Forward-difference Jacobian of ``resid`` at ``a`` (``r = resid(a)``)."""
     n = a.shape[0]
-    h = 1e-7 * max(1.0, float(np.linalg.norm(a)))
+    h = 1e-7 * max(1.0, _norm(a))
     jac = np.empty((n, n))
     for col in range(n):
         e = np.zeros(n)

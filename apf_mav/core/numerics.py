@@ -96,7 +96,7 @@ def relative(a: Array, b: Array) -> Array:
             if r <= MAX_RELATIVE:  # False for inf
                 return d
         # fast path for rows: every norm is at most sqrt(n) max|d| (False for inf and NaN)
-        if d.size == 0 or float(np.max(np.abs(d))) * math.sqrt(d.shape[-1]) <= MAX_RELATIVE:
+        if d.size == 0 or float(np.abs(d).max()) * math.sqrt(d.shape[-1]) <= MAX_RELATIVE:
             return d
         n = np.linalg.norm(d, axis=-1, keepdims=True)
     ok = np.isfinite(n) & (n <= MAX_RELATIVE)
@@ -113,15 +113,20 @@ def relative(a: Array, b: Array) -> Array:
 def norm_rows(d: Array) -> Array:
     """Euclidean norm along the last axis, scaled so that tiny vectors do not underflow."""
     d = np.asarray(d, dtype=np.float64)
-    scale = np.max(np.abs(d), axis=-1, keepdims=True)
+    scale = np.abs(d).max(axis=-1, keepdims=True)
     safe = np.where(scale > 0.0, scale, 1.0)
-    return np.asarray((scale * np.linalg.norm(d / safe, axis=-1, keepdims=True))[..., 0])
+    u = d / safe
+    # np.linalg.norm's own formula (sqrt of the sum of squares), without its call overhead
+    return np.asarray((scale * np.sqrt((u * u).sum(axis=-1, keepdims=True)))[..., 0])
 
 
 def unit_rows(d: Array, r: Array) -> Array:
     """``d / r`` row-wise, 0 where ``r == 0``."""
     rr = np.asarray(r)[..., None]
-    return np.where(rr > 0.0, d / np.where(rr > 0.0, rr, 1.0), 0.0)
+    pos = rr > 0.0
+    if pos.all():
+        return d / rr
+    return np.where(pos, d / np.where(pos, rr, 1.0), 0.0)
 
 
 def cap(mag: Array | float, max_force: float) -> Array:

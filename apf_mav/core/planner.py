@@ -67,7 +67,7 @@ __all__ = [
 
 
 def _clip_norm(x: np.ndarray, limit: float) -> np.ndarray:
-    norm = float(np.linalg.norm(x))
+    norm = math.sqrt(float(x.dot(x)))  # np.linalg.norm's formula for a vector
     if norm > limit:
         return x * (limit / norm)
     return x
@@ -146,7 +146,7 @@ class Planner:
         vel_cmd = _clip_norm(v + acc_cmd * dt_s, c.max_speed_m_s)
         acc_cmd = _clip_norm((vel_cmd - v) / dt_s, c.max_accel_m_s2)
         safety = None
-        if self._safety is not None and np.all(np.isfinite(acc_cmd)):
+        if self._safety is not None and np.isfinite(acc_cmd).all():
             # last, on the final command: the track table already grew each radius by its
             # k sigma, so no sigma here (it would count twice)
             safety = self._safety.filter_trusted(q, v, acc_cmd, dt_s, bnd.clearance_m,
@@ -154,8 +154,8 @@ class Planner:
                                                  obstacles.acc_m_s2)
             acc_cmd = safety.acc_m_s2
             vel_cmd = _clip_norm(v + acc_cmd * dt_s, c.max_speed_m_s)
-        if not (np.all(np.isfinite(vel_cmd)) and np.all(np.isfinite(acc_cmd))
-                and np.all(np.isfinite(out.force_n))):
+        if not (np.isfinite(vel_cmd).all() and np.isfinite(acc_cmd).all()
+                and np.isfinite(out.force_n).all()):
             raise PlannerError("the field produced a non-finite force; inputs were "
                                f"q={q.tolist()}, v={v.tolist()}")
         self._acc = acc_cmd
