@@ -145,6 +145,8 @@ mode = "auto"
 rate_hz = 5.0
 fleet_publish = false
 fleet_subscribe = false
+[estimation]
+max_tracks = 2000
 """, encoding="utf-8")
     sitl = tmp / "sitl.toml"
     sitl.write_text(f"""
@@ -289,15 +291,19 @@ def marker_latencies(markers: list[tuple[float, float]],
 
 def run_latency(quick: bool, notes: list[str]) -> dict[str, Any]:
     """The daemon's latency, jitter and RSS; nulls with a note if it cannot be measured."""
+    from apf_mav.bench.startup import run_startup
+
     null = {"p50": None, "p99": None}
     result: dict[str, Any] = {"latency_ms": dict(null), "jitter_ms": dict(null),
                               "rss_mb": None, "detail": {}}
+    startup = run_startup(quick, notes)
     try:
         _run(quick, result)
     except (OSError, RuntimeError, ValueError, ImportError) as exc:
         log.warning("latency benchmark failed: %s", exc)
         notes.append(f"latency: not measured: {type(exc).__name__}: {exc}")
         result.update({"latency_ms": dict(null), "jitter_ms": dict(null), "rss_mb": None})
+    result["detail"]["startup"] = startup
     return result
 
 
@@ -330,10 +336,67 @@ def _run(quick: bool, result: dict[str, Any]) -> None:
                     t_start = time.perf_counter()
                     _measure(goal, seconds)
                     result["rss_mb"] = rss_mb(daemon.pid)
+                    last = len(relay.setpoints)
+                    _under_load(goal, status, relay, daemon.pid, f"tcp/127.0.0.1:{ports[2]}",
+                                quick, result)
                 goal.close()
             finally:
                 session.close()
-        _summarise(relay.setpoints[first:], goal.markers, t_start, result)
+        _summarise(relay.setpoints[first:last], goal.markers, t_start, result)
+
+
+def _under_load(goal: _Goal, status: Any, relay: Relay, pid: int, endpoint: str, quick: bool,
+                result: dict[str, Any]) -> None:
+    """The ingest and flood phases (:mod:`apf_mav.bench.daemon_load`), the goal kept
+    fresh at 20 Hz meanwhile; a phase that fails is reported in ``detail``."""
+    from apf_mav.bench import daemon_load
+
+    stop = threading.Event()
+
+    def keep_goal() -> None:
+        while not stop.wait(1.0 / _PUBLISH_HZ):
+            goal.put()
+
+    keeper = threading.Thread(target=keep_goal, name="bench-goal", daemon=True)
+    keeper.start()
+    log_ = daemon_load.StatusLog(status)
+    load: dict[str, Any] = {}
+    try:
+        for name, phase in (
+                ("ingest", lambda: daemon_load.ingest_phase(endpoint, log_, quick)),
+                ("flood", lambda: daemon_load.flood_phase(
+                    endpoint, log_, lambda: [t for t, _, _ in list(relay.setpoints)],
+                    lambda: rss_mb(pid), quick))):
+            try:
+                load[name] = phase()
+            except (OSError, RuntimeError, ValueError) as exc:
+                load[name] = {"error": f"{type(exc).__name__}: {exc}"}
+    finally:
+        stop.set()
+        keeper.join(2.0)
+    result["load"] = load
+
+
+def grid_jitter(times: list[float], period_s: float,
+                tolerance_s: float = 0.0025) -> tuple[list[float], int]:
+    """``|d - period|`` between consecutive deadline ticks' setpoints, and how many
+    setpoints lay between deadlines (early ticks, issue 13 item 4: a new sample's tick,
+    never within the minimum spacing of a deadline). A setpoint within ``tolerance_s`` of
+    one period after the last deadline's is that deadline's; one more than 1.5 periods
+    after it starts the grid again (a deadline's setpoint not seen)."""
+    if not times:
+        return [], 0
+    last, out, early = times[0], [], 0
+    for t in times[1:]:
+        d = t - last
+        if abs(d - period_s) <= tolerance_s:
+            out.append(abs(d - period_s))
+            last = t
+        elif d > 1.5 * period_s:
+            last = t
+        else:
+            early += 1
+    return out, early
 
 
 def _summarise(setpoints: list[tuple[float, float, float]], markers: list[tuple[float, float]],
@@ -343,13 +406,17 @@ def _summarise(setpoints: list[tuple[float, float, float]], markers: list[tuple[
     lat, skipped = marker_latencies(markers, setpoints)
     times = np.array([s[0] for s in setpoints if s[0] >= t_start])
     periods = np.diff(times)
+    jitter, early = grid_jitter(times.tolist(), 1.0 / RATE_HZ)
     result["latency_ms"] = percentiles(lat, 1000.0)
-    result["jitter_ms"] = percentiles(np.abs(periods - 1.0 / RATE_HZ).tolist(), 1000.0)
+    result["jitter_ms"] = percentiles(jitter, 1000.0)
     result["detail"] = {
         "markers": len(markers), "markers_measured": len(lat), "markers_skipped": skipped,
-        "setpoints": len(times),
+        "setpoints": len(times), "early_setpoints": early,
         "setpoint_rate_hz": float(len(periods) / max(float(np.sum(periods)), 1e-9)),
-        "period_ms": percentiles(periods.tolist(), 1000.0),
+        "max_gap_ms": float(periods.max() * 1000.0) if periods.size else None,
         "latency_max_ms": float(max(lat) * 1000.0) if lat else None,
         "method": "goal jumps under a new track id; first setpoint whose afx flips sign",
+        "jitter_method": "abs(period - 20 ms) between consecutive deadline ticks' setpoints "
+                         "(the early ticks a new sample starts between them excluded)",
+        "load": result.pop("load", {}),
     }

@@ -16,12 +16,13 @@ item 7: a ring channel dropped 316k of 434k flood samples and no counter showed 
 
 At every moment ``received == taken + superseded + overflow + pending``.
 
-Coalescing before decoding (:func:`peek_track_id`): a payload without a backslash that
-names exactly one key ``"id"`` with a string value is one track message with that id (a
-valid message has its id there and nowhere else: without escapes no string can contain
-that text), so two such samples of a key with the same id are the same track's; any
-other payload (a batch, escapes, two ids) is held as its own sample. Samples compete
-only within their key (one source), so a source can only ever supersede its own samples.
+Coalescing before decoding (:func:`peek_track_ids`): in a payload without a backslash
+every key ``"id"`` with a string value is a track's id (a valid message has its ids
+there and nowhere else: without escapes no string can contain that text), so a sample of
+a key naming the same ids, in the same order, as one held before it carries newer
+samples of the same tracks (one track, or a batch of the same tracks) and replaces it;
+any other payload (escapes, no id) is held as its own sample. Samples compete only
+within their key (one source), so a source can only ever supersede its own samples.
 
 Fairness: :meth:`take` hands out at most ``max_samples`` samples and ``max_bytes`` bytes
 per tick (the tick's work is bounded), whole keys in the order they first became pending;
@@ -45,12 +46,15 @@ Received = tuple[str, bytes, float]
 _ID = re.compile(rb'"id"[ \t\r\n]*:[ \t\r\n]*"([^"]*)"')
 
 
-def peek_track_id(payload: bytes) -> bytes | None:
-    """The track id of a one-track message (see the module docstring), or None."""
+def peek_track_ids(payload: bytes) -> bytes | None:
+    """The track ids a message names, in order, joined by NUL (see the module
+    docstring), or None (escapes, or no id)."""
     if b"\\" in payload:
         return None
     found = _ID.findall(payload)
-    return found[0] if len(found) == 1 else None
+    if not found:
+        return None
+    return found[0] if len(found) == 1 else b"\0".join(found)
 
 
 @dataclass(frozen=True, slots=True)
@@ -111,7 +115,7 @@ class Inbox:
     def put(self, key: str, payload: bytes, recv_wall_s: float) -> None:
         """Hold one sample (any thread; never blocks beyond the short lock)."""
         size = len(payload)
-        track = peek_track_id(payload) if self.coalesce else None
+        track = peek_track_ids(payload) if self.coalesce else None
         with self._lock:
             self._received += 1
             slots = self._held.get(key)

@@ -184,17 +184,17 @@ def test_inbox_coalesces_one_track_messages_by_id_before_decoding() -> None:
     box = Inbox(capacity=100, per_key=8, max_bytes=10_000, coalesce=True)
     msgs = [("k", b'{"id":"a","n":1}'), ("k", b'{"id":"b","n":1}'), ("k", b'{"id":"a","n":2}'),
             ("j", b'{"id":"a","n":3}'),  # another key: another source, kept
-            ("k", b'{"tracks":[{"id":"a"},{"id":"b"}]}'),  # a batch: held as itself
+            ("k", b'{"tracks":[{"id":"a"},{"id":"b"}]}'),  # a batch of a and b: its own key
             ("k", b'{"id":"a","s":"\\u0041"}'),  # escapes: held as itself
             ("k", b'{"id" : "b", "n": 2}'),  # JSON whitespace: the same track b
-            ("k", b'{"id":"a","x":{"id":"b"}}')]  # two ids: held as itself
+            ("k", b'{"id":"a","x":{"id":"b"}}')]  # names a, b as the batch did: replaces it
     for key, payload in msgs:
         box.put(key, payload, 0.0)
     got = [(k, p) for k, p, _ in box.take(100, 10_000)]
-    assert got == [("k", b'{"id":"a","n":2}'), *msgs[4:6], ("k", b'{"id" : "b", "n": 2}'),
+    assert got == [("k", b'{"id":"a","n":2}'), msgs[5], ("k", b'{"id" : "b", "n": 2}'),
                    msgs[7], ("j", b'{"id":"a","n":3}')]
     c = box.counts()
-    assert (c.received, c.superseded, c.taken) == (8, 2, 6)
+    assert (c.received, c.superseded, c.taken) == (8, 3, 5)
 
 
 def test_inbox_counts_add_up_under_concurrent_puts() -> None:
