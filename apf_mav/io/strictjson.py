@@ -11,16 +11,17 @@ a backslash is parsed by ``orjson`` (strict RFC 8259: it refuses NaN/Infinity, i
 UTF-8, numbers overflowing to infinity, trailing garbage) and accepted only if it has no
 duplicate keys, which ``orjson`` does not check: without backslashes every ``"`` opens or
 closes a string, so the colons outside strings are exactly the object members written,
-and the parsed objects must hold as many. Anything else (a backslash, a run of 19 digits
-that may be an integer beyond 64 bits, which orjson would make a float, a payload
-``orjson`` refuses, a duplicate) takes the standard library's strict path below, which
-gives the precise reason; the two accept exactly the same payloads with the same values.
+and the parsed objects must hold as many. The parsed tree is also checked for the
+nesting depth (the same depth the bytes have) and for floats of 2^63 or more (orjson
+makes an integer beyond 64 bits a float). Anything else (a backslash, too deep, such a
+float, a payload ``orjson`` refuses, a duplicate) takes the standard library's strict
+path below, which gives the precise reason; the two accept exactly the same payloads with
+the same values.
 """
 
 from __future__ import annotations
 
 import json
-import re
 from typing import Any
 
 import numpy as np
@@ -99,44 +100,51 @@ _DECODER = json.JSONDecoder(parse_constant=_parse_constant, object_pairs_hook=_n
 
 
 _CONTAINERS = (dict, list)
+#: orjson turns an integer literal beyond 64 bits into a float at least this large
+_BIG = 2.0 ** 63
 
 
-def _members(obj: Any) -> int:
-    """How many object members (key: value pairs) the parsed document holds (recursion
-    as deep as the document, which :func:`bounds_problem` bounded)."""
+def _scan(obj: Any, depth: int, max_depth: int) -> int:
+    """The object members (key: value pairs) the parsed container ``obj`` holds, or -1
+    when the fast path must not accept it: nested deeper than ``max_depth`` (the same
+    depth :func:`nesting_depth` measures on the bytes), or a float of magnitude 2^63 or
+    more (it may have been an integer orjson did not keep exact; the strict path
+    decides). Recursion as deep as ``max_depth``, no deeper."""
+    if depth > max_depth:
+        return -1
     if type(obj) is dict:
         n = len(obj)
-        for v in obj.values():
-            t = type(v)
-            if t is dict:
-                n += _members(v)
-            elif t is list:
-                for x in v:
-                    if type(x) in _CONTAINERS:
-                        n += _members(x)
-        return n
-    n = 0
-    for x in obj:
-        if type(x) in _CONTAINERS:
-            n += _members(x)
+        values = obj.values()
+    else:
+        n = 0
+        values = obj
+    for x in values:
+        t = type(x)
+        if t is float:
+            if not -_BIG < x < _BIG:
+                return -1
+        elif t is dict or t is list:
+            k = _scan(x, depth + 1, max_depth)
+            if k < 0:
+                return -1
+            n += k
     return n
 
 
-#: 19 digits in a row: maybe an integer beyond 64 bits, which orjson turns into a float
-_LONG_DIGITS = re.compile(rb"[0-9]{19}")
-
-
-def _fast(data: bytes) -> Any:
+def _fast(data: bytes, max_depth: int) -> Any:
     """The parsed document if the fast path may accept it, else ``_SLOW``."""
-    if b"\\" in data or _LONG_DIGITS.search(data) is not None:
+    if b"\\" in data:
         return _SLOW
     try:
         obj = orjson.loads(data)
     except orjson.JSONDecodeError:
         return _SLOW
-    if type(obj) not in _CONTAINERS:
-        return obj  # a scalar document has no keys
-    members = _members(obj)
+    t = type(obj)
+    if t is not dict and t is not list:  # a scalar document has no keys
+        return obj if t is not float or -_BIG < obj < _BIG else _SLOW
+    members = _scan(obj, 1, max_depth)
+    if members < 0:
+        return _SLOW
     colons = data.count(b":")
     if colons != members:
         # colons inside strings do not count (no backslash: every quote toggles a string)
@@ -158,13 +166,14 @@ def loads_strict(payload: bytes, max_bytes: int, max_depth: int) -> Any:
     too large for a float (``1e400``) parses as ``inf``: the caller's range check on
     every number it uses refuses it (the codec's does).
     """
+    if isinstance(payload, bytes) and len(payload) <= max_bytes:
+        obj = _fast(payload, max_depth)  # orjson bounds its own recursion (1024 levels)
+        if obj is not _SLOW:
+            return obj
     problem = bounds_problem(payload, max_bytes, max_depth)
     if problem is not None:
         raise StrictJsonError(problem)
     data = bytes(payload)
-    obj = _fast(data)
-    if obj is not _SLOW:
-        return obj
     if not data.strip():
         raise StrictJsonError("empty payload")
     try:

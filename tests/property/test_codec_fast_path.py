@@ -50,7 +50,7 @@ scalars = st.one_of(st.none(), st.booleans(), numbers,
                     st.text(max_size=70))
 json_values = st.recursive(scalars, lambda inner: st.one_of(
     st.lists(inner, max_size=4),
-    st.lists(st.tuples(keys, inner), max_size=5)), max_leaves=20)
+    st.lists(st.tuples(keys, inner), max_size=5)), max_leaves=40)
 
 
 def render(value: Any) -> str:
@@ -67,10 +67,11 @@ def render(value: Any) -> str:
 @given(json_values)
 def test_strict_fast_parse_agrees_with_the_reference(value: Any) -> None:
     data = render(value).encode()
+    got = strictjson._fast(data, LIMITS.max_depth)
     if strictjson.bounds_problem(data, LIMITS.max_payload_bytes, LIMITS.max_depth):
+        assert got is strictjson._SLOW, data  # too deep: never the fast path's
         return
     ok, want = reference_loads(data)
-    got = strictjson._fast(data)
     if got is strictjson._SLOW:
         return  # the strict path decides (it is the reference)
     assert ok, data
@@ -153,6 +154,6 @@ def test_common_well_formed_tracks_take_the_fast_path() -> None:
     payload = codec.encode_track(id="o1", role="obstacle", position=[1.0, 2.0, 3.0],
                                  velocity=[0.5, 0.0, 0.0], stamp=NOW - 0.01,
                                  position_std=0.1, shape={"type": "sphere", "radius": 0.5})
-    obj = strictjson._fast(payload)
+    obj = strictjson._fast(payload, LIMITS.max_depth)
     assert obj is not strictjson._SLOW
     assert codec._common_track(obj, NOW, LIMITS, None) is not None
