@@ -123,6 +123,17 @@ def _scan(obj: Any, depth: int, max_depth: int) -> int:
         if t is float:
             if not -_BIG < x < _BIG:
                 return -1
+        elif t is list and depth < max_depth:  # a list of numbers, the usual case: inline
+            for y in x:
+                u = type(y)
+                if u is float:
+                    if not -_BIG < y < _BIG:
+                        return -1
+                elif u is dict or u is list:
+                    k = _scan(y, depth + 2, max_depth)
+                    if k < 0:
+                        return -1
+                    n += k
         elif t is dict or t is list:
             k = _scan(x, depth + 1, max_depth)
             if k < 0:
