@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -230,9 +231,10 @@ class TrackIntake:
         # goal key (ROS 2 goal topics), the newest of them is the goal
         row = newest_goal(snap, self.goal_key if len(self.goal_keys) == 1 else None)
         obstacle = snap.roles == "obstacle"
-        fleet = int(np.count_nonzero(obstacle & np.array(
-            [self.is_fleet(k) for k in snap.source_keys], dtype=bool)))
         n_obstacles = int(np.count_nonzero(obstacle))
+        # per source key, not per track (a thousand tracks come on a few keys)
+        fleet = sum(n for key, n in Counter(snap.source_keys[obstacle].tolist()).items()
+                    if self.is_fleet(key))
         return TrackView(
             t_s=t_s, goal=None if row is None else goal_target(snap, row, ndim),
             goal_pos_ned_m=None if row is None else snap.pos_ned_m[row].copy(),
