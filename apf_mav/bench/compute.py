@@ -5,12 +5,13 @@ result is the median (p50) and 99th percentile (p99) in microseconds. The number
 repetitions adapts to a time budget per case (at least ``min_reps``), so a slow case on a
 loaded machine still finishes.
 
-- **tick** (``tick_us``): what the daemon does every tick, given N obstacle tracks and one
-  goal track already in the table: predict every track to the tick time
-  (``TrackTable.estimates``), convert (``to_obstacles``, ``to_target``), compute the field
-  and the setpoint (``Planner.step``), and encode the setpoint as a MAVLink 2
-  SET_POSITION_TARGET_LOCAL_NED message with pymavlink's encoder (velocity + acceleration
-  type mask 3079), packed to bytes.
+- **tick** (``tick_us``): the daemon's own tick (:class:`apf_mav.bench.daemon_tick
+  .FullTick`: :class:`~apf_mav.companion.tick.Tick` stepped as ``apf-mav run`` steps it,
+  ENGAGED, N obstacle tracks and one goal in its table): its inputs gathered, every track
+  predicted to the tick time in one snapshot, the planner's goal and obstacles, the plan
+  with the safety filter, the engagement machine's step, the setpoint, and its MAVLink 2
+  SET_POSITION_TARGET_LOCAL_NED encoded with pymavlink (velocity + acceleration, type
+  mask 3079), packed to bytes.
 - **kf_update** (``kf_update_us``): one measurement folded into an existing confirmed
   track (``TrackTable.ingest``: the Kalman predict to the stamp, gate and update).
 - **decode** (``decode_us``): one v1 track message (sphere, velocity, acceleration,
@@ -124,29 +125,11 @@ def _setpoint_encoder() -> Callable[[np.ndarray, np.ndarray, int], bytes]:
 
 
 def bench_tick(n_obstacles: int, budget: TimingBudget, ndim: int = 3) -> dict[str, float | None]:
-    """p50/p99 microseconds of one full tick with ``n_obstacles`` obstacle tracks."""
-    from apf_mav.core.params import PlannerConfig
-    from apf_mav.core.planner import Planner, RobotState
-    from apf_mav.estimation import to_obstacles, to_target
+    """p50/p99 microseconds of the daemon's full tick with ``n_obstacles`` obstacle tracks
+    (3-D; ``ndim`` is kept for the callers)."""
+    from apf_mav.bench.daemon_tick import FullTick
 
-    table, last_stamp, _, _ = _table_with_tracks(n_obstacles, ndim)
-    planner = Planner(PlannerConfig(), ndim)
-    encode = _setpoint_encoder()
-    robot = RobotState(pos_m=np.zeros(ndim), vel_m_s=np.zeros(ndim))
-    t_tick = last_stamp + 0.02
-    sink: list[int] = []
-
-    def tick(k: int) -> None:
-        est = table.estimates(t_tick)
-        goals = [e for e in est if e.role == "goal"]
-        obstacles = to_obstacles([e for e in est if e.role == "obstacle"], ndim)
-        step = planner.step(robot, to_target(goals[0], ndim), obstacles, 0.02 * k, 0.02)
-        vel = np.zeros(3)
-        acc = np.zeros(3)
-        vel[:ndim], acc[:ndim] = step.vel_cmd_m_s, step.acc_cmd_m_s2
-        sink.append(len(encode(vel, acc, 20 * k)))
-
-    return percentiles(time_calls(tick, budget))
+    return percentiles(time_calls(FullTick(n_obstacles), budget))
 
 
 def bench_kf_update(budget: TimingBudget, ndim: int = 3) -> dict[str, float | None]:

@@ -20,8 +20,14 @@ Three real processes on loopback plus this one:
   time just before the marker's first ``put`` (same clock, one process). A marker whose last
   setpoint before the jump did not have the old sign is not counted.
 
-Jitter: the setpoint inter-arrival times ``d`` during the measurement, as ``|d - 20 ms|``
-(p50/p99, ms). Memory: VmRSS of the daemon process from ``/proc/<pid>/status`` at the end.
+The daemon wakes on a new sample (``loop.wake_on_sample``, issue 13 item 4): a marker gets
+an early tick between two deadlines, so its latency is Zenoh delivery plus one tick, not
+the wait for the next deadline. Jitter: ``|d - 20 ms|`` (p50/p99, ms) for consecutive
+deadline ticks' setpoints, the early ticks' setpoints between them set aside (and
+counted). Memory: VmRSS of the daemon process from ``/proc/<pid>/status`` after the
+markers. Then, on the same daemon, :mod:`apf_mav.bench.daemon_load` (ingest rate through
+Zenoh, a flood) and, before it all, :mod:`apf_mav.bench.startup` (start to first
+heartbeat, idle memory, imports).
 """
 
 from __future__ import annotations
@@ -308,6 +314,7 @@ def run_latency(quick: bool, notes: list[str]) -> dict[str, Any]:
 
 
 def _run(quick: bool, result: dict[str, Any]) -> None:
+    from apf_mav.bench.daemon_load import run_load
     from apf_mav.io.zenoh_io import TrackSubscriber, key_goal, key_status, loopback_settings
     from apf_mav.io.zenoh_io import open_session as open_zenoh
 
@@ -337,44 +344,13 @@ def _run(quick: bool, result: dict[str, Any]) -> None:
                     _measure(goal, seconds)
                     result["rss_mb"] = rss_mb(daemon.pid)
                     last = len(relay.setpoints)
-                    _under_load(goal, status, relay, daemon.pid, f"tcp/127.0.0.1:{ports[2]}",
-                                quick, result)
+                    result["load"] = run_load(
+                        goal.put, status, lambda: [t for t, _, _ in list(relay.setpoints)],
+                        lambda: rss_mb(daemon.pid), f"tcp/127.0.0.1:{ports[2]}", quick)
                 goal.close()
             finally:
                 session.close()
         _summarise(relay.setpoints[first:last], goal.markers, t_start, result)
-
-
-def _under_load(goal: _Goal, status: Any, relay: Relay, pid: int, endpoint: str, quick: bool,
-                result: dict[str, Any]) -> None:
-    """The ingest and flood phases (:mod:`apf_mav.bench.daemon_load`), the goal kept
-    fresh at 20 Hz meanwhile; a phase that fails is reported in ``detail``."""
-    from apf_mav.bench import daemon_load
-
-    stop = threading.Event()
-
-    def keep_goal() -> None:
-        while not stop.wait(1.0 / _PUBLISH_HZ):
-            goal.put()
-
-    keeper = threading.Thread(target=keep_goal, name="bench-goal", daemon=True)
-    keeper.start()
-    log_ = daemon_load.StatusLog(status)
-    load: dict[str, Any] = {}
-    try:
-        for name, phase in (
-                ("ingest", lambda: daemon_load.ingest_phase(endpoint, log_, quick)),
-                ("flood", lambda: daemon_load.flood_phase(
-                    endpoint, log_, lambda: [t for t, _, _ in list(relay.setpoints)],
-                    lambda: rss_mb(pid), quick))):
-            try:
-                load[name] = phase()
-            except (OSError, RuntimeError, ValueError) as exc:
-                load[name] = {"error": f"{type(exc).__name__}: {exc}"}
-    finally:
-        stop.set()
-        keeper.join(2.0)
-    result["load"] = load
 
 
 def grid_jitter(times: list[float], period_s: float,

@@ -95,15 +95,32 @@ def compute_table(compute: Mapping[str, Any]) -> str:
 
 
 def latency_table(data: Mapping[str, Any]) -> str:
-    """Daemon latency, loop jitter and resident memory."""
+    """Daemon latency, loop jitter, memory, start-up, ingest and flood."""
     lat50, lat99 = _pq(data.get("latency_ms"), ".2f")
     jit50, jit99 = _pq(data.get("jitter_ms"), ".2f")
     rss = data.get("rss_mb")
+    detail = data.get("latency_detail") or {}
+    start = detail.get("startup") or {}
+    first = start.get("first_heartbeat_s") or {}
+    load = detail.get("load") or {}
+    ing, fl = load.get("ingest") or {}, load.get("flood") or {}
     return "\n".join([
         "| what | p50 | p99 |", "| --- | ---: | ---: |",
         f"| track publish (Zenoh) → setpoint (MAVLink), ms | {lat50} | {lat99} |",
         f"| loop period jitter at 50 Hz, ms | {jit50} | {jit99} |",
         f"| daemon resident memory, MB | {_fmt(rss, '.1f')} | |",
+        f"| start to first heartbeat, s | {_fmt(first.get('p50'), '.2f')} | |",
+        f"| daemon resident memory at start (idle), MB | "
+        f"{_fmt(start.get('rss_idle_mb'), '.1f')} | |",
+        f"| ingest through Zenoh, 1000 ids, tracks/s accepted "
+        f"(deadline misses) | {_fmt(ing.get('accepted_tracks_per_s'), '.0f')} "
+        f"({ing.get('deadline_misses', '–')}) | |",
+        f"| flood of {_fmt(fl.get('offered_per_s'), '.0f')} samples/s: loop Hz (min), "
+        f"setpoints/s, largest gap ms | {_fmt(fl.get('loop_hz_min'), '.1f')}, "
+        f"{_fmt(fl.get('setpoints_per_s'), '.1f')}, {_fmt(fl.get('max_gap_ms'), '.1f')} | |",
+        f"| flood: every sample counted; RSS before → after, MB | "
+        f"{fl.get('accounted', '–')}; {_fmt(fl.get('rss_before_mb'), '.1f')} → "
+        f"{_fmt(fl.get('rss_after_mb'), '.1f')} | |",
     ])
 
 
