@@ -60,7 +60,9 @@ def peek_track_ids(payload: bytes) -> bytes | None:
 @dataclass(frozen=True, slots=True)
 class InboxCounts:
     """The inbox's counters (see the module docstring); ``goal_received``: of
-    ``received``, the samples on the vehicle's goal key (a source with a goal inbox)."""
+    ``received``, the samples on the vehicle's goal key (a source with a goal inbox);
+    ``commands_dropped``: operator-command samples superseded or refused (not track
+    samples: outside the identity)."""
 
     received: int = 0
     taken: int = 0
@@ -68,11 +70,13 @@ class InboxCounts:
     overflow: int = 0
     pending: int = 0
     goal_received: int = 0
+    commands_dropped: int = 0
 
     def as_dict(self) -> dict[str, int]:
         return {"received": self.received, "taken": self.taken,
                 "superseded": self.superseded, "overflow": self.overflow,
-                "pending": self.pending, "goal_received": self.goal_received}
+                "pending": self.pending, "goal_received": self.goal_received,
+                "commands_dropped": self.commands_dropped}
 
 
 class Inbox:

@@ -175,11 +175,12 @@ class ZenohTrackSource:
         return int(self._budget)
 
     def counts(self) -> InboxCounts:
-        """The track inboxes' counters, summed (commands are counted by the intake)."""
-        a, b = self.goal.counts(), self.tracks.counts()
+        """The track inboxes' counters, summed, and the command inbox's drops."""
+        a, b, c = self.goal.counts(), self.tracks.counts(), self.commands.counts()
         return InboxCounts(a.received + b.received, a.taken + b.taken,
                            a.superseded + b.superseded, a.overflow + b.overflow,
-                           a.pending + b.pending, goal_received=a.received)
+                           a.pending + b.pending, goal_received=a.received,
+                           commands_dropped=c.superseded + c.overflow)
 
     def close(self) -> None:
         """Undeclare the subscribers (idempotent)."""
