@@ -63,7 +63,8 @@ class DrainLimits:
     ``per_key``: samples kept per key (one per track id, its newest, for one-track
     messages; a key carrying many ids needs one per id); ``max_samples`` / ``max_bytes``:
     taken per tick, goal first (about 1000 tracks of 250 bytes: a few milliseconds of
-    decode).
+    decode), shrunk down to ``min_samples`` / ``min_bytes`` while ticks take more than
+    ``busy_share`` of the period.
     """
 
     capacity: int = 1024
@@ -73,7 +74,8 @@ class DrainLimits:
     max_samples: int = 1024
     max_bytes: int = 256 << 10
     min_samples: int = 32
-    busy_share: float = 0.5
+    min_bytes: int = 32 << 10
+    busy_share: float = 0.4
 
 
 @runtime_checkable
@@ -112,10 +114,14 @@ class ZenohTrackSource:
         self.limits = limits
         self._clock = clock
         self._budget = float(limits.max_samples)
+        self._ring: Callable[[], None] | None = None
         self.goal = Inbox(limits.goal_capacity, limits.goal_capacity, limits.max_bytes_held,
                           coalesce=False, on_put=on_sample)
+        # an obstacle sample rings only while the source sheds nothing: under a flood the
+        # early ticks (a latency gain) go first, the goal's still ring
+        self._ring = on_sample
         self.tracks = Inbox(limits.capacity, limits.per_key, limits.max_bytes_held,
-                            coalesce=True, on_put=on_sample)
+                            coalesce=True, on_put=None if on_sample is None else self._ring_track)
         self.commands = Inbox(16, 16, 1 << 16, coalesce=False)
         self._subs: list[Any] = []
         try:
@@ -126,6 +132,10 @@ class ZenohTrackSource:
         except BaseException:
             self.close()
             raise
+
+    def _ring_track(self) -> None:
+        if self._ring is not None and self._budget >= self.limits.max_samples:
+            self._ring()
 
     def _subscribe(self, session: Any, keyexpr: str, inbox: Inbox) -> None:
         import zenoh
@@ -152,7 +162,7 @@ class ZenohTrackSource:
         used = sum(len(p) for _, p, _ in goal)
         share = self._budget / lim.max_samples
         rest = self.tracks.take(max(1, int(self._budget) - len(goal)),
-                                max(1, int(share * lim.max_bytes) - used))
+                                max(1, max(lim.min_bytes, int(share * lim.max_bytes)) - used))
         commands = self.commands.take(16, 1 << 16)
         return Drained(tuple(goal + rest), tuple(commands), self.counts())
 

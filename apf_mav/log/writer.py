@@ -42,6 +42,13 @@ from apf_mav.log.encode import Encoder, dumps, tick_config
 log = logging.getLogger(__name__)
 
 _STOP = object()
+_MAX_QUEUED_BYTES = 1 << 20  # drained payload bytes held by the queued ticks, at most
+
+
+def _payload_bytes(inputs: TickInputs) -> int:
+    d = inputs.drained
+    return sum(len(p) for _, p, _ in d.tracks) + sum(len(p) for _, p, _ in d.commands)
+
 _CLOSE_WAIT_S = 0.4  # the daemon exits within 2 s of SIGTERM: never wait longer on a disk
 _CHUNK_INDEX_BYTES = 128  # one chunk's index record in the summary (no message indexes)
 _RECORD_BYTES = 32  # a message record's header in a chunk
@@ -134,6 +141,7 @@ class FlightLog:
         self._config_json = json.dumps(tick_config(cfg), separators=(",", ":"))
         self._encoder = Encoder(cfg, scene_hz=s.scene_hz)
         self._queue: queue.Queue[Any] = queue.Queue(maxsize=s.queue_ticks)
+        self._queued_bytes = 0  # drained payload bytes the queued ticks hold
         self._segment: _Segment | None = None
         self._segments = 0
         self._written = 0
@@ -155,8 +163,16 @@ class FlightLog:
         """Queue one tick (never blocks, never raises)."""
         if self._disabled is not None or self._closed:
             return
+        size = _payload_bytes(inputs)
         try:
-            self._queue.put_nowait((inputs, outputs))
+            # bounded in bytes as well as ticks: a flood's samples are held by the queued
+            # ticks, and a writer behind must not make the daemon's memory grow (issue 12
+            # item 7)
+            if self._queued_bytes + size > _MAX_QUEUED_BYTES:
+                raise queue.Full
+            self._queue.put_nowait((inputs, outputs, size))
+            with self._lock:
+                self._queued_bytes += size
         except queue.Full:
             self._dropped += 1
             if self._dropped == 1 or self._dropped % 1000 == 0:
@@ -205,7 +221,10 @@ class FlightLog:
                     self._finish("closed")
                     return
                 if item is not None:
-                    self._write(*item)
+                    inp, out, size = item
+                    with self._lock:
+                        self._queued_bytes -= size
+                    self._write(inp, out)
                 if time.monotonic() >= next_flush:
                     self._flush()
                     next_flush = time.monotonic() + self.settings.flush_s

@@ -164,6 +164,10 @@ def rig(tmp_path: Path) -> Iterator[Rig]:
         "engage": {"mode": "auto", "takeoff_altitude_m": 2.0},
         "loop": {"rate_hz": RATE_HZ},
         "status": {"rate_hz": 5.0, "fleet_publish": False, "fleet_subscribe": False},
+        # the flight log off: its writer's own cost under a flood (CPU, and its encoder's
+        # buffers: 6-15 MB of RSS measured) is reported by apf-mav bench, which floods the
+        # daemon with its default config; this test measures the drain itself
+        "log": {"enabled": False},
     }
     path = tmp_path / "companion.toml"
     path.write_text(to_toml(cfg) + "\n")
