@@ -10,10 +10,11 @@ counters, its loop's rate, overruns and early ticks):
 - **ingest**: 1000 ids in batches of 50 tracks per sample (``{"tracks": [...]}``) at
   60,000 tracks/s offered: the tracks accepted into the table per second, the loop's
   overruns (deadline misses) meanwhile;
-- **flood**: 21,700 one-track samples/s on 500 ids (the finding of issue 12 item 7): the
-  loop's rate, the setpoints the autopilot got per second and the largest gap between
-  two, every sample accounted for (``received = accepted + counted drops``), the RSS before
-  and after.
+- **flood**: 21,700 one-track samples/s on 500 ids (the finding of issue 12 item 7), once
+  the ingest phase's tracks are pruned: the loop's rate, the setpoints the autopilot got
+  per second and the largest gap between two, every sample accounted for (``received =
+  accepted + counted drops``), the RSS before and after. The daemon runs its default
+  config, flight log included (in the run's temporary folder).
 """
 
 from __future__ import annotations
@@ -105,6 +106,9 @@ def flood_phase(endpoint: str, status: StatusLog, setpoints: Callable[[], list[f
                 rss: Callable[[], float | None], quick: bool) -> dict[str, Any]:
     """The 21.7k samples/s flood of issue 12 item 7, measured at the daemon and the
     autopilot."""
+    # the ingest phase's thousand tracks pruned first (their timeout), so the flood meets
+    # the daemon as it flies normally
+    status.wait(lambda s: s["tracks"]["obstacles"] == 0, 30.0)
     before = rss()
     base = status.wait(lambda s: "intake" in s, 10.0)
     sent, t0, t1 = _flood(endpoint, 21_700.0, 4.0 if quick else 8.0, 500, 1, status)

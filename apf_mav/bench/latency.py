@@ -153,6 +153,8 @@ fleet_publish = false
 fleet_subscribe = false
 [estimation]
 max_tracks = 2000
+[log]
+dir = "{tmp / 'flightlogs'}"
 """, encoding="utf-8")
     sitl = tmp / "sitl.toml"
     sitl.write_text(f"""
