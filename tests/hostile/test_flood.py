@@ -1,4 +1,6 @@
-"""A flood of valid tracks does not starve the companion (issue 12 item 7).
+"""A flood of valid tracks does not starve the companion (issue 12 item 7; the hostile
+suite's case 7, with a rig of its own: the flood comes from another process on a plain
+endpoint of the daemon).
 
 A real ``apf-mav run`` process (PX4 multicopter mock over real MAVLink/UDP, 50 Hz) is
 ENGAGED on a goal published by this test at 20 Hz over real Zenoh; another process
@@ -49,7 +51,7 @@ from apf_mav.io.zenoh_io import (
 from sitl.autopilot import MockAutopilot
 from sitl.autopilot_config import AutopilotConfig
 
-pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]
+pytestmark = [pytest.mark.hostile, pytest.mark.e2e, pytest.mark.timeout(240)]
 
 RATE_HZ = 50.0
 FLOOD_RATE = 21_700.0
@@ -249,7 +251,7 @@ def test_flood_of_valid_tracks_keeps_the_rate_and_counts_every_drop(rig: Rig) ->
     total = i["received"]
     assert 0 < i["goal_received"] <= rig.goal.sent
     dropped = (i["superseded"] + i["overflow"] + i["coalesced"] + rej["codec"] + rej["role"]
-               + rej["table"] + i["own"])
+               + rej["goal"] + rej["table"] + i["own"])
     print(f"received {i['received']}: accepted {i['accepted']}, superseded "
           f"{i['superseded']}, overflow {i['overflow']}, coalesced {i['coalesced']}, "
           f"rejected {rej}")
