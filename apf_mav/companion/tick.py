@@ -212,14 +212,15 @@ class Tick:
 
     def _paced(self, out: SetpointOut | None, kind: Setpoint, now_m: float,
                early: bool = False) -> SetpointOut | None:
-        """No burst: a deadline tick's setpoint of the same kind as the last deadline
-        tick's, sent less than half a period ago, is not sent again (a catch-up tick run at
-        once after a late one); a change of kind (a brake) always goes out at once. An
-        early tick's setpoint (a new sample's, between deadlines) always goes out: the
-        scheduler keeps those ``loop.min_spacing_s`` apart and within ``loop.max_rate_hz``."""
+        """No burst: a setpoint of the same kind as the last one paced, sent less than half
+        a period ago, is not sent again (a catch-up tick run at once after a late one); a
+        change of kind (a brake) always goes out at once. An early tick's field setpoint (a
+        new sample's plan, between deadlines) always goes out: the scheduler keeps those
+        ``loop.min_spacing_s`` apart and within ``loop.max_rate_hz``; an early tick's other
+        setpoints (zero, climb) carry nothing new and are paced like any other."""
         if out is None:
             return None
-        if early:
+        if early and kind == Setpoint.FIELD:
             self.setpoints_sent += 1
             return out
         last = self._last_sent
