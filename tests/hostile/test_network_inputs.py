@@ -174,11 +174,16 @@ def test_09_stamps_lagging_three_to_five_seconds(daemon: Rig) -> None:
     """Older than the table keeps a track (``delete_after_s``): refused at decode with
     its reason and counted, never accepted-then-deleted unseen."""
     before = daemon.counter("rejected", "codec")
+    superseded = daemon.counter("intake", "superseded")
     with daemon.window() as w:
         for k in range(10):
             daemon.session.put(key_obstacle("apf", "laggy"), obstacle(
                 "laggy", [6.0, 0.0, -2.0], stamp=time.time() - 3.0 - 0.2 * k))
-        daemon.wait_counter("rejected", "codec", before + 10)
+        # each one counted: refused at decode, or superseded by a newer sample of the same
+        # track before a tick took it (the inbox keeps a track's newest, issue 12 item 7)
+        s = daemon.wait_status(lambda s: s["rejected"]["codec"] + s["intake"]["superseded"]
+                               >= before + superseded + 10, 20.0, "the ten samples counted")
+        assert s["rejected"]["codec"] > before
     daemon.assert_healthy(w)
 
 
