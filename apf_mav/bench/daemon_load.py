@@ -96,6 +96,7 @@ def ingest_phase(endpoint: str, status: StatusLog, quick: bool) -> dict[str, Any
     dt = last["stamp"] - first["stamp"]
     accepted = last["intake"]["accepted"] - first["intake"]["accepted"]
     return {"offered_tracks_per_s": sent["rate"], "ids": 1000, "tracks_per_sample": 50,
+            "states": sorted({s["state"] for s in inside}),
             "accepted_tracks_per_s": accepted / dt if dt > 0 else None,
             "deadline_misses": last["loop"]["overruns"] - first["loop"]["overruns"],
             "loop_hz_min": min(s["loop"]["measured_rate_hz"] for s in inside),
@@ -113,8 +114,8 @@ def flood_phase(endpoint: str, status: StatusLog, setpoints: Callable[[], list[f
     base = status.wait(lambda s: "intake" in s, 10.0)
     sent, t0, t1 = _flood(endpoint, 21_700.0, 4.0 if quick else 8.0, 500, 1, status)
     _, last, inside = _window(status, t0, t1)
-    times = np.array([t for t in setpoints() if t0 + 0.5 <= t <= t1])
-    gaps = np.diff(times) if times.size > 1 else np.array([np.inf])
+    times = np.array([t0 + 0.5, *[t for t in setpoints() if t0 + 0.5 <= t <= t1], t1])
+    gaps = np.diff(times)  # from the window's start to its end: no setpoint is one gap
     want = base["intake"]["received"] - base["intake"]["goal_received"] + sent["tracks"]
     end = status.wait(lambda s: s["intake"]["pending"] == 0 and s["intake"]["received"]
                       - s["intake"]["goal_received"] >= want, 30.0)
@@ -128,8 +129,9 @@ def flood_phase(endpoint: str, status: StatusLog, setpoints: Callable[[], list[f
     return {"offered_per_s": sent["rate"], "ids": 500, "sent": sent["tracks"],
             "loop_hz_min": min(s["loop"]["measured_rate_hz"] for s in inside),
             "deadline_misses": last["loop"]["overruns"] - inside[0]["loop"]["overruns"],
-            "setpoints_per_s": float(len(gaps) / max(float(np.sum(gaps)), 1e-9)),
+            "setpoints_per_s": float((len(times) - 2) / max(t1 - t0 - 0.5, 1e-9)),
             "max_gap_ms": float(1000.0 * gaps.max()),
+            "states": sorted({s["state"] for s in inside}),
             "received": received, "accepted": accepted, "dropped_counted": drops,
             "accounted": accepted + drops == received,
             "rss_before_mb": before, "rss_after_mb": rss()}

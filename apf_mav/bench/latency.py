@@ -153,6 +153,9 @@ fleet_publish = false
 fleet_subscribe = false
 [estimation]
 max_tracks = 2000
+[goal]
+# the markers jump 40 m under a new id every 0.5 s: let the goal gate pass them
+max_jump_m = 100.0
 [log]
 dir = "{tmp / 'flightlogs'}"
 """, encoding="utf-8")
