@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 from apf_mav.companion.clock import Clock
 from apf_mav.companion.reporter import Publish
-from apf_mav.companion.sources import Drained, TrackSource
+from apf_mav.companion.sources import Drained, Paced, TrackSource
 from apf_mav.io.ros2 import RosTrackInput
 
 
@@ -33,8 +33,16 @@ class MergedSource:
 
     def drain(self) -> Drained:
         parts = [s.drain() for s in self._sources]
+        counted = [p.inbox for p in parts if p.inbox is not None]
         return Drained(tuple(r for p in parts for r in p.tracks),
-                       tuple(r for p in parts for r in p.commands))
+                       tuple(r for p in parts for r in p.commands),
+                       counted[0] if len(counted) == 1 else None)
+
+    def pace(self, busy_s: float, period_s: float) -> None:
+        """Hand the tick's cost to the sources that pace their drain."""
+        for s in self._sources:
+            if isinstance(s, Paced):
+                s.pace(busy_s, period_s)
 
     def close(self) -> None:
         for s in self._sources:
