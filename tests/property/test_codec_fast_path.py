@@ -86,7 +86,8 @@ maybe_bad = st.one_of(finite, st.integers(-5, 5), st.just(math.nan), st.just(mat
 @st.composite
 def near_tracks(draw: Any) -> dict[str, Any]:
     obj: dict[str, Any] = {
-        "schema": draw(st.sampled_from(["apf-mav/track/1", "apf-mav/track/2", 1])),
+        "schema": draw(st.sampled_from(["apf-mav/track/1", "apf-mav/track/2", "apf-mav/track/3",
+                                        1])),
         "id": draw(st.one_of(st.text(min_size=0, max_size=66), st.integers())),
         "role": draw(st.sampled_from(["goal", "obstacle", "other", None, ["goal"]])),
         "position": draw(st.lists(maybe_bad, min_size=2, max_size=4)),
@@ -102,7 +103,7 @@ def near_tracks(draw: Any) -> dict[str, Any]:
         obj["stamp"] = draw(st.one_of(st.none(), st.integers(0, 2 * 10**9),
                                       st.floats(NOW - 6, NOW + 1), maybe_bad))
     if draw(st.booleans()):
-        obj["frame"] = draw(st.sampled_from(["local_ned", None, "enu", 3]))
+        obj["frame"] = draw(st.sampled_from(["local_ned", None, "enu", "global", 3]))
     if draw(st.booleans()):
         obj["shape"] = draw(st.one_of(
             st.none(), st.just({"type": "sphere"}), st.just({"type": "sphere", "radius": 1}),
@@ -118,7 +119,9 @@ def near_tracks(draw: Any) -> dict[str, Any]:
 def slow_track(obj: dict[str, Any]) -> tuple[bool, Any]:
     """The field-by-field path (what ``_track`` does when the fast one declines)."""
     try:
-        track_id, role = codec._check_header(obj)
+        track_id, role, is_global = codec._check_header(obj)
+        if is_global:
+            return True, None  # placed by the geodetic path (never the fast one's case)
         pos = codec.vector(obj["position"], "position", 3, *codec.VECTOR_BOUNDS["position"])
         vel = codec.optional_vector(obj, "velocity")
         acc = codec.optional_vector(obj, "acceleration")
@@ -138,7 +141,7 @@ def test_common_track_fast_path_agrees_with_the_field_checks(obj: dict[str, Any]
     ok, want = slow_track(obj)
     if got is None:
         return  # declined: the field checks decide (with their reason)
-    assert ok, obj
+    assert ok and want is not None, obj
     track_id, role, stamp, pos, vel, acc, pos_std, vel_std, shape = want
     assert (got.track_id, got.role, got.stamp_s, got.pos_std_m, got.vel_std_m_s) == (
         track_id, role, stamp, pos_std, vel_std)
