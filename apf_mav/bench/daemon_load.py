@@ -124,7 +124,7 @@ def flood_phase(endpoint: str, status: StatusLog, setpoints: Callable[[], list[f
         return int(end[block][key]) - int(base[block][key])
 
     drops = sum(delta("intake", k) for k in ("superseded", "overflow", "coalesced", "own"))
-    drops += sum(delta("rejected", k) for k in ("codec", "role", "goal", "table"))
+    drops += sum(delta("rejected", k) for k in ("codec", "role", "goal", "table", "held"))
     received, accepted = delta("intake", "received"), delta("intake", "accepted")
     return {"offered_per_s": sent["rate"], "ids": 500, "sent": sent["tracks"],
             "loop_hz_min": min(s["loop"]["measured_rate_hz"] for s in inside),

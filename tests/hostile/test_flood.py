@@ -251,7 +251,7 @@ def test_flood_of_valid_tracks_keeps_the_rate_and_counts_every_drop(rig: Rig) ->
     total = i["received"]
     assert 0 < i["goal_received"] <= rig.goal.sent
     dropped = (i["superseded"] + i["overflow"] + i["coalesced"] + rej["codec"] + rej["role"]
-               + rej["goal"] + rej["table"] + i["own"])
+               + rej["goal"] + rej["table"] + rej["held"] + i["own"])
     print(f"received {i['received']}: accepted {i['accepted']}, superseded "
           f"{i['superseded']}, overflow {i['overflow']}, coalesced {i['coalesced']}, "
           f"rejected {rej}")
