@@ -37,7 +37,6 @@ eta_1 / s^2 + eta_2 on and off at ``v_ro = 0``).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,7 +48,6 @@ from apf_mav.core.numerics import (
     DISTANCE_RANGE,
     GAIN_RANGE,
     MAX_FORCE_RANGE,
-    MAX_RELATIVE,
     MIN_DISTANCE_RANGE,
     as_radius,
     check_obstacle_inputs,
@@ -59,6 +57,7 @@ from apf_mav.core.numerics import (
     scaled_rows,
     unit_rows,
 )
+from apf_mav.core.repulsion_floats import FewRows, few_rows, few_rows_total
 
 Array = NDArray[np.float64]
 
@@ -231,40 +230,7 @@ class RepulsionPrep:
     f_sw0: Array | None
     a_obs: Array
     active: NDArray[np.bool_]
-    few: _FewRows | None = None
-
-
-#: Up to this many repulsing obstacles, :func:`repulsion_total` runs on plain floats.
-FEW_ROWS = 8
-
-
-@dataclass(frozen=True, slots=True)
-class _FewRows:
-    """The repulsing rows of a :class:`RepulsionPrep` as plain floats (few of them: numpy's
-    per-call cost would dominate), in row order."""
-
-    e_ro: list[list[float]]
-    e_or: list[list[float]]
-    a_obs: list[list[float]]
-    s: list[float]
-    rho_c: list[float]
-    f_q12: list[list[float]]
-    f_v: list[list[float]]
-    ds: list[float]
-    bracket0: list[float]
-    u: list[list[float]]
-
-
-def _few_rows(active: NDArray[np.bool_], e_ro: Array, e_or: Array, a_obs: Array, s: Array,
-              rho_c: Array, f_q12: Array, f_v: Array, ds: Array, bracket0: Array,
-              u: Array) -> _FewRows | None:
-    idx = np.flatnonzero(active)
-    if idx.size > FEW_ROWS or not _FLOATS_OK or e_ro.shape[1] not in (2, 3):
-        return None
-    return _FewRows(e_ro[idx].tolist(), e_or[idx].tolist(), a_obs[idx].tolist(),
-                    s[idx].tolist(), rho_c[idx].tolist(), f_q12[idx].tolist(),
-                    f_v[idx].tolist(), ds[idx].tolist(), bracket0[idx].tolist(),
-                    u[idx].tolist())
+    few: FewRows | None = None
 
 
 def prepare_repulsion(q: Array, v: Array, q_obs: Array, v_obs: Array, a_obs: Array,
@@ -296,7 +262,7 @@ def prepare_repulsion(q: Array, v: Array, q_obs: Array, v_obs: Array, a_obs: Arr
                          v_ro=fr.v_ro, s=s_w, ds=ds, bracket0=bracket0, u=u, f_q1=f_q1,
                          f_q2=f_q2, f_q12=f_q12, f_v=f_v, f_sw0=f_sw0, a_obs=a_obs,
                          active=active,
-                         few=_few_rows(active, fr.e_ro, e_or, a_obs, s_w, rho, f_q12, f_v, ds,
+                         few=few_rows(active, fr.e_ro, e_or, a_obs, s_w, rho, f_q12, f_v, ds,
                                        bracket0, u))
 
 
@@ -343,82 +309,16 @@ def repulsion_terms(prep: RepulsionPrep, a: Array) -> RepulsionTerms:
 def repulsion_total(prep: RepulsionPrep, a: Array) -> Array:
     """``repulsion_terms(prep, a).total`` (eq. (30) superposed), the same floats: only the
     repulsing rows add to it (the others are exactly zero), and with at most
-    :data:`FEW_ROWS` of them the same operations run, in the same order, on plain floats."""
+    :data:`~apf_mav.core.repulsion_floats.FEW_ROWS` of them the same operations run, in the
+    same order, on plain floats (:mod:`apf_mav.core.repulsion_floats`)."""
     few = prep.few
-    if few is None:
-        return repulsion_terms(prep, a).total
-    n = a.shape[0]
-    aa = a.tolist()
-    p = prep.p
-    w_a, eta_3, max_force = p.switch_width_a_m_s2, p.eta_3, p.max_force
-    eta_3_capped = min(eta_3, max_force)
-    smooth_v = prep.f_sw0 is not None
-    total = [0.0] * n
-    for k, e in enumerate(few.e_ro):
-        da = [x - y for x, y in zip(aa, few.a_obs[k], strict=True)]
-        if math.hypot(*da) > MAX_RELATIVE:
-            return repulsion_terms(prep, a).total  # the clipped case: numpy's own path
-        a_ro = _dot(da, e)                                              # (21)
-        a_perp = [x - a_ro * y for x, y in zip(da, e, strict=True)]    # (27)
-        if w_a == 0.0:
-            g, dg = (a_ro, 1.0) if a_ro > 0.0 else (0.0, 0.0)
-        else:
-            t = min(max(a_ro / w_a, 0.0), 1.0)
-            g, dg = (a_ro - 0.5 * w_a if a_ro >= w_a else 0.5 * w_a * t * t), t
-        wk = few.s[k] * dg
-        apn = _norm_floats(a_perp)
-        # (31) F_rep_q3 = eta_3 a_ro_perp e_ro_perp / ||q - q_obs||, capped
-        mag = min(eta_3 * apn / few.rho_c[k], max_force)
-        unit = [x / apn for x in a_perp] if apn > 0.0 else [0.0] * n
-        f_q12, f_v, e_or = few.f_q12[k], few.f_v[k], few.e_or[k]
-        row = [((f_q12[i] + wk * (mag * unit[i])) + f_v[i]) + wk * (eta_3_capped * e_or[i])
-               for i in range(n)]                                       # (30)
-        if smooth_v:
-            u = few.u[k]
-            un = _norm_floats(u)
-            m_sw = min(few.ds[k] * (few.bracket0[k] + eta_3 * g) * un, max_force)
-            row = [r + m_sw * (x / un if un > 0.0 else 0.0) for r, x in zip(row, u,
-                                                                            strict=True)]
-        total = [t0 + r for t0, r in zip(total, row, strict=True)]
-    return np.array(total)
-
-
-def _dot(x: list[float], y: list[float]) -> float:
-    """``np.einsum("ij,ij->i")`` of one row of 2 or 3, in the order numpy adds them (its
-    kernel keeps even and odd terms apart: ``(x0 y0 + x2 y2) + x1 y1``)."""
-    if len(x) == 2:
-        return x[0] * y[0] + x[1] * y[1]
-    return (x[0] * y[0] + x[2] * y[2]) + x[1] * y[1]
-
-
-def _same_floats_as_numpy() -> bool:
-    """True if :func:`_dot` and :func:`_norm_floats` give numpy's floats on this machine
-    (the order of numpy's sums is its kernels' choice; if it differs, the float path is
-    off and :func:`repulsion_total` always runs numpy's)."""
-    rng = np.random.default_rng(12345)
-    for n in (2, 3):
-        x, y = rng.normal(size=(64, n)), rng.normal(size=(64, n))
-        dots = np.einsum("ij,ij->i", x, y).tolist()
-        norms = norm_rows(x).tolist()
-        for k in range(64):
-            if (_dot(x[k].tolist(), y[k].tolist()) != dots[k]
-                    or _norm_floats(x[k].tolist()) != norms[k]):
-                return False
-    return True
-
-
-def _norm_floats(x: list[float]) -> float:
-    """:func:`apf_mav.core.numerics.norm_rows` of one row, the same operations."""
-    scale = max(abs(v) for v in x)
-    safe = scale if scale > 0.0 else 1.0
-    sq = 0.0
-    for v in x:
-        u = v / safe
-        sq += u * u
-    return scale * math.sqrt(sq)
-
-
-_FLOATS_OK = _same_floats_as_numpy()
+    if few is not None:
+        p = prep.p
+        total = few_rows_total(few, a.tolist(), p.switch_width_a_m_s2, p.eta_3, p.max_force,
+                               prep.f_sw0 is not None)
+        if total is not None:
+            return np.array(total)
+    return repulsion_terms(prep, a).total  # many rows, or the clipped case: numpy's path
 
 
 def repulsion_affine(prep: RepulsionPrep, on: NDArray[np.bool_]) -> tuple[Array, Array]:
