@@ -284,13 +284,14 @@ def _on_engage_step(ms: MachineState, obs: Observation,
 
 def _on_engaged(ms: MachineState, obs: Observation,
                 p: EngageParams) -> tuple[MachineState, list[Action]]:
-    if not _telemetry_ok(obs, p):
-        return _begin_brake(ms, obs, p, "telemetry_stale")
-    external = _external_change(ms, obs, p)
-    if external is not None:
+    telemetry_ok = _telemetry_ok(obs, p)
+    external = _external_change(ms, obs, p) if telemetry_ok else None
+    if external is not None:  # someone else has the vehicle: hands off, whatever else
         return _enter(ms, State.PREEMPTED, obs.now_s, reason=external), []
     if obs.stalled:  # the loop itself was stopped: what it saw before is no longer true
-        return _begin_brake(ms, obs, p, "loop_stall")
+        return _begin_brake(ms, obs, p, "loop_stall")  # (the cause, ahead of its symptoms)
+    if not telemetry_ok:
+        return _begin_brake(ms, obs, p, "telemetry_stale")
     if obs.command in ("disengage", "hold"):
         return _begin_brake(ms, obs, p, "operator")
     if obs.command == "land":
