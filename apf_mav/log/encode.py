@@ -154,7 +154,7 @@ class Encoder:
         return {"index": i.index, "deadline_s": exact(i.deadline_s),
                 "started_s": exact(i.started_s), "skipped": i.skipped,
                 "overruns_total": i.overruns_total, "skipped_total": i.skipped_total,
-                "mono_s": exact(c.mono_s), "wall_s": exact(c.wall_s),
+                "early": i.early, "mono_s": exact(c.mono_s), "wall_s": exact(c.wall_s),
                 "autopilot_alive": inp.autopilot_alive, "shutdown": inp.shutdown,
                 "telemetry": inp.telemetry is not None,
                 "tracks_in": len(inp.drained.tracks),

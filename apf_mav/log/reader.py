@@ -201,7 +201,8 @@ def tick_inputs(path: Path, t: LoggedTick) -> TickInputs:
     try:
         m = t.one[S.TOPIC_TICK]
         info = TickInfo(int(m["index"]), _float(m["deadline_s"]), _float(m["started_s"]),
-                        int(m["skipped"]), int(m["overruns_total"]), int(m["skipped_total"]))
+                        int(m["skipped"]), int(m["overruns_total"]), int(m["skipped_total"]),
+                        early=bool(m.get("early", False)))  # logs before 'early' had none
         tracks = _received(t.one.get(S.TOPIC_TRACKS_IN))
         commands = _received(t.one.get(S.TOPIC_COMMANDS_IN))
         if (len(tracks), len(commands)) != (m["tracks_in"], m["commands_in"]):

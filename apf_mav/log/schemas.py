@@ -68,8 +68,8 @@ SAMPLE: Schema = {"type": "object", "required": ["key", "recv_wall_s"], "propert
 
 TICK = obj({
     "index": INT, "deadline_s": NUM, "started_s": NUM, "skipped": INT,
-    "overruns_total": INT, "skipped_total": INT, "mono_s": NUM, "wall_s": NUM,
-    "autopilot_alive": BOOL, "shutdown": BOOL, "telemetry": BOOL, "tracks_in": INT,
+    "overruns_total": INT, "skipped_total": INT, "early": BOOL, "mono_s": NUM,
+    "wall_s": NUM, "autopilot_alive": BOOL, "shutdown": BOOL, "telemetry": BOOL, "tracks_in": INT,
     "commands_in": INT}, "apf_mav.Tick",
     "the tick's inputs besides telemetry and samples (TickInfo, ClockReading, flags)")
 

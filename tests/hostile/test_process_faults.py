@@ -51,9 +51,13 @@ def test_10_sigstop_brakes_once_and_sends_no_catch_up_burst(tmp_path: Path) -> N
         after = [(t, m) for t, m in r.tap.from_companion.items()
                  if t > t_stop and m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
         times = [t for t, _ in after]
-        gaps = [b - a for a, b in itertools.pairwise(times)]
+        # the gaps as the daemon sent them (its time_boot_ms stamp, taken at the send): the
+        # tap's receive times bunch whenever the test process itself is descheduled
+        sent_ms = [m.time_boot_ms for _, m in after]
+        gaps = [(b - a) / 1000.0 for a, b in itertools.pairwise(sent_ms)]
         print(f"after the stop: first setpoint {times[0] - t_stop:.3f} s after it, "
-              f"closest two {1000 * min(gaps):.1f} ms apart, {len(times)} zero setpoints")
+              f"closest two {1000 * min(gaps):.1f} ms apart (sender's clock), "
+              f"{len(times)} zero setpoints")
         assert min(gaps) >= 0.5 * PERIOD_S, gaps[:5]  # no burst
         assert all(_speed(m) == 0.0 for _, m in after)  # braking, then nothing
         # the operator takes it back: engaged again, at the full rate
