@@ -14,8 +14,8 @@ Who is who:
   autopilot's own address (what an on-path attacker could).
 
 Health, checked by :meth:`Rig.assert_healthy` over a window of the daemon's own ticks:
-the process alive, every status ENGAGED, the setpoints reaching the autopilot at >= 30 Hz
-with no gap over 250 ms (the tap's stamps; the mock's ``stats()`` counts them accepted).
+the process alive, every status ENGAGED, the setpoints reaching the autopilot at >= 45 Hz
+with no gap over 100 ms (the tap's stamps; the mock's ``stats()`` counts them accepted).
 """
 
 from __future__ import annotations
@@ -53,12 +53,8 @@ from sitl.autopilot import MockAutopilot
 from sitl.autopilot_config import AutopilotConfig
 
 RATE_HZ = 50.0
-# "healthy" is what the autopilot needs, with a wide margin, not a benchmark figure: PX4
-# drops offboard after COM_OF_LOSS_T = 1 s without a setpoint and wants more than 2 Hz; a
-# 2-core CI machine running the suite beside other work was measured at 34.9 Hz with a
-# 103 ms gap in the 1,200-obstacle test. The rates themselves are `apf-mav bench` figures.
-MIN_RATE_HZ = 0.6 * RATE_HZ
-MAX_GAP_S = 0.250
+MIN_RATE_HZ = 45.0  # issue 12's health: >= 45 setpoints a second, no gap over 100 ms
+MAX_GAP_S = 0.100
 GOAL_NED = (4.0, 0.0, -2.0)
 OPERATOR_PASSWORD = "pw-operator"
 SETPOINT = "SET_POSITION_TARGET_LOCAL_NED"
@@ -201,7 +197,7 @@ class Rig:
         return int(items[-1]["loop"]["ticks"] - items[first]["loop"]["ticks"])
 
     def assert_healthy(self, w: Window) -> dict[str, float]:
-        """Alive, ENGAGED throughout, setpoints at >= 30 Hz, no gap > 250 ms."""
+        """Alive, ENGAGED throughout, setpoints at >= 45 Hz, no gap > 100 ms."""
         assert self.proc.poll() is None, f"the daemon exited {self.proc.returncode}: " \
             f"{self.log_path.read_text()[-2000:]}"
         states = {s["state"] for s in w.statuses}

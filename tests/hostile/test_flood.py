@@ -7,9 +7,9 @@ ENGAGED on a goal published by this test at 20 Hz over real Zenoh; another proce
 (``python -m apf_mav.bench.flood``) then floods it with 20k+ valid obstacle tracks a
 second on 500 ids. Measured, not assumed:
 
-- the loop keeps its rate (the median status during the flood reports >= 45 Hz, none
-  below 30 Hz) and the autopilot keeps getting setpoints (>= 40 a second, no gap over
-  250 ms, timed by a UDP tap in front of the mock);
+- the loop keeps its rate (>= 45 deadline ticks a second between the first and the last
+  status of the flood) and the autopilot keeps getting setpoints (>= 45 a second, no gap
+  over 100 ms, timed by a UDP tap in front of the mock);
 - every sample is accounted for, exactly: what the two publishers sent is what the
   daemon's inboxes received, and that is what its filter accepted plus every drop counted
   by reason (superseded in the inbox, inbox overflow, coalesced in the tick, rejected);
@@ -225,22 +225,29 @@ def test_flood_of_valid_tracks_keeps_the_rate_and_counts_every_drop(rig: Rig) ->
     print(f"flood: {sent['tracks']} tracks in {sent['seconds']:.2f} s ({sent['rate']:.0f}/s)")
     assert sent["rate"] >= 20_000, sent
 
-    during = [s for t, s in rig.statuses.items() if t0 + 0.5 <= t <= t1]
-    assert during, "no status during the flood"
+    timed = [(t, s) for t, s in rig.statuses.items() if t0 + 0.5 <= t <= t1]
+    assert len(timed) >= 2, "fewer than two statuses during the flood"
+    during = [s for _, s in timed]
     rates = [s["loop"]["measured_rate_hz"] for s in during]
-    print(f"loop during the flood: {min(rates):.1f}-{max(rates):.1f} Hz, states "
+
+    def deadline_ticks(s: dict[str, Any]) -> int:  # early ticks are extra, not the rate
+        return int(s["loop"]["ticks"] - s["loop"]["early"])
+
+    (ta, sa), (tb, sb) = timed[0], timed[-1]
+    loop_hz = (deadline_ticks(sb) - deadline_ticks(sa)) / (tb - ta)
+    print(f"loop during the flood: {loop_hz:.1f} Hz over {tb - ta:.1f} s (statuses "
+          f"{min(rates):.1f}-{max(rates):.1f} Hz), states "
           f"{sorted({s['state'] for s in during})}, overruns {during[-1]['loop']['overruns']}")
-    # the loop keeps its rate through the flood (the median status); no status, even on
-    # a CI machine busy with other work, falls below what the autopilot needs with margin
-    assert float(np.median(rates)) >= 0.9 * RATE_HZ, rates
-    assert min(rates) >= 0.6 * RATE_HZ, rates
+    # the loop's rate over the whole flood: its deadline ticks between the first and the
+    # last status of the flood (one status's windowed figure dips on a busy machine)
+    assert loop_hz >= 45.0, (loop_hz, rates)
     assert {s["state"] for s in during} == {"ENGAGED"}
     times = rig.tap.between(t0, t1)
     gaps = np.diff(times)
     rate = len(gaps) / float(times[-1] - times[0])
     print(f"setpoints at the autopilot: {rate:.1f}/s, largest gap {1e3 * gaps.max():.1f} ms")
-    assert rate >= 0.8 * RATE_HZ
-    assert gaps.max() <= 0.250  # PX4 drops offboard after 1 s (COM_OF_LOSS_T)
+    assert rate >= 45.0
+    assert gaps.max() <= 0.100
 
     # every sample accounted for: stop the goal, wait until every flood sample arrived
     # and nothing is pending (the goal's first samples went out before the daemon ran:

@@ -1,7 +1,7 @@
 """Issue 12's hostile network inputs against one real daemon (``tests/hostile/harness.py``):
 each case attacks while the vehicle hovers ENGAGED at its goal, then checks over a window
 of at least 2 s of the daemon's ticks that it is alive, still ENGAGED, the setpoints reach
-the autopilot at >= 30 Hz with no gap over 250 ms, and the reason is counted in the status.
+the autopilot at >= 45 Hz with no gap over 100 ms, and the reason is counted in the status.
 
 The cases share the daemon (none of them may disengage it) and run in file order. The
 flood (item 7) is tests/hostile/test_flood.py (the "lean" helper's); the config corpus

@@ -174,7 +174,7 @@ def grid_optimum(u0: np.ndarray, normals: np.ndarray, mu: np.ndarray, balls: Lim
 
 def test_qp_matches_a_brute_force_grid() -> None:
     rng = np.random.default_rng(1)
-    step = 0.004
+    step = 0.01  # 1,000 x 1,000 candidates a case: the bounds below scale with it
     checked = 0
     for _ in range(120):
         k = int(rng.integers(1, 4))
