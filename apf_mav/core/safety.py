@@ -63,10 +63,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from apf_mav.core.geometry import Boundary, obstacle_boundary, validate_polygon
+from apf_mav.core.geometry import Boundary, obstacle_boundary
+from apf_mav.core.safety_build import RowBuilder
 from apf_mav.core.safety_config import SafetyConfig, SafetyConfigError
 from apf_mav.core.safety_qp import LimitBalls, solve_rows
-from apf_mav.core.safety_rows import STAGE_NAMES, BarrierRows, curvature_term, thresholds
+from apf_mav.core.safety_rows import STAGE_NAMES, BarrierRows
 
 __all__ = ["BarrierRows", "Boundary", "SafetyConfig", "SafetyConfigError", "SafetyFilter",
            "SafetyReport", "obstacle_boundary"]
@@ -188,41 +189,13 @@ class SafetyFilter:
                                     "planner.safety.altitude_floor_m / altitude_ceiling_m "
                                     "need ndim = 3 (a 2-D plan has no altitude)")
         self._brake = brake
-        self._bnd_a, self._bnd_b, self._bnd_names = self._boundaries()
+        self._build = RowBuilder(config, ndim, self.max_accel_m_s2, brake, r)
         self.ticks = 0
         self.infeasible_ticks = 0
 
     def reset(self) -> None:
         """Zero the counters."""
         self.ticks = self.infeasible_ticks = 0
-
-    def _boundaries(self) -> tuple[Array, Array, tuple[str, ...]]:
-        """Half-spaces ``a . x <= b`` (unit ``a``) the robot's centre must keep inside."""
-        c, n = self.config, self.ndim
-        rows: list[Array] = []
-        offs: list[float] = []
-        names: list[str] = []
-        if c.geofence:
-            verts = validate_polygon(c.geofence)
-            area2 = float(np.sum(verts[:, 0] * np.roll(verts[:, 1], -1)
-                                 - np.roll(verts[:, 0], -1) * verts[:, 1]))
-            for i, (p, q) in enumerate(zip(verts, np.roll(verts, -1, axis=0), strict=True)):
-                e = q - p
-                out = math.copysign(1.0, area2) * np.array([e[1], -e[0]]) / np.linalg.norm(e)
-                a = np.zeros(n)
-                a[:2] = out
-                rows.append(a)
-                offs.append(float(out @ p))
-                names.append(f"geofence[{i}]")
-        if c.altitude_floor_m is not None:      # altitude -z >= floor  <=>  z <= -floor
-            rows.append(np.eye(n)[2])
-            offs.append(-c.altitude_floor_m)
-            names.append("altitude_floor")
-        if c.altitude_ceiling_m is not None:    # -z <= ceiling
-            rows.append(-np.eye(n)[2])
-            offs.append(c.altitude_ceiling_m)
-            names.append("altitude_ceiling")
-        return np.array(rows).reshape(-1, n), np.array(offs), tuple(names)
 
     # -- the tick ---------------------------------------------------------------------
 
@@ -260,7 +233,7 @@ class SafetyFilter:
         self.ticks += 1
         if self.config.mode == "off":
             return self._report(u0, u0, (), (), False, math.inf, "off", 0)
-        return self._filter(v, u0, dt, self._rows(p, v, dt, d, nrm, vo, ao, sig))
+        return self._filter(v, u0, dt, self._build.rows(p, v, dt, d, nrm, vo, ao, sig, screen=True))
 
     def filter_trusted(self, pos_m: Array, vel_m_s: Array, acc_nominal_m_s2: Array,
                        dt_s: float, distance_m: Array, normal: Array, obs_vel_m_s: Array,
@@ -273,8 +246,8 @@ class SafetyFilter:
         if self.config.mode == "off":
             return self._report(acc_nominal_m_s2, acc_nominal_m_s2, (), (), False, math.inf,
                                 "off", 0)
-        rows = self._rows(pos_m, vel_m_s, dt_s, distance_m, normal, obs_vel_m_s,
-                          obs_acc_m_s2, pos_sigma_m)
+        rows = self._build.rows(pos_m, vel_m_s, dt_s, distance_m, normal, obs_vel_m_s,
+                                obs_acc_m_s2, pos_sigma_m, screen=True)
         return self._filter(vel_m_s, acc_nominal_m_s2, dt_s, rows)
 
     def _checked(self, pos_m: Array, vel_m_s: Array, acc_m_s2: Array, dt_s: float,
@@ -314,33 +287,7 @@ class SafetyFilter:
                                                          dt_s, distance_m, normal,
                                                          obs_vel_m_s, obs_acc_m_s2,
                                                          pos_sigma_m)
-        return self._rows(p, v, dt, d, nrm, vo, ao, sig)
-
-    def _rows(self, p: Array, v: Array, dt: float, d: Array, nrm: Array, vo: Array,
-              ao: Array | None, sig: Array | None) -> BarrierRows:
-        c, a_max = self.config, self.max_accel_m_s2
-        a_o = c.obstacle_accel_bound_m_s2
-        acc: Array | float = a_o
-        if ao is not None:  # an estimate above A_o tightens that row, up to halfway to a' = 0
-            acc = np.clip(np.sqrt(np.einsum("ij,ij->i", ao, ao)), a_o, 0.5 * (a_o + self._brake))
-        dist: Array | float = c.margin_m if sig is None else c.margin_m + c.k_sigma * sig
-        nv = nrm @ v
-        rates = [nv - np.einsum("ij,ij->i", nrm, vo), nv - np.sqrt(np.einsum("ij,ij->i", vo, vo))]
-        curv = curvature_term(d, acc, self.robot_radius_m, a_max, dt)
-        normals, gap = nrm, d
-        if self._bnd_names:  # boundaries: gap to the robot's surface along -a; static, flat
-            m, nb = d.shape[0], len(self._bnd_names)
-            normals = np.vstack([nrm, -self._bnd_a])
-            gap = np.concatenate([d, self._bnd_b - self._bnd_a @ p - self.robot_radius_m])
-            rate_b = -self._bnd_a @ v
-            rates = [np.concatenate([r, rate_b]) for r in rates]
-            acc = np.concatenate([np.broadcast_to(acc, (m,)), np.zeros(nb)])
-            curv = np.concatenate([curv, np.zeros(nb)])
-            dist = np.concatenate([np.broadcast_to(dist, (m,)), np.full(nb, c.margin_m)])
-        both = thresholds(gap, np.array(rates), dist, acc, curv, self._brake, a_max,
-                          c.latency_s, dt, min(1.0, c.gain_1_s * dt))
-        return BarrierRows(normals=normals, both=both, decay=both.decay(),
-                           obstacles=nrm.shape[0], names=self._bnd_names)
+        return self._build.rows(p, v, dt, d, nrm, vo, ao, sig)
 
     def _filter(self, v: Array, u0: Array, dt: float, rows: BarrierRows) -> SafetyReport:
         a_max, normals = self.max_accel_m_s2, rows.normals
@@ -385,7 +332,7 @@ class SafetyFilter:
         tol = 1e-6 * max(1.0, self.max_accel_m_s2)
         binding = idx[rows.normals[idx] @ u - mu[idx] <= tol].tolist()
         m = rows.obstacles
-        obstacles = tuple(i for i in binding if i < m)
+        obstacles = tuple(rows.obstacle_index(i) for i in binding if i < m)
         bounds = tuple(rows.names[i - m] for i in binding if i >= m)
         return self._report(u, u0, obstacles, bounds, stage == "fallback", min_barrier, stage,
                             len(idx))

@@ -8,6 +8,7 @@ latency (s), ``dt`` = T (s), ``curv`` = c_k (m/s).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -133,45 +134,136 @@ def no_dip(s: Array, rate: Array, acc_bound: Array | float, dt: float) -> Array:
     return np.asarray(np.where(s > 0.0, acc_bound + need, -np.inf))
 
 
+def scalar_rows(gap: list[float], rate_true: list[float], rate_worst: list[float],
+                dist: list[float], acc_bound: list[float], curv: list[float],
+                a_brake: float, a_max: float, tau: float, dt: float,
+                lam: float) -> tuple[list[float], list[list[float]]]:
+    """:func:`thresholds` for a few rows, in plain floats (no numpy call per operation:
+    on 1-6 rows this is several times faster). Returns the true-velocity barriers ``h``
+    and the four stages' rows (``BarrierRows.stage``): the stricter of true and worst
+    case with decay, the same with invariance, the true rows with decay, with invariance.
+    The same formulas as :func:`thresholds`, :func:`no_dip` and :meth:`Thresholds.mu`
+    (a test holds them equal)."""
+    b = 0.5 * dt * dt + dt * tau
+    beta = dt / b
+    h_out: list[float] = []
+    stages: list[list[float]] = [[], [], [], []]
+    for d, r_t, r_w, dd, acc, ck in zip(gap, rate_true, rate_worst, dist, acc_bound, curv,
+                                        strict=True):
+        a2 = 2.0 * (a_brake - acc)
+        root = math.sqrt(a2)
+        a_tot = a_max + acc
+        c1, c2 = 0.5 * tau * tau * a_tot, tau * a_tot
+        s = d - dd
+        shift = (0.5 * dt * dt + tau * dt) * acc + ck * tau
+        per: list[tuple[float, float]] = []
+        for r in (r_t, r_w):
+            s_now = s + r * tau - c1
+            h = math.copysign(math.sqrt(a2 * abs(s_now)), s_now) + r - c2
+            s0 = s_now + r * dt - shift
+            c0 = r - acc * dt - ck - c2
+            if s > 0.0:
+                ahead = -r * dt
+                dip = acc + (r * r / (2.0 * s) if ahead > 2.0 * s
+                             else 2.0 * (ahead - s) / (dt * dt))
+            else:
+                dip = -math.inf
+            out = []
+            for target in ((1.0 - lam) * h, min((1.0 - lam) * h, 0.0)):
+                k = target - c0 + beta * s0
+                ak = abs(k)
+                z = 2.0 * ak / (root + math.sqrt(root * root + 4.0 * beta * ak))
+                out.append(max((math.copysign(z * z, k) - s0) / b, dip))
+            per += [(h, out[0]), (h, out[1])]
+        (h_t, dec_t), (_, inv_t), (_, dec_w), (_, inv_w) = per
+        h_out.append(h_t)
+        stages[0].append(max(dec_t, dec_w))
+        stages[1].append(max(inv_t, inv_w))
+        stages[2].append(dec_t)
+        stages[3].append(inv_t)
+    return h_out, stages
+
+
+def screen_distance(speed_bound: float, dist_max: float, acc_max: float, a_brake: float,
+                    a_max: float, r_rob: float, tau: float, dt: float, lam: float) -> float:
+    """A gap beyond which an obstacle's rows cannot bind this tick (docs/safety.md, 4).
+
+    For every obstacle with ``gap > screen_distance``, closing at most at
+    ``speed_bound`` (``|v| + |v_o|`` bounds ``-rate`` in both layers), with ``D <=
+    dist_max`` and ``A <= acc_max``: even ``mu = -a_max`` (full acceleration toward it)
+    keeps ``H' >= (1 - lambda) H`` (so invariance too) and the gap above ``D`` within the
+    tick, so its rows have ``mu* <= -a_max`` and never enter a QP. With ``w`` the speed
+    bound, ``s_lo = d - w tau - c1 - D`` (the least latency-shifted gap), ``Ds = w T +
+    (T^2/2 + tau T)(a_max + A) + c_k tau`` and ``dr = (a_max + A) T + c_k`` (the most the
+    gap and the rate can lose in the tick), concavity of ``phi`` gives
+    ``H'_low - (1 - lambda) H >= lambda sqrt(2a' X) - lambda (w + c2) - dr - Ds sqrt(a' / (2X))``
+    with ``X = s_lo - Ds``, non-negative once ``sqrt(X) >= y``, the positive root of
+    ``lambda sqrt(2a') y^2 - K y - a' Ds / sqrt(2a') = 0``, ``K = lambda (w + c2) + dr``.
+    ``c_k`` is bounded at the screen computed without it (it falls with the gap).
+    """
+    a_tot = a_max + acc_max
+    a_prime = a_brake - acc_max
+    c1, c2 = 0.5 * tau * tau * a_tot, tau * a_tot
+    root2a = math.sqrt(2.0 * a_prime)
+    no_dip_gap = dist_max + speed_bound * dt + 0.5 * a_tot * dt * dt
+
+    def screen(c_k: float) -> float:
+        ds = speed_bound * dt + (0.5 * dt * dt + tau * dt) * a_tot + c_k * tau
+        k = lam * (speed_bound + c2) + a_tot * dt + c_k
+        y = (k + math.sqrt(k * k + 4.0 * lam * a_prime * ds)) / (2.0 * lam * root2a)
+        return max(dist_max + c1 + speed_bound * tau + ds + y * y, no_dip_gap)
+
+    first = screen(0.0)
+    centre = max(first + r_rob - 0.5 * a_tot * dt * dt, EPS_DIST_M)
+    return screen(a_tot * a_tot * dt ** 3 / (8.0 * centre))   # c_k at the first screen
+
+
 @dataclass(frozen=True, slots=True)
 class BarrierRows:
-    """All rows of one tick: obstacles first (input order), then boundaries.
+    """All rows of one tick: obstacles first, then boundaries.
 
-    ``normals`` (k, n); ``both``: the thresholds with rates of shape (2, k): layer 0 with
-    the estimated obstacle velocities ("true"), layer 1 with each obstacle turned
-    straight at the robot at its current speed (``rate = n.v - |v_o|``, "worst case");
-    ``decay`` (2, k) their decay rows; ``obstacles``: how many of the k rows are
-    obstacles; ``names``: the boundary rows' names. :meth:`stages` lists the QP stages.
+    ``normals`` (k, n); ``h`` (k,) the true-velocity barrier of every row now (m/s);
+    ``stages`` (4, k): each QP stage's rows, strictest first (:meth:`stage`);
+    ``obstacles``: how many of the k rows are obstacles; ``names``: the boundary rows'
+    names; ``index``: the input index of each obstacle row (the filter leaves out
+    obstacles that cannot bind, :func:`screen_distance`; None: every obstacle, in order);
+    ``both``: the vectorised :class:`Thresholds` they came from (layer 0 with the
+    estimated obstacle velocities, "true"; layer 1 with each obstacle turned straight at
+    the robot at its current speed, ``rate = n.v - |v_o|``, "worst case"), or None when
+    they were computed row by row (:func:`scalar_rows`).
     """
 
     normals: Array
-    both: Thresholds
-    decay: Array
+    h: Array
+    stages: Array
     obstacles: int
     names: tuple[str, ...]
+    index: Array | None = None
+    both: Thresholds | None = None
 
-    @property
-    def h(self) -> Array:
-        """The true-velocity barrier of every row now (m/s)."""
-        return np.asarray(self.both.h[0])
+    @classmethod
+    def of(cls, normals: Array, both: Thresholds, obstacles: int, names: tuple[str, ...],
+           index: Array | None = None) -> BarrierRows:
+        """From vectorised thresholds (rates of shape (2, k))."""
+        dec, inv = both.decay(), both.invariant()
+        stages = np.stack([np.maximum(dec[0], dec[1]), np.maximum(inv[0], inv[1]),
+                           dec[0], inv[0]])
+        return cls(normals, np.asarray(both.h[0]), stages, obstacles, names, index, both)
+
+    def obstacle_index(self, row: int) -> int:
+        """The input index of obstacle row ``row``."""
+        return row if self.index is None else int(self.index[row])
 
     def first(self) -> Array:
         """The first stage's rows: the stricter of true and worst-case, with decay."""
-        return np.maximum(self.decay[0], self.decay[1])
+        return np.asarray(self.stages[0])
 
     def invariant_true(self) -> Array:
         """True-velocity rows for invariance only (the last stage and the fallback's)."""
-        return self.both.mu(np.minimum(self.both.target[0], 0.0), 0)
+        return np.asarray(self.stages[3])
 
     def stage(self, i: int) -> Array:
         """The rows of QP stage ``i`` (names in ``STAGE_NAMES``), strictest first: the
         stricter of true and worst case with decay, then with invariance; the true rows
         with decay, then with invariance (each stage's rows only relax the one before)."""
-        if i == 0:
-            return self.first()
-        if i == 2:
-            return np.asarray(self.decay[0])
-        if i == 3:
-            return self.invariant_true()
-        inv = self.both.invariant()
-        return np.maximum(inv[0], inv[1])
+        return np.asarray(self.stages[i])
