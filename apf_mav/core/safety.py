@@ -66,7 +66,7 @@ import numpy as np
 from apf_mav.core.geometry import Boundary, obstacle_boundary
 from apf_mav.core.safety_build import RowBuilder
 from apf_mav.core.safety_config import SafetyConfig, SafetyConfigError
-from apf_mav.core.safety_qp import LimitBalls, solve_rows
+from apf_mav.core.safety_qp import LimitBalls, max_margin, solve_rows
 from apf_mav.core.safety_rows import STAGE_NAMES, BarrierRows
 
 __all__ = ["BarrierRows", "Boundary", "SafetyConfig", "SafetyConfigError", "SafetyFilter",
@@ -97,7 +97,8 @@ class SafetyReport:
         Boundary rows binding at the output: ``"geofence[i]"`` (edge i from vertex i),
         ``"altitude_floor"``, ``"altitude_ceiling"``.
     stage : str
-        ``"nominal"`` (u0 kept), ``"worst_case"``, ``"true_velocity"``, ``"fallback"``,
+        ``"nominal"`` (u0 kept), ``"squeeze"`` (u0 turned toward the way out of several
+        closing rows, then kept), ``"worst_case"``, ``"true_velocity"``, ``"fallback"``,
         ``"off"``.
     modified : bool
         The command differs from the nominal one.
@@ -289,17 +290,45 @@ class SafetyFilter:
                                                          pos_sigma_m)
         return self._build.rows(p, v, dt, d, nrm, vo, ao, sig)
 
-    def _filter(self, v: Array, u0: Array, dt: float, rows: BarrierRows) -> SafetyReport:
+    def _squeezed(self, v: Array, u0: Array, dt: float, rows: BarrierRows) -> Array:
+        """The nominal command, turned toward the way out when several rows close in.
+
+        Each row alone can always be kept (docs/safety.md, 3.5), but two or more can
+        squeeze the robot (a pincer, a crowd closing in): the first stage's rows then have
+        a small common margin ``m = max_u min_j (n_j . u - mu_j)`` before they have none.
+        While ``m`` is below ``squeeze * a_max`` (with two or more rows near binding,
+        ``mu_j > -a_max / 2``) the nominal moves toward the command with the largest
+        margin, by the fraction ``(squeeze a_max - m) / (squeeze a_max)``: the robot
+        leaves the squeeze while it still can. It changes only the nominal, so the rows
+        still hold.
+        """
+        a_max, frac = self.max_accel_m_s2, self.config.squeeze
+        first = rows.first()
+        near = np.flatnonzero(first > -0.5 * a_max)
+        if frac <= 0.0 or near.shape[0] < 2:
+            return u0
+        u_esc, margin = max_margin(rows.normals[near], first[near],
+                                   LimitBalls.make(v, dt, a_max, self.max_speed_m_s), u0)
+        thr = frac * a_max
+        if margin >= thr:
+            return u0
+        return np.asarray(u0 + min(1.0, (thr - margin) / thr) * (u_esc - u0))
+
+    def _filter(self, v: Array, u_nominal: Array, dt: float,
+                rows: BarrierRows) -> SafetyReport:
         a_max, normals = self.max_accel_m_s2, rows.normals
         h = rows.h
         min_barrier = float(h.min()) if h.shape[0] else math.inf
         first = rows.first()
+        u0 = self._squeezed(v, u_nominal, dt, rows)
         # rows with mu <= -a_max hold for every |u| <= a_max: they never enter a QP
         if _within_limits(u0, v, dt, a_max, self.max_speed_m_s) and bool(
                 (normals @ u0 >= first - _ROW_TOL).all()):
-            return self._report(u0, u0, (), (), False, min_barrier, "nominal",
+            return self._report(u0, u_nominal, (), (), False, min_barrier,
+                                "nominal" if u0 is u_nominal else "squeeze",
                                 int(np.count_nonzero(first > -a_max)))
         balls = LimitBalls.make(v, dt, a_max, self.max_speed_m_s)
+
         def attempt(i: int) -> tuple[Array | None, Array]:
             mu = rows.stage(i)
             idx = np.flatnonzero(mu > -a_max)
@@ -317,15 +346,15 @@ class SafetyFilter:
         if found:
             best = min(found)
             u, idx = found[best]
-            return self._done(u, u0, rows, rows.stage(best), idx, min_barrier,
+            return self._done(u, u_nominal, rows, rows.stage(best), idx, min_barrier,
                               STAGE_NAMES[best])
         mu = rows.invariant_true()
         idx = np.flatnonzero(mu > -a_max)
         u_brake = balls.into(a_max * normals[int(np.argmin(rows.h))])
         u = solve_rows(u_brake, normals[idx], mu[idx], balls, self.config.slack_weight)
         self.infeasible_ticks += 1
-        return self._done(u if u is not None else u_brake, u0, rows, mu, idx, min_barrier,
-                          "fallback")
+        return self._done(u if u is not None else u_brake, u_nominal, rows, mu, idx,
+                          min_barrier, "fallback")
 
     def _done(self, u: Array, u0: Array, rows: BarrierRows, mu: Array, idx: Array,
               min_barrier: float, stage: str) -> SafetyReport:

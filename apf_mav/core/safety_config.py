@@ -12,6 +12,8 @@ TOML keys (all optional)::
     margin_m = 0.2                   # D_s: kept clear beyond the surfaces
     k_sigma = 2.0                    # + k sigma of each track's position estimate
     slack_weight = 1e4               # fallback: weight of a barrier row's violation
+    squeeze = 0.25                   # several rows closing in: steer out while their
+                                     # common margin is below squeeze * a_max (0: off)
     geofence = [[-50, -50], [50, -50], [50, 50], [-50, 50]]  # convex, x-y local NED m
     altitude_floor_m = 2.0           # 3-D only: altitude = -z (NED), metres
     altitude_ceiling_m = 60.0
@@ -53,6 +55,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "margin_m": (0.0, 100.0),
     "k_sigma": (0.0, 10.0),
     "slack_weight": (1.0, 1e8),
+    "squeeze": (0.0, 1.0),
 }
 
 
@@ -90,6 +93,7 @@ class SafetyConfig:
     margin_m: float = 0.2
     k_sigma: float = 2.0
     slack_weight: float = 1e4
+    squeeze: float = 0.25
     geofence: tuple[tuple[float, float], ...] = ()
     altitude_floor_m: float | None = None
     altitude_ceiling_m: float | None = None

@@ -183,3 +183,59 @@ def solve_rows(u_nom: Array, normals: Array, mu: Array, balls: LimitBalls,
     if slack_weight is None and np.any(normals @ u < mu - 1e-6 * max(1.0, a_max)):
         return None
     return u
+
+
+def max_margin(normals: Array, mu: Array, balls: LimitBalls, u_ref: Array) -> tuple[Array, float]:
+    """``argmax_u min_j (n_j . u - mu_j)`` within the balls (ties broken toward ``u_ref``):
+    the command that keeps every row with the largest common margin, and that margin
+    (m/s^2; negative when no command keeps them all). Solved as the QP over ``(u, s)``
+    minimising ``s + eps |u - u_ref|^2`` with ``n_j . u + s >= mu_j`` (cuts as above)."""
+    n, k = u_ref.shape[0], normals.shape[0]
+    a_max, centre, radius = balls.a_max, balls.centre, balls.radius
+    dirs = [_DIRECTIONS[n]]
+    offs = [np.full(len(dirs[0]), a_max)]
+    wn = float(np.sqrt(centre @ centre))
+    if wn > 0.0:  # the speed ball's tangent along v
+        dirs.append((-centre / wn)[None, :])
+        offs.append(np.array([radius - wn]))
+    first = np.vstack(dirs)
+    nx = n + 1
+    n_fixed = k + first.shape[0]
+    a = np.zeros((n_fixed + 2 * _MAX_CUT_ROUNDS, nx))
+    a[:k, :n] = -normals
+    a[:k, n] = -1.0
+    a[k:n_fixed, :n] = first
+    bu = np.ones(nx + a.shape[0])
+    bl = np.full(nx + a.shape[0], -_INF)
+    bu[:n], bl[:n] = a_max, -a_max
+    bu[n], bl[n] = _INF, -_INF
+    bu[nx:nx + k] = -mu
+    bu[nx + k:nx + n_fixed] = np.concatenate(offs)
+    eps = 1e-3
+    hess = np.eye(nx) * eps
+    f = np.zeros(nx)
+    f[:n] = -eps * u_ref
+    f[n] = 1.0
+    sense = np.zeros(len(bu), dtype=np.int32)
+    row = nx + n_fixed
+    u = u_ref
+    for _ in range(_MAX_CUT_ROUNDS):
+        x, _, flag, _ = daqp.solve(hess, f, a, bu, bl, sense, primal_tol=1e-9)
+        if flag < 1 or not math.isfinite(float(x.sum())):
+            break
+        u = np.asarray(x[:n], dtype=np.float64)
+        norm_a = math.sqrt(float(u @ u))
+        w = u - centre
+        norm_v = math.sqrt(float(w @ w))
+        if norm_a <= a_max and norm_v <= radius:
+            break
+        for norm, g, off in ((norm_a, u, a_max * _SHRINK),
+                             (norm_v, w, float(w @ centre) / max(norm_v, 1e-300)
+                              + radius * _SHRINK)):
+            if norm > (a_max if g is u else radius) and row < len(bu):
+                a[row - nx, :n] = g / norm
+                bu[row] = off
+                row += 1
+    u = balls.into(u)
+    margin = float(np.min(normals @ u - mu)) if k else math.inf
+    return u, margin
