@@ -8,13 +8,20 @@ for obstacles that
 - **accel**: accelerate by at most ``A_o < a_max`` (its barrier assumes the worst case
   ``n . a_obstacle = A_o``; an obstacle that reverses instantly, a waypoint patrol, breaks
   it);
-- **spawn**: start outside the safe set: clearance above the margin of ``D_s`` and a
-  closing speed the robot can still brake, ``n . dv <= sqrt(2 (a_max - A_o) (d - D_s))``.
+- **pincer**: are one of two or more obstacles that chase the robot (``motion =
+  "chaser"``): the filter's guarantee is for one obstacle at a time (docs/safety.md,
+  section 1); several adversaries closing in from different sides can leave no command
+  that keeps every barrier, and then the filter flies its fallback, without a guarantee;
+- **spawn**: start inside the safe set: the filter's own barrier at the start (the
+  robot at rest), ``H = phi(d + rate tau - c1 - D) + rate - c2 >= 0``
+  (:func:`apf_mav.core.safety_rows.braking_barrier`: clearance beyond the margin ``D``,
+  closing no faster than the robot can brake after its latency).
 
-The bounds are in one place, :data:`FILTER_ASSUMPTIONS`; match them to the filter's
-config defaults (``SafetyConfig``'s ``A_o`` and margins) when it lands. Each motion's
-speed and acceleration bounds over the run are computed from its spec (exact for every
-motion kind; a waypoint corner or stop is a velocity step: unbounded acceleration).
+The bounds are the filter's own config defaults (:class:`SafetyConfig`: ``A_o``, the
+margin, the control margin and the latency), read in one place,
+:data:`FILTER_ASSUMPTIONS`, on the benchmark's vehicle. Each motion's speed and
+acceleration bounds over the run are computed from its spec (exact for every motion kind;
+a waypoint corner or stop is a velocity step: unbounded acceleration).
 """
 
 from __future__ import annotations
@@ -25,6 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from apf_mav.bench.worlds import MAX_ACCEL_M_S2, MAX_SPEED_M_S
+from apf_mav.core.safety_config import SafetyConfig
+from apf_mav.core.safety_rows import braking_barrier
 from apf_mav.outcome import clearance_rows
 from apf_mav.scenario import (
     Chaser,
@@ -35,36 +44,56 @@ from apf_mav.scenario import (
     Waypoints,
 )
 
-VIOLATIONS = ("fast", "accel", "spawn")
+VIOLATIONS = ("fast", "accel", "spawn", "pincer")
 
 
 @dataclass(frozen=True, slots=True)
 class FilterAssumptions:
     """The safety filter's bounds the benchmark labels scenarios with.
 
-    ``obstacle_accel_bound_m_s2`` is ``A_o``; ``safety_margin_m`` is ``D_s`` minus the two
-    radii (tick, latency and estimation margins); the robot's limits are the vehicle every
-    benchmark planner flies (``apf_mav.bench.params.VEHICLE``).
+    ``obstacle_accel_bound_m_s2`` is ``A_o``; ``safety_margin_m`` is ``D`` (kept clear
+    beyond the surfaces); ``control_margin`` and ``latency_s`` as in ``[planner.safety]``;
+    the robot's limits are the vehicle every benchmark planner flies
+    (``apf_mav.bench.params.VEHICLE``). :meth:`of` reads them from a :class:`SafetyConfig`.
     """
 
-    obstacle_accel_bound_m_s2: float = 1.5
-    safety_margin_m: float = 0.3
+    obstacle_accel_bound_m_s2: float
+    safety_margin_m: float
+    control_margin: float
+    latency_s: float
     robot_max_speed_m_s: float = MAX_SPEED_M_S
     robot_max_accel_m_s2: float = MAX_ACCEL_M_S2
 
+    @classmethod
+    def of(cls, config: SafetyConfig) -> FilterAssumptions:
+        """The bounds of a filter configured by ``config``, on the benchmark's vehicle."""
+        return cls(config.obstacle_accel_bound_m_s2, config.margin_m, config.control_margin,
+                   config.latency_s)
+
     def __post_init__(self) -> None:
-        if not 0.0 < self.obstacle_accel_bound_m_s2 < self.robot_max_accel_m_s2:
-            raise ValueError("the filter needs 0 < A_o < a_max, got A_o = "
-                             f"{self.obstacle_accel_bound_m_s2}, a_max = "
+        if not 0.0 < self.obstacle_accel_bound_m_s2 < self.braking_accel_m_s2:
+            raise ValueError("the filter needs 0 < A_o < (1 - control_margin) a_max, got "
+                             f"A_o = {self.obstacle_accel_bound_m_s2}, a_max = "
                              f"{self.robot_max_accel_m_s2}")
 
     @property
     def braking_accel_m_s2(self) -> float:
-        """``a' = a_max - A_o``: what is left to brake with against a worst-case obstacle."""
-        return self.robot_max_accel_m_s2 - self.obstacle_accel_bound_m_s2
+        """``(1 - control_margin) a_max``: what the filter brakes with (``a'`` adds
+        ``- A_o``)."""
+        return (1.0 - self.control_margin) * self.robot_max_accel_m_s2
+
+    def barrier(self, gap_m: float, rate_m_s: float) -> float:
+        """The filter's barrier ``H`` (m/s) for a gap and an opening rate (negative:
+        closing), the robot at rest."""
+        return float(braking_barrier(np.array([gap_m]), np.array([rate_m_s]),
+                                     np.array(self.safety_margin_m),
+                                     np.array(self.obstacle_accel_bound_m_s2),
+                                     self.braking_accel_m_s2, self.robot_max_accel_m_s2,
+                                     self.latency_s)[0])
 
 
-FILTER_ASSUMPTIONS = FilterAssumptions()
+#: The filter's defaults: the bounds every scenario is labelled against.
+FILTER_ASSUMPTIONS = FilterAssumptions.of(SafetyConfig())
 
 
 @dataclass(frozen=True, slots=True)
@@ -143,15 +172,18 @@ def check_scenario(scenario: Scenario,
         c1 = clearance_rows(q0 + v0 * eps, spec.robot.radius_m, (p0 + pv * eps)[None],
                             shapes)[0]
         closing = -(c1 - c0) / eps
+    chasers = sum(isinstance(o.motion.spec, Chaser) for o in scenario.obstacles)
     for k, obs in enumerate(scenario.obstacles):
         kinds = []
+        if chasers >= 2 and isinstance(obs.motion.spec, Chaser):
+            kinds.append("pincer")
         speed, acc = motion_bounds(obs.motion.spec, duration)
         if speed >= bounds.robot_max_speed_m_s:
             kinds.append("fast")
         if acc > bounds.obstacle_accel_bound_m_s2:
             kinds.append("accel")
-        room = float(c0[k]) - bounds.safety_margin_m
-        if room <= 0.0 or closing[k] > math.sqrt(2.0 * bounds.braking_accel_m_s2 * room):
+        if (float(c0[k]) <= bounds.safety_margin_m
+                or bounds.barrier(float(c0[k]), -float(closing[k])) < 0.0):
             kinds.append("spawn")
         if kinds:
             offenders.append((obs.id, tuple(kinds)))

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from apf_mav.bench import generator
-from apf_mav.bench.assumptions import check_scenario
+from apf_mav.bench.assumptions import VIOLATIONS, check_scenario
 from apf_mav.bench.metrics import RunMetrics, aggregate
 from apf_mav.bench.modes import Mode, runner_for
 from apf_mav.bench.params import ORCA, PAPER_TABLE, PLANNER_TABLES
@@ -145,7 +145,7 @@ def suite_labels(runs: Sequence[RunMetrics]) -> dict[str, dict[str, Any]]:
     out: dict[str, dict[str, Any]] = {}
     for r in seen.values():
         fam = out.setdefault(r.family, {"scenarios": 0, "assumptions_hold": 0,
-                                        "violations": {"fast": 0, "accel": 0, "spawn": 0}})
+                                        "violations": dict.fromkeys(VIOLATIONS, 0)})
         fam["scenarios"] += 1
         fam["assumptions_hold"] += int(r.assumptions_hold)
         for v in r.violations:

@@ -12,7 +12,7 @@ not be measured, with a line in ``notes`` saying why)::
                                  "min_clearance_m"}, ...]}},  # inside the assumptions
      "suite": {"seed", "scenarios", "tuning_seed", "filter_assumptions": {...},
                "families": {"<family>": {"scenarios", "assumptions_hold",
-                                         "violations": {"fast", "accel", "spawn"}}},
+                                         "violations": {"fast", "accel", "spawn", "pincer"}}},
                "labels": {"<scenario>": {"family", "ndim", "assumptions_hold",
                                          "violations": [...]}}},
      "compute": {"tick_us": {"1": {"p50", "p99"}, "10": ..., "100": ..., "1000": ...},

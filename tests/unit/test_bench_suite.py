@@ -15,6 +15,7 @@ from apf_mav.bench.assumptions import (
     motion_bounds,
 )
 from apf_mav.bench.families import FAMILY_NAMES
+from apf_mav.core.safety_config import SafetyConfig
 from apf_mav.scenario import PolygonShape, Scenario
 
 pytestmark = pytest.mark.unit
@@ -47,12 +48,17 @@ def generated(seed: int, index: int) -> tuple[dict, Scenario]:
 # ------------------------------------------------------------------------ assumptions
 
 
-def test_assumption_bounds_are_one_consistent_set() -> None:
-    a = FILTER_ASSUMPTIONS
-    assert 0.0 < a.obstacle_accel_bound_m_s2 < a.robot_max_accel_m_s2
-    assert a.braking_accel_m_s2 == a.robot_max_accel_m_s2 - a.obstacle_accel_bound_m_s2
-    with pytest.raises(ValueError, match="A_o < a_max"):
-        FilterAssumptions(obstacle_accel_bound_m_s2=4.0, robot_max_accel_m_s2=4.0)
+def test_assumption_bounds_are_the_filters_own_defaults() -> None:
+    a, cfg = FILTER_ASSUMPTIONS, SafetyConfig()
+    assert a.obstacle_accel_bound_m_s2 == cfg.obstacle_accel_bound_m_s2
+    assert a.safety_margin_m == cfg.margin_m and a.latency_s == cfg.latency_s
+    assert a.braking_accel_m_s2 == pytest.approx((1.0 - cfg.control_margin)
+                                                 * a.robot_max_accel_m_s2)
+    assert 0.0 < a.obstacle_accel_bound_m_s2 < a.braking_accel_m_s2
+    with pytest.raises(ValueError, match="A_o < "):
+        FilterAssumptions(4.0, 0.2, 0.1, 0.0, robot_max_accel_m_s2=4.0)
+    # the barrier is the filter's: at rest, far and still: positive; inside D: negative
+    assert a.barrier(5.0, 0.0) > 0.0 > a.barrier(0.1, 0.0)
 
 
 def test_motion_bounds_hand_values() -> None:
@@ -76,19 +82,35 @@ def test_labels_fast_accel_and_spawn() -> None:
     assert holds.holds and holds.violations == ()
     fast = check_scenario(scenario([ca([8.0, 30.0], [0.0, -4.0])]))      # = the speed limit
     assert fast.violations == ("fast",) and fast.obstacles == (("o", ("fast",)),)
-    # a tight circle: speed r w = 1.5 m/s, centripetal r w^2 = 2.25 > A_o = 1.5
+    # a tight circle: speed r w = 1.5 m/s, centripetal r w^2 = 2.25 > A_o
     accel = check_scenario(scenario([{"id": "o", "motion": "circle", "center": [8.0, 5.0],
                                       "radius_m": 1.0, "angular_rate_rad_s": 1.5}]))
     assert accel.violations == ("accel",)
-    # spawned inside the margin: clearance 1.9 - 1.5 - 0.5 < 0.3 ...
-    near = check_scenario(scenario([ca([1.9, 0.0], r=1.5)]))
+    # spawned inside the margin: clearance 2.1 - 1.5 - 0.5 = 0.1 < D = 0.2 ...
+    near = check_scenario(scenario([ca([2.1, 0.0], r=1.5)]))
     assert near.violations == ("spawn",)
-    # ... or outside it but closing faster than the robot can brake:
-    # clearance 2 - 1 - 0.5 = 0.5, room 0.2, sqrt(2 * 2.5 * 0.2) = 1 < 1.5 m/s closing
+    # ... or outside it but closing faster than the robot can brake: the filter's own
+    # barrier at the start, by hand: clearance 0.5, closing 1.5 m/s
+    a = FILTER_ASSUMPTIONS
+    a_tot, tau = a.robot_max_accel_m_s2 + a.obstacle_accel_bound_m_s2, a.latency_s
+    s_lat = 0.5 - 1.5 * tau - 0.5 * a_tot * tau ** 2 - a.safety_margin_m
+    h = math.sqrt(2.0 * (a.braking_accel_m_s2 - a.obstacle_accel_bound_m_s2) * s_lat) \
+        - 1.5 - a_tot * tau
+    assert h < 0.0 and a.barrier(0.5, -1.5) == pytest.approx(h)
     closing = check_scenario(scenario([ca([2.0, 0.0], [-1.5, 0.0], r=1.0)]))
     assert closing.violations == ("spawn",)
     receding = check_scenario(scenario([ca([2.0, 0.0], [1.5, 0.0], r=1.0)]))
     assert receding.holds
+    # two chasers: a pincer (one obstacle at a time is what the filter guarantees)
+    chase = {"motion": "chaser", "max_speed_m_s": 2.0, "max_accel_m_s2": 0.5,
+             "chase_s": 5.0, "shape": {"type": "sphere", "radius": 0.5}}
+    one = check_scenario(scenario([{"id": "c1", "position": [9.0, 0.0], **chase}]))
+    assert one.holds
+    two = check_scenario(scenario([{"id": "c1", "position": [9.0, 0.0], **chase},
+                                   {"id": "c2", "position": [-9.0, 0.0], **chase},
+                                   ca([0.0, 9.0], ident="still")]))
+    assert two.violations == ("pincer",)
+    assert two.obstacles == (("c1", ("pincer",)), ("c2", ("pincer",)))
 
 
 def test_the_families_label_as_designed() -> None:
@@ -100,6 +122,8 @@ def test_the_families_label_as_designed() -> None:
             assert "fast" in label.violations
         elif fam == "patrol":
             assert label.violations == ("accel",)
+        elif fam == "chaser" and len(scen.obstacles) > 1:
+            assert label.violations == ("pincer",)
         else:
             assert label.holds, (fam, label)
 
