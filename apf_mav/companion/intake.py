@@ -233,12 +233,15 @@ class TrackIntake:
         obstacle = snap.roles == "obstacle"
         n_obstacles = int(np.count_nonzero(obstacle))
         # per source key, not per track (a thousand tracks come on a few keys)
-        fleet = sum(n for key, n in Counter(snap.source_keys[obstacle].tolist()).items()
-                    if self.is_fleet(key))
+        per_key = Counter(snap.source_keys[obstacle].tolist())
+        fleet_keys = [key for key in per_key if self.is_fleet(key)]
+        fleet = sum(per_key[key] for key in fleet_keys)
+        # the fleet's vehicles run this filter: cooperative (docs/safety.md, 3.8a)
+        from_fleet = (obstacle & np.isin(snap.source_keys, fleet_keys)) if fleet else None
         return TrackView(
             t_s=t_s, goal=None if row is None else goal_target(snap, row, ndim),
             goal_pos_ned_m=None if row is None else snap.pos_ned_m[row].copy(),
-            obstacles=snapshot_obstacles(snap, ndim),
+            obstacles=snapshot_obstacles(snap, ndim, cooperative=from_fleet),
             goal_tracks=int(np.count_nonzero(snap.roles == "goal")),
             obstacle_tracks=n_obstacles - fleet, fleet_tracks=fleet)
 

@@ -151,7 +151,8 @@ class Planner:
             # k sigma, so no sigma here (it would count twice)
             safety = self._safety.filter_trusted(q, v, acc_cmd, dt_s, bnd.clearance_m,
                                                  bnd.normals, obstacles.vel_m_s,
-                                                 obstacles.acc_m_s2)
+                                                 obstacles.acc_m_s2, None,
+                                                 obstacles.cooperative)
             acc_cmd = safety.acc_m_s2
             vel_cmd = _clip_norm(v + acc_cmd * dt_s, c.max_speed_m_s)
         if not (np.isfinite(vel_cmd).all() and np.isfinite(acc_cmd).all()

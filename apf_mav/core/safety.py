@@ -44,7 +44,9 @@ ball decide, else DAQP with tangent cuts of the balls), by stages, strictest fir
 
 1. ``worst_case``: each obstacle's row is the stricter of its true-velocity row and the row
    for the same obstacle turned straight at the robot at its current speed
-   (``rate = n.v - |v_o|``: robust to instant reversals), decay, then invariance;
+   (``rate = n.v - |v_o|``: robust to instant reversals), decay, then invariance; a
+   cooperative obstacle (a fleet vehicle running this filter) has no worst case: its row
+   is half the pair's reciprocal row (``A = 0``, the pair's limits twice the robot's);
 2. ``true_velocity``: the true-velocity rows alone, decay, then invariance;
 3. ``fallback`` (reported ``infeasible``, counted): the invariance rows with slack
    (weight ``slack_weight``), nearest full acceleration ``a_max n`` away from the most
@@ -203,7 +205,8 @@ class SafetyFilter:
     def filter(self, pos_m: Array, vel_m_s: Array, acc_nominal_m_s2: Array, dt_s: float,
                distance_m: Array, normal: Array, obs_vel_m_s: Array,
                obs_acc_m_s2: Array | None = None,
-               pos_sigma_m: Array | None = None) -> SafetyReport:
+               pos_sigma_m: Array | None = None,
+               cooperative: Array | None = None) -> SafetyReport:
         """Filter one tick's nominal acceleration.
 
         Parameters
@@ -222,6 +225,10 @@ class SafetyFilter:
             ``|a| > A_o`` tightens that obstacle's bound (up to halfway to ``a'`` = 0).
         pos_sigma_m : array (m,), optional
             Position standard deviation of each estimate (m), times ``k_sigma`` in D.
+        cooperative : array (m,) of bool, optional
+            Obstacles that are vehicles running this filter with the same limits (the
+            fleet): their rows are the pair's reciprocal rows, half each, with no worst
+            case (docs/safety.md, 3.8).
 
         Raises
         ------
@@ -234,21 +241,29 @@ class SafetyFilter:
         self.ticks += 1
         if self.config.mode == "off":
             return self._report(u0, u0, (), (), False, math.inf, "off", 0)
-        return self._filter(v, u0, dt, self._build.rows(p, v, dt, d, nrm, vo, ao, sig, screen=True))
+        coop = None
+        if cooperative is not None:
+            coop = np.asarray(cooperative, dtype=bool).reshape(-1)
+            if coop.shape != d.shape:
+                raise ValueError(f"cooperative must have shape {d.shape}, got {coop.shape}")
+        return self._filter(v, u0, dt, self._build.rows(p, v, dt, d, nrm, vo, ao, sig,
+                                                        screen=True, coop=coop))
 
     def filter_trusted(self, pos_m: Array, vel_m_s: Array, acc_nominal_m_s2: Array,
                        dt_s: float, distance_m: Array, normal: Array, obs_vel_m_s: Array,
                        obs_acc_m_s2: Array | None = None,
-                       pos_sigma_m: Array | None = None) -> SafetyReport:
+                       pos_sigma_m: Array | None = None,
+                       cooperative: Array | None = None) -> SafetyReport:
         """:meth:`filter` without the input check, for inputs validated where they entered
-        (float64, finite, the shapes of :meth:`filter`, ``dt_s > 0``, sigmas >= 0): the
-        planner's :meth:`~apf_mav.core.planner.Planner.step_trusted`."""
+        (float64, finite, the shapes of :meth:`filter`, ``dt_s > 0``, sigmas >= 0,
+        ``cooperative`` bool (m,)): the planner's
+        :meth:`~apf_mav.core.planner.Planner.step_trusted`."""
         self.ticks += 1
         if self.config.mode == "off":
             return self._report(acc_nominal_m_s2, acc_nominal_m_s2, (), (), False, math.inf,
                                 "off", 0)
         rows = self._build.rows(pos_m, vel_m_s, dt_s, distance_m, normal, obs_vel_m_s,
-                                obs_acc_m_s2, pos_sigma_m, screen=True)
+                                obs_acc_m_s2, pos_sigma_m, screen=True, coop=cooperative)
         return self._filter(vel_m_s, acc_nominal_m_s2, dt_s, rows)
 
     def _checked(self, pos_m: Array, vel_m_s: Array, acc_m_s2: Array, dt_s: float,
@@ -281,14 +296,16 @@ class SafetyFilter:
 
     def barrier_rows(self, pos_m: Array, vel_m_s: Array, dt_s: float, distance_m: Array,
                      normal: Array, obs_vel_m_s: Array, obs_acc_m_s2: Array | None = None,
-                     pos_sigma_m: Array | None = None) -> BarrierRows:
+                     pos_sigma_m: Array | None = None,
+                     cooperative: Array | None = None) -> BarrierRows:
         """The rows ``n . u >= mu`` the filter would use this tick (same inputs as
         :meth:`filter`): for inspection, logging and tests of the constraint set."""
         p, v, _, dt, d, nrm, vo, ao, sig = self._checked(pos_m, vel_m_s, np.zeros(self.ndim),
                                                          dt_s, distance_m, normal,
                                                          obs_vel_m_s, obs_acc_m_s2,
                                                          pos_sigma_m)
-        return self._build.rows(p, v, dt, d, nrm, vo, ao, sig)
+        coop = None if cooperative is None else np.asarray(cooperative, dtype=bool)
+        return self._build.rows(p, v, dt, d, nrm, vo, ao, sig, coop=coop)
 
     def _squeezed(self, v: Array, u0: Array, dt: float, rows: BarrierRows) -> Array:
         """The nominal command, turned toward the way out when several rows close in.

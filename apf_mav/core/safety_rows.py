@@ -86,12 +86,13 @@ class Thresholds:
 
 def thresholds(gap: Array, rate: Array, dist: Array | float, acc_bound: Array | float,
                curv: Array,
-               a_brake: float, a_max: float, tau: float, dt: float,
+               a_brake: Array | float, a_max: Array | float, tau: float, dt: float,
                lam: float) -> Thresholds:
     """The exact single-row thresholds of docs/safety.md (section 3), vectorised.
 
     Arrays broadcast: ``rate`` may be (2, k) (true and worst-case rates) over (k,) or
-    scalar ``gap``, ``dist``, ``acc_bound``, ``curv``.
+    scalar ``gap``, ``dist``, ``acc_bound``, ``curv``, ``a_brake``, ``a_max`` (a
+    cooperative pair's rows use the pair's relative limits, :func:`pair_limits`).
 
     One tick of a held ``u`` (``mu = n.u``) and any obstacle with ``|a_o| <= A``::
 
@@ -119,6 +120,22 @@ def thresholds(gap: Array, rate: Array, dist: Array | float, acc_bound: Array | 
                       b=b, beta=dt / b)
 
 
+def pair_limits(coop: Array, acc: Array | float, a_brake: float, a_max: float
+                ) -> tuple[Array, Array, Array, Array]:
+    """Per obstacle row: ``(A, a_brake, a_max, share)`` for :func:`thresholds`.
+
+    A cooperative row (a fleet vehicle running this filter with the same limits,
+    docs/safety.md, 3.8) is the pair's relative row (Wang, Ames & Egerstedt 2017, the
+    reciprocal barrier): the relative acceleration ``n.(u_i - u_j)`` is the control, so
+    ``A = 0`` and the pair's braking and limit are twice the robot's; each vehicle keeps
+    its ``share = 1/2`` of the row (``n.u_i >= mu*/2``; the other, ``n_ji.u_j >= mu*/2``),
+    and the two halves add up to the pair's row. Other rows: ``A``, the robot's own
+    limits and share 1."""
+    coop = np.asarray(coop, dtype=bool)
+    return (np.where(coop, 0.0, acc), np.where(coop, 2.0 * a_brake, a_brake),
+            np.where(coop, 2.0 * a_max, a_max), np.where(coop, 0.5, 1.0))
+
+
 def no_dip(s: Array, rate: Array, acc_bound: Array | float, dt: float) -> Array:
     """The least ``n.u`` keeping the gap's lower bound ``s + rate t + (mu - A) t^2 / 2``
     >= 0 for all t in [0, T] (docs/safety.md, 3.6): the ticks alone could step over a dip.
@@ -137,22 +154,28 @@ def no_dip(s: Array, rate: Array, acc_bound: Array | float, dt: float) -> Array:
 def scalar_rows(gap: list[float], rate_true: list[float], rate_worst: list[float],
                 dist: list[float], acc_bound: list[float], curv: list[float],
                 a_brake: float, a_max: float, tau: float, dt: float,
-                lam: float) -> tuple[list[float], list[list[float]]]:
+                lam: float, coop: list[bool] | None = None
+                ) -> tuple[list[float], list[list[float]]]:
     """:func:`thresholds` for a few rows, in plain floats (no numpy call per operation:
     on 1-6 rows this is several times faster). Returns the true-velocity barriers ``h``
     and the four stages' rows (``BarrierRows.stage``): the stricter of true and worst
     case with decay, the same with invariance, the true rows with decay, with invariance.
-    The same formulas as :func:`thresholds`, :func:`no_dip` and :meth:`Thresholds.mu`
-    (a test holds them equal)."""
+    ``coop`` marks the cooperative rows (:func:`pair_limits`: the pair's limits, ``A``
+    taken as 0 whatever ``acc_bound`` says, half the row; give them ``rate_worst =
+    rate_true``). The same formulas as :func:`thresholds`, :func:`no_dip` and
+    :meth:`Thresholds.mu` (a test holds them equal)."""
     b = 0.5 * dt * dt + dt * tau
     beta = dt / b
     h_out: list[float] = []
     stages: list[list[float]] = [[], [], [], []]
-    for d, r_t, r_w, dd, acc, ck in zip(gap, rate_true, rate_worst, dist, acc_bound, curv,
-                                        strict=True):
-        a2 = 2.0 * (a_brake - acc)
+    flags = coop if coop is not None else [False] * len(gap)
+    for d, r_t, r_w, dd, acc_j, ck, pair in zip(gap, rate_true, rate_worst, dist, acc_bound,
+                                                curv, flags, strict=True):
+        acc, a_b, a_m, share = ((0.0, 2.0 * a_brake, 2.0 * a_max, 0.5) if pair
+                                else (acc_j, a_brake, a_max, 1.0))
+        a2 = 2.0 * (a_b - acc)
         root = math.sqrt(a2)
-        a_tot = a_max + acc
+        a_tot = a_m + acc
         c1, c2 = 0.5 * tau * tau * a_tot, tau * a_tot
         s = d - dd
         shift = (0.5 * dt * dt + tau * dt) * acc + ck * tau
@@ -173,7 +196,7 @@ def scalar_rows(gap: list[float], rate_true: list[float], rate_worst: list[float
                 k = target - c0 + beta * s0
                 ak = abs(k)
                 z = 2.0 * ak / (root + math.sqrt(root * root + 4.0 * beta * ak))
-                out.append(max((math.copysign(z * z, k) - s0) / b, dip))
+                out.append(share * max((math.copysign(z * z, k) - s0) / b, dip))
             per += [(h, out[0]), (h, out[1])]
         (h_t, dec_t), (_, inv_t), (_, dec_w), (_, inv_w) = per
         h_out.append(h_t)
@@ -243,9 +266,10 @@ class BarrierRows:
 
     @classmethod
     def of(cls, normals: Array, both: Thresholds, obstacles: int, names: tuple[str, ...],
-           index: Array | None = None) -> BarrierRows:
-        """From vectorised thresholds (rates of shape (2, k))."""
-        dec, inv = both.decay(), both.invariant()
+           index: Array | None = None, share: Array | float = 1.0) -> BarrierRows:
+        """From vectorised thresholds (rates of shape (2, k)); ``share`` (k,) scales each
+        row (1/2 for a cooperative pair's, :func:`pair_limits`)."""
+        dec, inv = share * both.decay(), share * both.invariant()
         stages = np.stack([np.maximum(dec[0], dec[1]), np.maximum(inv[0], inv[1]),
                            dec[0], inv[0]])
         return cls(normals, np.asarray(both.h[0]), stages, obstacles, names, index, both)

@@ -54,7 +54,10 @@ class Obstacles:
     (the centre of a sphere, the origin of a polygon's vertices); ``radius_m``: (m,) sphere
     radius (0 = a point; ignored where a polygon is given); ``polygons``: ``None`` or a
     tuple of m entries, each ``None`` (a sphere) or a (v, 2) array of convex vertices in
-    x-y relative to ``pos_m`` (a vertical prism in 3-D); ``ids``: optional names.
+    x-y relative to ``pos_m`` (a vertical prism in 3-D); ``ids``: optional names;
+    ``cooperative``: ``None`` (none is) or (m,) bool, the obstacles that are vehicles
+    running this planner's safety filter with the same limits (the fleet's states): the
+    filter shares the avoidance with them (docs/safety.md, 3.8).
     """
 
     pos_m: np.ndarray
@@ -63,6 +66,7 @@ class Obstacles:
     radius_m: np.ndarray
     polygons: tuple[np.ndarray | None, ...] | None = None
     ids: tuple[str, ...] = ()
+    cooperative: np.ndarray | None = None
 
     @classmethod
     def empty(cls, n: int) -> Obstacles:
@@ -150,7 +154,13 @@ def checked_obstacles(obs: Obstacles, n: int) -> Obstacles:
                                    f"array, got shape {arr.shape}")
             checked.append(arr)
         polygons = tuple(checked)
-    return Obstacles(pos, vel, acc, radius, polygons, tuple(obs.ids))
+    coop = obs.cooperative
+    if coop is not None:
+        coop = np.asarray(coop)
+        if coop.shape != (m,) or coop.dtype != np.bool_:
+            raise PlannerError(f"obstacles.cooperative must be a ({m},) bool array, got "
+                               f"shape {coop.shape} dtype {coop.dtype}")
+    return Obstacles(pos, vel, acc, radius, polygons, tuple(obs.ids), coop)
 
 
 def checked_inputs(robot: RobotState, goal: TargetState, obstacles: Obstacles, t_s: float,

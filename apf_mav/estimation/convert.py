@@ -23,9 +23,10 @@ def _target(pos: FloatArray, vel: FloatArray, acc: FloatArray) -> TargetState:
 
 def _obstacles(pos: FloatArray, vel: FloatArray, acc: FloatArray, radius_m: FloatArray,
                polygons: tuple[FloatArray | None, ...] | None,
-               ids: tuple[str, ...]) -> Obstacles:
+               ids: tuple[str, ...],
+               cooperative: npt.NDArray[np.bool_] | None = None) -> Obstacles:
     return Obstacles(pos_m=pos, vel_m_s=vel, acc_m_s2=acc, radius_m=radius_m, polygons=polygons,
-                     ids=ids)
+                     ids=ids, cooperative=cooperative)
 
 
 def _check_ndim(ndim: int) -> None:
@@ -54,8 +55,12 @@ def goal_target(snap: TrackSnapshot, row: int, ndim: int) -> TargetState:
 
 
 def snapshot_obstacles(snap: TrackSnapshot, ndim: int,
-                       mask: npt.NDArray[np.bool_] | None = None) -> Obstacles:
+                       mask: npt.NDArray[np.bool_] | None = None,
+                       cooperative: npt.NDArray[np.bool_] | None = None) -> Obstacles:
     """The obstacle-role rows (further restricted by ``mask``) as the planner's ``Obstacles``.
+
+    ``cooperative`` (one bool per snapshot row, e.g. the fleet's source keys) marks the
+    rows that are vehicles running the same safety filter (``Obstacles.cooperative``).
 
     ``radius_m`` is the inflated radius (shape radius + k sigma); for a polygon the
     reference point is the estimated position, the vertices are the message's, and
@@ -76,7 +81,8 @@ def snapshot_obstacles(snap: TrackSnapshot, ndim: int,
             polygons = tuple(polys.tolist())
     return _obstacles(snap.pos_ned_m[rows, :ndim], snap.vel_ned_m_s[rows, :ndim],
                       snap.acc_ned_m_s2[rows, :ndim], snap.radius_m[rows], polygons,
-                      tuple(snap.ids[rows].tolist()))
+                      tuple(snap.ids[rows].tolist()),
+                      None if cooperative is None else np.asarray(cooperative[rows], bool))
 
 
 # ------------------------------------------------------------------ list API
