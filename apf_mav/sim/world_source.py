@@ -8,27 +8,31 @@ latency), encoded as track message v1 on the same keys, stamped with its true me
 time, and handed over once its latency has passed. Time is the injected clock's, so on a
 :class:`~apf_mav.companion.clock.ManualClock` the run is deterministic for a seed.
 
-Before :meth:`start` the tracks are held at their t = 0 state with zero velocity (the
-world's ``publish_before_start``); :meth:`start` puts the scenario's t = 0 on the next
-grid sample. Operator commands are queued with :meth:`command`; :meth:`drop_track` stops a
-track (a perception source that died).
+Before :meth:`start` only the goals are published, at their t = 0 position and without a
+velocity (the companion needs a goal to engage on; the start time is not known in
+advance, so nothing can be published moving toward its t = 0 state); the obstacles appear
+at t = 0 with their true state, as an obstacle entering the sensor's view. (Held still
+until the start with a zero velocity, the tracks jumped into motion at t = 0, a velocity
+step outside the safety filter's assumptions that the track table's gate rejected:
+Mahalanobis d^2 30-500 on the first moving samples.) :meth:`start` puts the scenario's
+t = 0 on the next grid sample. Operator commands are queued with :meth:`command`;
+:meth:`drop_track` stops a track (a perception source that died).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import json
 import math
 from collections.abc import Sequence
 from typing import Any
 
-import numpy as np
-
 from apf_mav.companion.clock import Clock
 from apf_mav.companion.sources import Drained, Received
 from apf_mav.io.codec import track_object
 from apf_mav.io.zenoh_io import key_command, key_goal, key_obstacle
-from apf_mav.scenario import Kinematics, Motion, PolygonShape, Scenario
+from apf_mav.scenario import Motion, PolygonShape, Scenario
 from sitl.autopilot_config import HomeConfig
 from sitl.geo import global_track, home_frame
 from sitl.sensor import SensorSettings, TrackSample, TrackSensor
@@ -139,16 +143,22 @@ class SimulatedWorldSource:
         while self._grid(self._k) <= now + 1e-9:
             k = self._k
             self._k += 1
-            if self._k0 is None:
-                kin = [_held(motion.at(0.0)) for _, _, _, motion, _ in self.tracks]
-            elif k >= self._k0:
-                t_s = (k - self._k0) / self._rate
+            k0 = self._k0
+            before = k0 is None
+            if k0 is None:
+                kin = [motion.at(0.0) for _, _, _, motion, _ in self.tracks]
+            elif k >= k0:
+                t_s = (k - k0) / self._rate
                 kin = [motion.at(t_s) for _, _, _, motion, _ in self.tracks]
             else:
                 continue
             stamp = self._wall0 + k / self._rate
             for (key, track_id, role, _, _), kn in zip(self.tracks, kin, strict=True):
+                if before and role != "goal":
+                    continue
                 ms = self.sensor.measure(key, track_id, role, kn, stamp)
+                if ms is not None and before:  # where it will start, not yet how it moves
+                    ms = dataclasses.replace(ms, vel_ned_m_s=None, velocity_std_m_s=None)
                 if ms is not None:
                     heapq.heappush(self._pending, (self._grid(k) + latency, self._seq, ms))
                     self._seq += 1
@@ -163,8 +173,3 @@ class SimulatedWorldSource:
             position_std=ms.position_std_m, velocity_std=ms.velocity_std_m_s,
             shape=self._shapes[ms.key])
         return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
-
-
-def _held(k: Kinematics) -> Kinematics:
-    z = np.zeros_like(k.pos)
-    return Kinematics(k.pos, z, z.copy())

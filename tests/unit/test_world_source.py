@@ -1,5 +1,6 @@
 """The simulated world behind the track-source seam: the SITL world's messages on a manual
-clock (keys, grid stamps, latency, dropout, the held pre-start state, seeded noise)."""
+clock (keys, grid stamps, latency, dropout, the pre-start goal, obstacles appearing at
+t = 0 with their state, seeded noise)."""
 
 from __future__ import annotations
 
@@ -32,11 +33,27 @@ def test_messages_are_the_worlds_on_its_keys_and_grid() -> None:
     clock = ManualClock()
     src = SimulatedWorldSource(FIG12, clock, sensor=SensorSettings(rate_hz=20.0))
     wall0 = clock.wall()
+    before = drained(src, clock, 1.0)
+    # before the start only the goal, where it will start, with no velocity (not yet
+    # known how it moves): the companion engages on it
+    assert {k for k, _, _ in before} == {"apf/uav1/goal"}
+    assert len(before) == 21  # samples at k/20 s for k = 0..20
+    goal0 = FIG12.goal.at(0.0).pos
+    for _, obj, _ in before:
+        assert np.allclose(obj["position"][:2], goal0, atol=0.5)
+        assert "velocity" not in obj
+    src.start()
     got = drained(src, clock, 1.0)
     keys = {k for k, _, _ in got}
     assert keys == {"apf/uav1/goal", "apf/world/obstacles/obstacle1",
                     "apf/world/obstacles/obstacle2"}
-    assert len(got) == 3 * 21  # samples at k/20 s for k = 0..20, three tracks
+    assert len(got) == 3 * 20  # from t = 0, three tracks
+    # the obstacles appear at t = 0 with their t = 0 state, moving (no jump from rest)
+    first = {k: o for k, o, _ in reversed(got)}
+    ob1 = FIG12.obstacles[0].motion.at(0.0)
+    o = first["apf/world/obstacles/obstacle1"]
+    assert np.allclose(o["position"][:2], ob1.pos, atol=0.5)
+    assert np.allclose(o["velocity"][:2], ob1.vel, atol=0.5)
     for k, obj, recv in got:
         k_grid = (obj["stamp"] - wall0) * 20.0
         assert k_grid == pytest.approx(round(k_grid), abs=1e-4)  # epoch s: ~2e-7 s steps
@@ -49,12 +66,6 @@ def test_messages_are_the_worlds_on_its_keys_and_grid() -> None:
                                        shape=obj.get("shape"))
         (d,) = decode(payload, recv, source_key=k)
         assert d.accepted, d.reason
-    # before start: held at t = 0 (noise of 0.05 m), zero velocity (plus noise)
-    goal0 = FIG12.goal.at(0.0).pos
-    for k, obj, _ in got:
-        if k.endswith("/goal"):
-            assert np.allclose(obj["position"][:2], goal0, atol=0.25)
-            assert np.allclose(obj["velocity"][:2], 0.0, atol=0.25)
 
 
 def test_latency_dropout_and_start() -> None:
