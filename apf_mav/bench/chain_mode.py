@@ -23,13 +23,15 @@ only (:func:`supports`).
 from __future__ import annotations
 
 import contextlib
+import functools
 import logging
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from apf_mav.outcome import Outcome, summarize
+from apf_mav.outcome import Outcome, Trajectory, summarize
 from apf_mav.scenario import Scenario
 from sitl.autopilot_config import AutopilotConfig
 from sitl.sensor import SensorSettings
@@ -71,18 +73,42 @@ def supports(scenario: Scenario) -> bool:
     return not scenario.reactive
 
 
-def default_link_factory() -> tuple[LinkFactory | None, str]:
-    """The simulated vehicle link (``sitl.simlink``) as a factory, or None and why not."""
+def default_link_factory(dialect: str = "px4", vehicle: str = "multicopter",
+                         model: str | None = None) -> tuple[LinkFactory | None, str]:
+    """The simulated vehicle link (``sitl.simlink``) as a factory, or None and why not.
+
+    ``model``: the multicopter's velocity response (``[autopilot.dynamics] model``;
+    None: the mock's default).
+    """
     try:
         from sitl.simlink import SimulatedVehicleLink
     except ImportError as exc:
         return None, f"sitl.simlink.SimulatedVehicleLink cannot be imported ({exc})"
+    dynamics = {} if model is None else {"model": model}
+    cfg = AutopilotConfig.model_validate({"dialect": dialect, "vehicle": vehicle,
+                                          "dynamics": dynamics})
 
     def make(clock: Any, start_ned_m: list[float]) -> Any:
-        cfg = AutopilotConfig(dialect="px4", vehicle="multicopter")
         return SimulatedVehicleLink(cfg, initial_position_ned=start_ned_m, clock=clock)
 
-    return make, "sitl.simlink.SimulatedVehicleLink (PX4 multicopter)"
+    name = {"px4": "PX4", "ardupilot": "ArduPilot"}[dialect]
+    return make, (f"sitl.simlink.SimulatedVehicleLink ({name} {vehicle}, velocity "
+                  f"response {cfg.dynamics.model})")
+
+
+def shipped_estimation() -> dict[str, Any]:
+    """The ``[estimation]`` table of the shipped ``companion.toml`` (the product's)."""
+    return dict(_shipped_estimation())
+
+
+@functools.cache
+def _shipped_estimation() -> dict[str, Any]:
+    import tomllib
+
+    from apf_mav.paths import shipped_config
+
+    with shipped_config("companion").open("rb") as fh:
+        return dict(tomllib.load(fh).get("estimation", {}))
 
 
 def companion_config(scenario: Scenario) -> Any:
@@ -98,14 +124,33 @@ def companion_config(scenario: Scenario) -> Any:
         "vehicle": {"name": "uav1", "dialect": "px4", "type": "multicopter",
                     "ndim": spec.ndim},
         "planner": planner,
+        "estimation": shipped_estimation(),
         "engage": {"mode": "auto", "takeoff_altitude_m": max(height, 0.5)},
         "loop": {"rate_hz": LOOP_RATE_HZ, "planner_dt_s": spec.dt_s},
     }, env={})
 
 
-def run_chain_mode(scenario: Scenario, seed: int,
-                   make_link: LinkFactory | None = None) -> Outcome:
-    """Fly ``scenario`` through the daemon's tick; its outcome from the true states.
+def start_position(scenario: Scenario) -> list[float]:
+    """Where the simulated vehicle starts: above the robot's start at the scenario's
+    height (the take-off is not part of the scenario; a multicopter that starts in the
+    air starts armed and holding, so the companion engages without one)."""
+    spec = scenario.spec
+    height = -float(spec.robot.position[2]) if spec.ndim == 3 else PLANE_ALTITUDE_M
+    return [float(x) for x in spec.robot.position[:2]] + [-height]
+
+
+@dataclass
+class ChainRun:
+    """One flown scenario: the true trajectory, and the chain (its records: every tick's
+    inputs and outputs, the plans and the filter's reports)."""
+
+    trajectory: Trajectory
+    chain: Any
+    result: Any
+
+
+def fly(scenario: Scenario, seed: int, make_link: LinkFactory | None = None) -> ChainRun:
+    """Fly ``scenario`` through the daemon's tick; the true trajectory and the records.
 
     Raises
     ------
@@ -124,7 +169,7 @@ def run_chain_mode(scenario: Scenario, seed: int,
     factory: LinkFactory = make_link
     spec = scenario.spec
     n = spec.ndim
-    start = [float(x) for x in spec.robot.position[:2]] + [0.0]   # on the ground
+    start = start_position(scenario)
     chain = Chain(companion_config(scenario), scenario,
                   lambda clock: factory(clock, start), sensor=CHAIN_SENSOR,
                   seed=seed, duration_s=spec.duration_s, max_s=MAX_RUN_S)
@@ -143,10 +188,24 @@ def run_chain_mode(scenario: Scenario, seed: int,
 
     chain.every_tick(record)
     with _quiet():
-        chain.run()
+        result = chain.run()
     if not rows["t"]:
         raise ValueError(f"{scenario.name}: the companion never engaged in the chain mode "
                          f"within {MAX_RUN_S} s")
     traj = truth_trajectory(scenario, np.asarray(rows["t"]), np.asarray(rows["q"]),
                             np.asarray(rows["v"]), np.stack(rows["o"]))
-    return summarize(traj, spec.capture_radius_m, spec.capture_speed_m_s)
+    return ChainRun(traj, chain, result)
+
+
+def run_chain_mode(scenario: Scenario, seed: int,
+                   make_link: LinkFactory | None = None) -> Outcome:
+    """Fly ``scenario`` through the daemon's tick; its outcome from the true states.
+
+    Raises
+    ------
+    ValueError
+        For a scenario the chain mode cannot fly (chasers), or with no vehicle link.
+    """
+    spec = scenario.spec
+    run = fly(scenario, seed, make_link)
+    return summarize(run.trajectory, spec.capture_radius_m, spec.capture_speed_m_s)

@@ -28,6 +28,12 @@ log = logging.getLogger(__name__)
 APF_PLANNERS = ("yin2009", "ge_cui2002", "khatib1986")
 #: Rows besides the tuned planners: the paper's untuned gains.
 EXTRA_ROWS = ("yin2009_paper",)
+#: A row named ``<planner>_nofilter`` flies ``<planner>`` with the safety filter off
+#: (``[planner.safety] mode = "off"``): the with/without comparison, exact mode only.
+NOFILTER = "_nofilter"
+#: The planners the chain mode flies (each chain run costs about five exact ones): the
+#: default planner and the strongest baseline; the rest fly the exact mode only.
+CHAIN_PLANNERS = ("yin2009", "ge_cui2002")
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,7 +71,11 @@ def run_job(job: Job) -> RunMetrics:
 
 
 def planner_settings(name: str) -> dict[str, Any]:
-    """The tuned settings the benchmark uses for ``name`` (a planner table or ORCA's)."""
+    """The tuned settings the benchmark uses for ``name`` (a planner table or ORCA's;
+    ``<planner>_nofilter``: that table with the safety filter off)."""
+    if name.endswith(NOFILTER):
+        table = planner_settings(name[: -len(NOFILTER)])
+        return {**table, "safety": {**table.get("safety", {}), "mode": "off"}}
     if name == "orca":
         return dict(ORCA)
     if name == "yin2009_paper":
@@ -76,7 +86,8 @@ def planner_settings(name: str) -> dict[str, Any]:
 def jobs_for(seed: int, indices: Iterable[int], planners: Mapping[str, Mapping[str, Any]],
              orca_2d_only: bool = True, mode: Mode = Mode.EXACT) -> list[Job]:
     """Every (scenario, planner) job in ``mode``; ORCA only on the 2-D scenarios and only
-    in the exact mode (it is not the daemon's planner); a scenario the mode cannot fly
+    in the exact mode (it is not the daemon's planner); the chain mode flies
+    :data:`CHAIN_PLANNERS` only (no ``_nofilter`` rows); a scenario the mode cannot fly
     (:meth:`ModeRunner.supports`) is left out (:func:`unsupported` lists them)."""
     out = []
     skip = set(unsupported(seed, indices, mode)) if mode is not Mode.EXACT else set()
@@ -85,6 +96,8 @@ def jobs_for(seed: int, indices: Iterable[int], planners: Mapping[str, Mapping[s
             continue
         ndim = None
         for name, settings in planners.items():
+            if mode is Mode.CHAIN and name not in CHAIN_PLANNERS:
+                continue
             if name == "orca":
                 if mode is not Mode.EXACT:
                     continue

@@ -35,6 +35,8 @@ def _planners(notes: list[str]) -> tuple[dict[str, dict[str, Any]], dict[str, An
                                            for n in quality.APF_PLANNERS}
     for extra in quality.EXTRA_ROWS:
         planners[extra] = quality.planner_settings(extra)
+    for name in (*quality.APF_PLANNERS, *quality.EXTRA_ROWS):  # the filter's effect
+        planners[name + quality.NOFILTER] = quality.planner_settings(name + quality.NOFILTER)
     ok, orca_info = orca.available()
     if ok:
         planners["orca"] = quality.planner_settings("orca")
