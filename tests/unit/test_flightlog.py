@@ -109,8 +109,14 @@ def test_the_log_reads_back_through_the_mcap_reader(records: list[TickRecord],
     fields_ = [m for _, m in msgs["/apf/field"]]
     flown = [r for r in records if r.outputs.plan is not None]
     assert len(fields_) == len(flown) > 0
+    # the world's obstacle appears when it starts (at the engagement): the first ticks
+    # plan before its first sample arrives
+    unseen = [m for m in fields_ if not m["obstacles"]]
+    assert fields_[: len(unseen)] == unseen and len(unseen) < 5
     for m, r in zip(fields_, flown, strict=True):
         assert r.outputs.plan is not None
+        if not m["obstacles"]:
+            continue
         per = [o["clearance_m"] for o in m["obstacles"]]
         assert [o["id"] for o in m["obstacles"]] == ["ball"]
         assert min(per) == m["min_clearance_m"] == r.outputs.plan.min_clearance_m
