@@ -30,6 +30,7 @@ from apf_mav.core.baselines import (
     khatib_repulsion_unchecked,
 )
 from apf_mav.core.field import attraction_unchecked
+from apf_mav.core.goal_scaling import GoalFactor, goal_factor, scale_ge_cui, scale_khatib
 from apf_mav.core.implicit import YinField
 from apf_mav.core.params import (
     GeCui2002Config,
@@ -38,6 +39,7 @@ from apf_mav.core.params import (
     SchemeConfig,
     Yin2009Config,
 )
+from apf_mav.core.reach_config import GoalScalingConfig
 from apf_mav.core.repulsion import prepare_repulsion
 from apf_mav.core.types import TargetState
 
@@ -49,9 +51,11 @@ class FieldInput:
     """What a field sees in one tick (trusted, checked arrays; m obstacles, n axes).
 
     ``q``, ``v`` (n,): robot position (m) and velocity (m/s); ``goal``: the attraction's
-    target (the goal, or the section 2.4 detour point); ``points`` (m, n): each obstacle's
-    closest boundary point (m); ``obs_vel``, ``obs_acc`` (m, n): its velocity and
-    acceleration; ``inside`` (m,): the robot centre is inside that obstacle.
+    target (the goal, or the section 2.4 detour point, or a subgoal); ``points`` (m, n):
+    each obstacle's closest boundary point (m); ``obs_vel``, ``obs_acc`` (m, n): its
+    velocity and acceleration; ``inside`` (m,): the robot centre is inside that obstacle;
+    ``final_goal``: the goal itself, whose distance scales the repulsion
+    (``[planner.goal_scaling]``; None: ``goal``).
     """
 
     q: Array
@@ -61,6 +65,15 @@ class FieldInput:
     obs_vel: Array
     obs_acc: Array
     inside: NDArray[np.bool_]
+    final_goal: TargetState | None = None
+
+    def goal_factor(self, cfg: GoalScalingConfig) -> GoalFactor | None:
+        """The goal factor of :mod:`apf_mav.core.goal_scaling`, None when it is off or
+        no obstacle is given."""
+        if not cfg.enabled or self.points.shape[0] == 0:
+            return None
+        g = self.final_goal if self.final_goal is not None else self.goal
+        return goal_factor(self.q, self.v, g.pos_m, g.vel_m_s, cfg)
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,12 +106,15 @@ class Yin2009:
     """Yin, Yin & Lin 2009: attraction (15)-(18), repulsion (19)-(33), scheme per config."""
 
     def __init__(self, cfg: Yin2009Config, mass: float, robot_radius_m: float,
-                 scheme: SchemeConfig) -> None:
+                 scheme: SchemeConfig,
+                 goal_scaling: GoalScalingConfig | None = None) -> None:
         self._att = cfg.attraction()
         self._rep = cfg.repulsion()
         self._mass = mass
         self._r_rob = robot_radius_m
         self._scheme = scheme
+        self._scaling = goal_scaling or GoalScalingConfig()
+        self._ff = mass if scheme.goal_accel_feedforward else 0.0
         self.influence_range_m = cfg.rho_0
 
     def field_at(self, x: FieldInput) -> YinField:
@@ -111,7 +127,10 @@ class Yin2009:
         if x.points.shape[0]:
             rep = prepare_repulsion(x.q, x.v, x.points, x.obs_vel, x.obs_acc, self._r_rob,
                                     self._rep, x.inside)
-        return YinField(self._att, g.acc_m_s2, att.f_q + att.f_v, rep)
+        f_qv = att.f_q + att.f_v
+        if self._ff:
+            f_qv = f_qv + self._ff * g.acc_m_s2          # F_ff = m a_g
+        return YinField(self._att, g.acc_m_s2, f_qv, rep, x.goal_factor(self._scaling))
 
     def force(self, x: FieldInput, a_prev: Array) -> FieldForce:
         fld = self.field_at(x)
@@ -125,45 +144,62 @@ class Yin2009:
 class GeCui2002:
     """Ge & Cui 2002: velocity potential (10) and braking-distance repulsion."""
 
-    def __init__(self, cfg: GeCui2002Config, robot_radius_m: float) -> None:
+    def __init__(self, cfg: GeCui2002Config, robot_radius_m: float, mass: float = 1.0,
+                 feedforward: bool = False,
+                 goal_scaling: GoalScalingConfig | None = None) -> None:
         self._p = cfg.params()
         self._r_rob = robot_radius_m
+        self._ff = mass if feedforward else 0.0
+        self._scaling = goal_scaling or GoalScalingConfig()
         self.influence_range_m = cfg.rho_0
 
     def force(self, x: FieldInput, a_prev: Array) -> FieldForce:
         g = x.goal
         f = ge_cui_attraction_unchecked(x.q, x.v, g.pos_m, g.vel_m_s, self._p).total
+        if self._ff:
+            f = f + self._ff * g.acc_m_s2                 # F_ff = m a_g
         active = np.zeros(x.points.shape[0], bool)
         if x.points.shape[0]:
             rep = ge_cui_repulsion_unchecked(x.q, x.v, x.points, x.obs_vel, self._r_rob,
                                              self._p, x.inside)
-            f, active = f + rep.total, rep.active
+            gf = x.goal_factor(self._scaling)
+            f, active = f + (rep.total if gf is None else scale_ge_cui(rep, self._p, gf)), \
+                rep.active
         return FieldForce(a_prev.copy(), f, active, True)
 
 
 class Khatib1986:
     """Khatib 1986: eqs. (1)-(4)."""
 
-    def __init__(self, cfg: Khatib1986Config, robot_radius_m: float) -> None:
+    def __init__(self, cfg: Khatib1986Config, robot_radius_m: float, mass: float = 1.0,
+                 feedforward: bool = False,
+                 goal_scaling: GoalScalingConfig | None = None) -> None:
         self._p = cfg.params()
         self._r_rob = robot_radius_m
+        self._ff = mass if feedforward else 0.0
+        self._scaling = goal_scaling or GoalScalingConfig()
         self.influence_range_m = cfg.rho_0
 
     def force(self, x: FieldInput, a_prev: Array) -> FieldForce:
         f = khatib_attraction_unchecked(x.q, x.goal.pos_m, self._p)
+        if self._ff:
+            f = f + self._ff * x.goal.acc_m_s2            # F_ff = m a_g
         active = np.zeros(x.points.shape[0], bool)
         if x.points.shape[0]:
             rep = khatib_repulsion_unchecked(x.q, x.points, self._r_rob, self._p, x.inside)
-            f, active = f + rep.total, rep.active
+            gf = x.goal_factor(self._scaling)
+            f, active = f + (rep.total if gf is None else scale_khatib(rep, self._p, gf)), \
+                rep.active
         return FieldForce(a_prev.copy(), f, active, True)
 
 
 def build_force_model(config: PlannerConfig) -> ForceModel:
     """The force model of ``config.model``, built from its section (by the section's type)."""
-    r_rob = config.vehicle.robot_radius_m
+    r_rob, mass = config.vehicle.robot_radius_m, config.vehicle.mass
+    ff, scaling = config.scheme.goal_accel_feedforward, config.goal_scaling
     section = config.model_section
     if isinstance(section, GeCui2002Config):
-        return GeCui2002(section, r_rob)
+        return GeCui2002(section, r_rob, mass, ff, scaling)
     if isinstance(section, Khatib1986Config):
-        return Khatib1986(section, r_rob)
-    return Yin2009(section, config.vehicle.mass, r_rob, config.scheme)
+        return Khatib1986(section, r_rob, mass, ff, scaling)
+    return Yin2009(section, mass, r_rob, config.scheme, scaling)

@@ -36,6 +36,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from apf_mav.core.field import AttractionParams
+from apf_mav.core.goal_scaling import (
+    GoalFactor,
+    scale_yin_affine,
+    scale_yin_jacobian,
+    scale_yin_total,
+)
 from apf_mav.core.numerics import power_force, relative
 from apf_mav.core.params import SchemeConfig
 from apf_mav.core.repulsion import (
@@ -53,14 +59,17 @@ Array = NDArray[np.float64]
 class YinField:
     """Eqs. (15)-(33) at one robot state, goal and obstacle set, as a function of ``a``.
 
-    ``f_qv`` (n,): F_att_q + F_att_v, (16)-(17); ``a_g`` (n,): the goal's acceleration;
-    ``rep``: the repulsion's ``a``-independent half (None without obstacles).
+    ``f_qv`` (n,): F_att_q + F_att_v, (16)-(17), plus any ``a``-independent force added
+    to the field (the goal's acceleration feed-forward ``m a_g``); ``a_g`` (n,): the goal's
+    acceleration; ``rep``: the repulsion's ``a``-independent half (None without obstacles);
+    ``scale``: the goal factor of :mod:`apf_mav.core.goal_scaling` (None: unscaled).
     """
 
     att: AttractionParams
     a_g: Array
     f_qv: Array
     rep: RepulsionPrep | None
+    scale: GoalFactor | None = None
 
     @property
     def active(self) -> NDArray[np.bool_]:
@@ -75,14 +84,20 @@ class YinField:
                                     p.max_force)
         if self.rep is None:
             return f
-        return f + repulsion_total(self.rep, a)
+        rep = repulsion_total(self.rep, a)
+        if self.scale is not None:
+            rep = scale_yin_total(rep, self.rep, a, self.scale)
+        return f + rep
 
     def jacobian(self, a: Array) -> Array:
         """dF/da (n, n) for ``k = 2``: ``-2 alpha_a I`` from (18) plus the repulsion's."""
         n = self.a_g.shape[0]
         jac = -2.0 * self.att.alpha_a * np.eye(n)
         if self.rep is not None:
-            jac = jac + repulsion_jacobian(self.rep, a)
+            rep = repulsion_jacobian(self.rep, a)
+            if self.scale is not None:
+                rep = scale_yin_jacobian(rep, self.rep, a, self.scale)
+            jac = jac + rep
         return jac
 
 
@@ -127,7 +142,17 @@ def _constant_force(field: YinField) -> Array:
     """F without its ``a``-dependent terms: (16) + (17) + each obstacle in case 2."""
     if field.rep is None:
         return field.f_qv
-    return field.f_qv + repulsion_affine(field.rep, np.zeros_like(field.rep.active))[1]
+    return field.f_qv + _rep_affine(field.rep, field.scale,
+                                    np.zeros_like(field.rep.active))[1]
+
+
+def _rep_affine(rep: RepulsionPrep, scale: GoalFactor | None,
+                on: NDArray[np.bool_]) -> tuple[Array, Array]:
+    """``(J, c)`` of the (scaled) repulsion, ``F_rep = c + J a`` in the cases ``on``."""
+    jac, c = repulsion_affine(rep, on)
+    if scale is not None:
+        jac, c = scale_yin_affine(jac, c, rep, on, scale)
+    return jac, c
 
 
 def _on(rep: RepulsionPrep, a: Array) -> NDArray[np.bool_]:
@@ -151,7 +176,7 @@ def affine_balance(field: YinField, on: NDArray[np.bool_],
     if field.rep is None:
         return None
     n = field.a_g.shape[0]
-    jac, c = repulsion_affine(field.rep, on)
+    jac, c = _rep_affine(field.rep, field.scale, on)
     two_aa = 2.0 * field.att.alpha_a
     lhs = (mass + two_aa) * np.eye(n) - jac
     rhs = field.f_qv + two_aa * field.a_g + c

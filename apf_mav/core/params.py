@@ -49,6 +49,8 @@ range with its key path and the allowed range (:class:`PlannerConfigError`)::
                                  # "implicit": solve m a = F(a) within the tick
     tol_m_s2 = 1e-9              # residual |a - F(a)/m| accepted as converged
     max_iter = 50
+    goal_accel_feedforward = false   # add F_ff = m a_g (every model): no lag behind an
+                                 # accelerating goal; off = the paper's field
 
     [planner.local_minimum]      # section 2.4, see apf_mav.core.local_minimum
     enabled = true
@@ -58,6 +60,12 @@ range with its key path and the allowed range (:class:`PlannerConfigError`)::
     wait_s = 3.0                 # then keep following the field this long (waiting)
     standoff_m = 1.0             # escape: detour point this far outside robot + obstacle
     escape_timeout_s = 30.0      # give up an escape after this long, back to the field
+
+    [planner.goal_scaling]       # GNRON-free repulsion (every model), see
+    enabled = false              # apf_mav.core.goal_scaling and apf_mav.core.reach_config
+    distance_m = 2.0
+    exponent = 2.0
+    velocity_time_s = 1.0
 
     [planner.safety]             # the safety filter on every model's command (on by default;
     mode = "cbf"                 # "off" only to reproduce the paper): keys and meanings in
@@ -79,6 +87,7 @@ from apf_mav.core.config_base import Section as _Section
 from apf_mav.core.config_base import num as _num
 from apf_mav.core.field import AttractionParams
 from apf_mav.core.numerics import DISTANCE_RANGE, EXPONENT_RANGE, GAIN_RANGE
+from apf_mav.core.reach_config import GoalScalingConfig
 from apf_mav.core.repulsion import SWITCH_WIDTH_RANGE, RepulsionParams
 from apf_mav.core.safety_config import SafetyConfig, SafetyConfigError
 
@@ -164,6 +173,7 @@ class SchemeConfig(_Section):
     acceleration: str = field(default="implicit", metadata={"choices": SCHEMES})
     tol_m_s2: float = _num(1e-9, _POS)
     max_iter: int = _num(50, (1, 10_000))
+    goal_accel_feedforward: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -182,7 +192,7 @@ class LocalMinimumConfig(_Section):
 
 _SECTIONS: dict[str, type[_Section]] = {
     c.SECTION: c for c in (VehicleConfig, Yin2009Config, GeCui2002Config, Khatib1986Config,
-                           SchemeConfig, LocalMinimumConfig)}
+                           SchemeConfig, LocalMinimumConfig, GoalScalingConfig)}
 
 # old flat key -> (section, key): prefixes of the flat layout, then the renamed ones
 _OLD_PREFIX = {"lm_": "local_minimum", "khatib_": "khatib1986", "gecui_": "ge_cui2002",
@@ -214,6 +224,7 @@ class PlannerConfig:
     khatib1986: Khatib1986Config = field(default_factory=Khatib1986Config)
     scheme: SchemeConfig = field(default_factory=SchemeConfig)
     local_minimum: LocalMinimumConfig = field(default_factory=LocalMinimumConfig)
+    goal_scaling: GoalScalingConfig = field(default_factory=GoalScalingConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
 
     @property

@@ -139,7 +139,8 @@ class Planner:
                             _bounding_radius(obstacles), bnd.clearance_m, obstacles.polygons)
         guidance = self._monitor.update(t_s, q, goal, view)
         out = self._model.force(FieldInput(q, v, guidance.target, bnd.points,
-                                           obstacles.vel_m_s, obstacles.acc_m_s2, bnd.inside),
+                                           obstacles.vel_m_s, obstacles.acc_m_s2, bnd.inside,
+                                           goal),
                                 self._acc)
         c = self.config.vehicle
         acc_cmd = _clip_norm(out.force_n / c.mass, c.max_accel_m_s2)
