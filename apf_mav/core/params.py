@@ -67,6 +67,10 @@ range with its key path and the allowed range (:class:`PlannerConfigError`)::
     exponent = 2.0
     velocity_time_s = 1.0
 
+    [planner.subgoal]            # traps and walls: a bounded visibility-graph search whose
+    enabled = false              # path the field tracks (apf_mav.core.subgoal; keys in
+                                 # apf_mav.core.reach_config)
+
     [planner.safety]             # the safety filter on every model's command (on by default;
     mode = "cbf"                 # "off" only to reproduce the paper): keys and meanings in
                                  # apf_mav.core.safety_config, derivation in docs/safety.md
@@ -87,7 +91,7 @@ from apf_mav.core.config_base import Section as _Section
 from apf_mav.core.config_base import num as _num
 from apf_mav.core.field import AttractionParams
 from apf_mav.core.numerics import DISTANCE_RANGE, EXPONENT_RANGE, GAIN_RANGE
-from apf_mav.core.reach_config import GoalScalingConfig
+from apf_mav.core.reach_config import GoalScalingConfig, SubgoalConfig
 from apf_mav.core.repulsion import SWITCH_WIDTH_RANGE, RepulsionParams
 from apf_mav.core.safety_config import SafetyConfig, SafetyConfigError
 
@@ -192,7 +196,8 @@ class LocalMinimumConfig(_Section):
 
 _SECTIONS: dict[str, type[_Section]] = {
     c.SECTION: c for c in (VehicleConfig, Yin2009Config, GeCui2002Config, Khatib1986Config,
-                           SchemeConfig, LocalMinimumConfig, GoalScalingConfig)}
+                           SchemeConfig, LocalMinimumConfig, GoalScalingConfig,
+                           SubgoalConfig)}
 
 # old flat key -> (section, key): prefixes of the flat layout, then the renamed ones
 _OLD_PREFIX = {"lm_": "local_minimum", "khatib_": "khatib1986", "gecui_": "ge_cui2002",
@@ -225,6 +230,7 @@ class PlannerConfig:
     scheme: SchemeConfig = field(default_factory=SchemeConfig)
     local_minimum: LocalMinimumConfig = field(default_factory=LocalMinimumConfig)
     goal_scaling: GoalScalingConfig = field(default_factory=GoalScalingConfig)
+    subgoal: SubgoalConfig = field(default_factory=SubgoalConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
 
     @property

@@ -6,8 +6,11 @@ robot moves in every moving interval according to each velocity the algorithm gi
 1. the obstacles' closest boundary points (:mod:`apf_mav.core.geometry`); the boundary
    point moves with the obstacle's velocity and acceleration (rotation ignored,
    assumption 3);
-2. the section 2.4 monitor (:mod:`apf_mav.core.local_minimum`) may swap the goal for a
-   detour point (``mode`` 'escape');
+2. with ``[planner.subgoal]`` on, a carrot on the shortest path round the obstacles
+   replaces the goal while the line to it is blocked (:mod:`apf_mav.core.subgoal`,
+   ``mode`` 'subgoal'); otherwise the section 2.4 monitor
+   (:mod:`apf_mav.core.local_minimum`) may swap the goal for a detour point (``mode``
+   'escape');
 3. the force, from the configured force model (:mod:`apf_mav.core.forces`); for
    ``yin2009`` the robot acceleration ``a`` the field sees follows ``[planner.scheme]``:
 
@@ -44,9 +47,10 @@ import numpy as np
 
 from apf_mav.core.forces import FieldInput, build_force_model
 from apf_mav.core.geometry import Boundary, obstacle_boundary_unchecked
-from apf_mav.core.local_minimum import LocalMinimumMonitor, ObstacleView
+from apf_mav.core.local_minimum import Guidance, LocalMinimumMonitor, ObstacleView
 from apf_mav.core.params import PlannerConfig
 from apf_mav.core.safety import SafetyFilter
+from apf_mav.core.subgoal import SUBGOAL, SubgoalPlanner
 from apf_mav.core.types import (
     Obstacles,
     PlannerError,
@@ -92,6 +96,8 @@ class Planner:
         self._model = build_force_model(config)
         self._monitor = LocalMinimumMonitor(config.local_minimum, config.vehicle.robot_radius_m,
                                             ndim, self._model.influence_range_m)
+        self._subgoal = (SubgoalPlanner(config.subgoal, config.vehicle.robot_radius_m, ndim)
+                         if config.subgoal.enabled else None)
         self._acc = np.zeros(ndim)
         v = config.vehicle
         self._safety = (SafetyFilter(config.safety, ndim, v.max_speed_m_s, v.max_accel_m_s2,
@@ -108,6 +114,8 @@ class Planner:
         filter's counters."""
         self._acc = np.zeros(self.ndim)
         self._monitor.reset()
+        if self._subgoal is not None:
+            self._subgoal.reset()
         if self._safety is not None:
             self._safety.reset()
 
@@ -137,7 +145,13 @@ class Planner:
         bnd = self._boundary(q, obstacles)
         view = ObstacleView(obstacles.pos_m, obstacles.vel_m_s, obstacles.acc_m_s2,
                             _bounding_radius(obstacles), bnd.clearance_m, obstacles.polygons)
-        guidance = self._monitor.update(t_s, q, goal, view)
+        carrot = (None if self._subgoal is None else
+                  self._subgoal.update(t_s, q, goal, obstacles, bnd.clearance_m))
+        if carrot is not None:          # the subgoal search leads; section 2.4 starts afresh
+            self._monitor.reset()
+            guidance = Guidance(SUBGOAL, carrot)
+        else:
+            guidance = self._monitor.update(t_s, q, goal, view)
         out = self._model.force(FieldInput(q, v, guidance.target, bnd.points,
                                            obstacles.vel_m_s, obstacles.acc_m_s2, bnd.inside,
                                            goal),

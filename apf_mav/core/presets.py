@@ -9,7 +9,8 @@ of the defaults does not change what a preset means.
 ``paper_fig12``
     The paper's Fig. 12 gains (Yin, Yin & Lin 2009, section 3: ``alpha = (3, 5, 4)``,
     ``eta = (12, 15, 15)``, ``rho_0 = 4`` m, ``i = j = k = 2``, ``m_r = 10``) with the
-    paper's exact switch. Today's defaults.
+    paper's exact switch, and none of the reach options (no goal-acceleration feed-forward,
+    no goal scaling, no subgoal search), whatever the defaults. Today's defaults.
 ``bench_tuned_yin2009``, ``bench_tuned_ge_cui2002``, ``bench_tuned_khatib1986``
     The winners of ``apf-mav bench --tune`` (``apf_mav.bench.tune``: a two-round grid over
     each model's attraction and repulsion gains and its influence range, on the tuning
@@ -36,6 +37,9 @@ PRESETS: Mapping[str, Mapping[str, Any]] = MappingProxyType({
                     "i": 2.0, "j": 2.0, "k": 2.0,
                     "eta_1": 12.0, "eta_2": 15.0, "eta_3": 15.0, "rho_0": 4.0,
                     "switch_width_v_m_s": 0.0, "switch_width_a_m_s2": 0.0},
+        # the paper's field: none of issue 10's additions, whatever the defaults become
+        "scheme": {"goal_accel_feedforward": False},
+        "goal_scaling": {"enabled": False}, "subgoal": {"enabled": False},
     },
     # the Fig. 12 gains scaled x4 (attraction), x4 (repulsion); rho_0 5
     "bench_tuned_yin2009": {

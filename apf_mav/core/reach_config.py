@@ -35,3 +35,23 @@ class GoalScalingConfig(Section):
     distance_m: float = num(2.0, POS)
     exponent: float = num(2.0, GOAL_EXPONENT_RANGE)
     velocity_time_s: float = num(1.0, NONNEG)
+
+
+@dataclass(frozen=True, slots=True)
+class SubgoalConfig(Section):
+    """``[planner.subgoal]``: the bounded visibility-graph search whose path the field
+    tracks (:mod:`apf_mav.core.subgoal`)."""
+
+    SECTION: ClassVar[str] = "subgoal"
+    enabled: bool = False
+    rate_hz: float = num(5.0, (0.1, 1000.0))
+    clearance_m: float = num(0.5, NONNEG)
+    lookahead_m: float = num(3.0, POS)
+    window_m: float = num(30.0, POS)
+    max_obstacles: int = num(12, (1, 64))
+    max_expansions: int = num(200, (1, 100_000))
+    max_obstacle_speed_m_s: float = num(0.5, NONNEG)
+    circle_sides: int = num(8, (4, 32))
+    stall_s: float = num(6.0, POS)
+    progress_m: float = num(0.5, NONNEG)
+    max_stalls: int = num(2, (0, 10))
