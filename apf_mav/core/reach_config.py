@@ -45,12 +45,15 @@ class SubgoalConfig(Section):
     SECTION: ClassVar[str] = "subgoal"
     enabled: bool = False
     rate_hz: float = num(5.0, (0.1, 1000.0))
+    search_rate_hz: float = num(1.0, (0.01, 1000.0))
     clearance_m: float = num(0.5, NONNEG)
     lookahead_m: float = num(3.0, POS)
     window_m: float = num(30.0, POS)
     max_obstacles: int = num(12, (1, 64))
-    max_expansions: int = num(200, (1, 100_000))
+    max_expansions: int = num(64, (1, 100_000))
+    expansions_per_tick: int = num(4, (1, 100_000))
     max_obstacle_speed_m_s: float = num(0.5, NONNEG)
+    sweep_s: float = num(0.0, NONNEG)
     circle_sides: int = num(8, (4, 32))
     stall_s: float = num(6.0, POS)
     progress_m: float = num(0.5, NONNEG)

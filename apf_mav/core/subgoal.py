@@ -69,11 +69,11 @@ from numpy.typing import NDArray
 from apf_mav.core.reach_config import SubgoalConfig
 from apf_mav.core.types import Obstacles, TargetState
 from apf_mav.core.visibility import (
+    PathSearch,
     PlanarMap,
-    blocked_by,
+    blocked,
     build_map,
     offsets_from,
-    shortest_path,
 )
 
 Array = NDArray[np.float64]
@@ -102,15 +102,22 @@ class SubgoalPlanner:
     def reset(self) -> None:
         self._map: PlanarMap | None = None
         self._corners = np.zeros((0, 2))
-        self._t_plan = -math.inf
+        self._complete = True
+        self._t_map = self._t_search = -math.inf
+        self._search: PathSearch | None = None
         self._best = (math.inf, 0.0)          # (path length, since when)
         self._stalls = 0
+        self.searches = 0
         self._gave_up_at: Array | None = None
 
     @property
     def stalls(self) -> int:
         """Stalls counted so far (see the module docstring)."""
         return self._stalls
+
+    @property
+    def gave_up(self) -> bool:
+        return self._gave_up_at is not None
 
     def update(self, t: float, q: Array, goal: TargetState, obstacles: Obstacles,
                clearance_m: Array) -> TargetState | None:
@@ -121,23 +128,22 @@ class SubgoalPlanner:
             if float(np.linalg.norm(g2 - self._gave_up_at)) <= c.lookahead_m:
                 return None
             self._gave_up_at, self._stalls = None, 0
-        if t - self._t_plan >= 1.0 / c.rate_hz - 1e-9:
-            self._replan(t, q, g2, obstacles, clearance_m)
+        if t - self._t_map >= 1.0 / c.rate_hz - 1e-9:
+            self._t_map = t
+            self._map = self._build(q, obstacles, clearance_m)
+            self._replan(t, q2, g2)
+        if self._search is not None:
+            self._advance()
         world = self._map
         if world is None or self._corners.shape[0] == 0:
             return None
         off_q = offsets_from(q2, world)
-        self._pull_tight(q2, g2, world, off_q)
-        if self._corners.shape[0] == 0:
+        self._pull_tight(q2, g2, world, off_q, offsets_from(g2, world))
+        carrot = self._carrot(q2, g2, world, off_q) if self._corners.shape[0] else None
+        if carrot is None:                  # out of sight, or a partial path's end
+            if self._search is None:
+                self._start(t, q2, g2, world)
             return None
-        carrot = self._carrot(q2, g2, world, off_q)
-        if carrot is None:                      # the first corner went out of sight
-            self._replan(t, q, g2, obstacles, clearance_m)
-            if self._map is None or self._corners.shape[0] == 0:
-                return None
-            carrot = self._carrot(q2, g2, self._map, offsets_from(q2, self._map))
-            if carrot is None:
-                return None
         pos = goal.pos_m.copy()
         pos[:2] = carrot
         zero = np.zeros_like(pos)
@@ -145,25 +151,23 @@ class SubgoalPlanner:
 
     # -- internals -----------------------------------------------------------------------
 
-    def _replan(self, t: float, q: Array, g2: Array, obs: Obstacles,
-                clearance_m: Array) -> None:
-        c = self.config
-        self._t_plan = t
-        world = self._build(q, obs, clearance_m)
-        self._map = world
-        q2 = q[:2]
-        if world is None or not np.any(blocked_by(
-                q2[None], g2[None], world.normals,
-                np.minimum(offsets_from(q2, world), offsets_from(g2, world)))):
-            self._corners = np.zeros((0, 2))
+    def _replan(self, t: float, q2: Array, g2: Array) -> None:
+        """After a new map: nothing when the goal is in sight, keep a path still clear
+        (searching again every ``1 / search_rate_hz``), else search; count stalls."""
+        c, world = self.config, self._map
+        if world is None or not blocked(world, q2[None], g2[None], np.minimum(
+                offsets_from(q2, world), offsets_from(g2, world)))[0]:
+            self._corners, self._complete, self._search = np.zeros((0, 2)), True, None
             self._best = (math.inf, t)
             return
-        found = shortest_path(q2, g2, world, c.max_expansions)
-        if not found.found:
-            self._corners = np.zeros((0, 2))
+        if self._search is None and (
+                self._corners.shape[0] == 0 or t - self._t_search >= 1.0 / c.search_rate_hz - 1e-9
+                or not self._clear(q2, g2, world)):
+            self._start(t, q2, g2, world)
+        if self._corners.shape[0] == 0:
             return
-        self._corners = found.corners[:-1]
-        length = _length(q2, found.corners)
+        length = _length(q2, self._corners) + (
+            0.0 if self._complete else float(np.linalg.norm(g2 - self._corners[-1])))
         best, since = self._best
         if length < best - c.progress_m or not math.isfinite(best):
             self._best = (length, t)
@@ -173,6 +177,38 @@ class SubgoalPlanner:
             if self._stalls > c.max_stalls:
                 self._gave_up_at = g2.copy()
                 self._corners = np.zeros((0, 2))
+
+    def _start(self, t: float, q2: Array, g2: Array, world: PlanarMap) -> None:
+        """A new search from here (run ``expansions_per_tick`` at a time)."""
+        self._t_search = t
+        self.searches += 1
+        self._search = PathSearch(q2, g2, world)
+
+    def _advance(self) -> None:
+        """This tick's share of the search; its path once it is over (or out of
+        expansions: the anytime path to the node nearest the goal)."""
+        c, search = self.config, self._search
+        if search is None:
+            return
+        left = c.max_expansions - search.expansions
+        if not search.expand(min(c.expansions_per_tick, left)) and left > c.expansions_per_tick:
+            return
+        found = search.result()
+        self._search = None
+        self._complete = found.complete
+        if not found.found:
+            self._corners = np.zeros((0, 2))
+        else:
+            self._corners = found.corners[:-1] if found.complete else found.corners
+
+    def _clear(self, q2: Array, g2: Array, world: PlanarMap) -> bool:
+        """The kept path's legs are all still clear."""
+        pts = np.vstack([q2[None], self._corners] + ([g2[None]] if self._complete else []))
+        if pts.shape[0] < 2:
+            return False
+        first = blocked(world, pts[:1], pts[1:2], offsets_from(q2, world))[0]
+        middle = np.any(blocked(world, pts[1:-1], pts[2:])) if pts.shape[0] > 2 else False
+        return not (first or middle)
 
     def _build(self, q: Array, obs: Obstacles, clearance_m: Array) -> PlanarMap | None:
         c = self.config
@@ -186,33 +222,41 @@ class SubgoalPlanner:
             part = np.argpartition(clearance_m[idx], c.max_obstacles - 1)[:c.max_obstacles]
             idx = idx[part]
         grow = self.robot_radius_m + c.clearance_m * (1 + self._stalls)
-        world = build_map(None if self.ndim == 2 else float(q[2]), obs.pos_m, obs.radius_m,
-                          obs.polygons, idx.astype(np.int64), grow, self.robot_radius_m,
-                          c.circle_sides)
+        world = build_map(None if self.ndim == 2 else float(q[2]), obs.pos_m, obs.vel_m_s,
+                          obs.radius_m, obs.polygons, idx.astype(np.int64), grow,
+                          self.robot_radius_m, c.circle_sides, c.sweep_s)
         return world if len(world) else None
 
-    def _pull_tight(self, q2: Array, g2: Array, world: PlanarMap, off_q: Array) -> None:
-        """Drop leading corners while the one after (or the goal) is in sight."""
-        while self._corners.shape[0]:
-            nxt = self._corners[1] if self._corners.shape[0] > 1 else g2
-            off = off_q if self._corners.shape[0] > 1 else np.minimum(
-                off_q, offsets_from(g2, world))
-            if np.any(blocked_by(q2[None], nxt[None], world.normals, off)):
-                return
-            self._corners = self._corners[1:]
+    def _pull_tight(self, q2: Array, g2: Array, world: PlanarMap, off_q: Array,
+                    off_g: Array) -> None:
+        """Drop leading corners while the one after (or the goal) is in sight: one
+        vectorised test of the robot's segments to every later point of the path."""
+        n = self._corners.shape[0]
+        if n == 0:
+            return
+        after = np.vstack([self._corners[1:]] + ([g2[None]] if self._complete else []))
+        if after.shape[0]:
+            free = ~blocked(world, np.broadcast_to(q2, after.shape), after, off_q)
+            if self._complete:                      # the last segment ends at the goal
+                free[-1] = not blocked(world, q2[None], g2[None],
+                                       np.minimum(off_q, off_g))[0]
+            run = int(np.argmin(free)) if not np.all(free) else free.size
+            self._corners = self._corners[run:]
+        if (not self._complete and self._corners.shape[0] == 1
+                and float(np.linalg.norm(self._corners[0] - q2)) < 0.5 * self.config.lookahead_m):
+            self._corners = np.zeros((0, 2))            # a partial path's end: search on
 
     def _carrot(self, q2: Array, g2: Array, world: PlanarMap, off_q: Array) -> Array | None:
         """The point ``lookahead_m`` along the path, or the nearest in sight back to the
         first corner; None when even the first corner is out of sight."""
-        pts = np.vstack([q2[None], self._corners, g2[None]])
+        pts = np.vstack([q2[None], self._corners] + ([g2[None]] if self._complete else []))
         seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
         cum = np.concatenate([[0.0], np.cumsum(seg)])
         first = float(cum[1])
         want = min(self.config.lookahead_m, float(cum[-1]))
         tries = np.unique(np.clip([want, 0.5 * (want + first), first], 0.0, None))[::-1]
         cand = np.array([_along(pts, cum, s) for s in tries])
-        hit = np.any(blocked_by(np.broadcast_to(q2, cand.shape), cand, world.normals, off_q),
-                     axis=1)
+        hit = blocked(world, np.broadcast_to(q2, cand.shape), cand, off_q)
         ok = np.flatnonzero(~hit)
         return cand[ok[0]] if ok.size else None
 

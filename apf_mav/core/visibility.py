@@ -22,13 +22,13 @@ vertices outside every other grown polygon; two nodes are joined when the segmen
 them does not enter any polygon's interior (boundaries are free). The shortest path among
 polygons is a chain of such segments with polygon vertices as its corners, so A* over this
 graph (Euclidean heuristic, admissible and consistent) returns it. Edges are evaluated
-lazily, one expansion at a time, vectorised over the candidate nodes; the search stops
-after ``max_expansions`` expansions.
+lazily, one expansion at a time, vectorised over the candidate nodes (the open set is a
+dense array: the graph has at most a few hundred nodes); the search stops after
+``max_expansions`` expansions.
 """
 
 from __future__ import annotations
 
-import heapq
 import math
 from dataclasses import dataclass
 
@@ -52,7 +52,9 @@ class PlanarMap:
     radius and the clearance; ``hard`` (P, K): by the robot's radius alone (where the
     robot's centre would touch); padding rows hold ``_FAR``, an empty polygon ``-_FAR``.
     ``vertices``: the soft polygons' vertices, (V, 2); ``owner`` (V,): their polygon;
-    ``source`` (P,): each polygon's obstacle index in the planner's input.
+    ``source`` (P,): each polygon's obstacle index in the planner's input; ``centre``
+    (P, 2) and ``reach`` (P,): a disc holding each soft polygon (the segment tests'
+    prefilter).
     """
 
     normals: Array
@@ -61,17 +63,11 @@ class PlanarMap:
     vertices: Array
     owner: NDArray[np.int64]
     source: NDArray[np.int64]
+    centre: Array
+    reach: Array
 
     def __len__(self) -> int:
         return int(self.normals.shape[0])
-
-    def subset(self, keep: NDArray[np.int64]) -> PlanarMap:
-        """The map of polygons ``keep`` (indices into this map)."""
-        pos = np.full(len(self), -1, dtype=np.int64)
-        pos[keep] = np.arange(keep.size)
-        sel = pos[self.owner] >= 0
-        return PlanarMap(self.normals[keep], self.soft[keep], self.hard[keep],
-                         self.vertices[sel], pos[self.owner[sel]], self.source[keep])
 
 
 def _corner_normals(verts: Array) -> tuple[Array, Array]:
@@ -105,13 +101,17 @@ def _vertices(normals: Array, offsets: Array) -> Array:
     return np.stack([x, y], axis=1)
 
 
-def build_map(z: float | None, pos: Array, radius_m: Array,
+def build_map(z: float | None, pos: Array, vel: Array, radius_m: Array,
               polygons: tuple[Array | None, ...] | None, select: NDArray[np.int64],
-              r_soft: float, r_hard: float, circle_sides: int) -> PlanarMap:
+              r_soft: float, r_hard: float, circle_sides: int, sweep_s: float = 0.0) -> PlanarMap:
     """The planar map of the obstacles ``select`` (indices into ``pos``, (m, n)).
 
-    ``z``: the robot's height in 3-D (None in 2-D); ``radius_m`` (m,) sphere radii;
-    ``polygons`` as :class:`apf_mav.core.types.Obstacles`; growths ``r_soft >= r_hard >= 0``.
+    ``z``: the robot's height in 3-D (None in 2-D); ``vel`` (m, n) the obstacles'
+    velocities: with ``sweep_s > 0`` each soft polygon also covers the shape moved by
+    ``vel sweep_s`` (the region it sweeps in the next ``sweep_s`` seconds at constant
+    velocity: each half-plane's offset is the larger of the two positions'); ``radius_m``
+    (m,) sphere radii; ``polygons`` as :class:`apf_mav.core.types.Obstacles`; growths
+    ``r_soft >= r_hard >= 0``.
     """
     rows: list[tuple[Array, Array, Array, int]] = []
     k = circle_sides
@@ -123,7 +123,8 @@ def build_map(z: float | None, pos: Array, radius_m: Array,
         if verts is not None:
             nrm, pts = _corner_normals(np.asarray(verts, dtype=np.float64) + p2)
             c0 = np.einsum("ij,ij->i", nrm, pts)
-            rows.append((nrm, c0 + r_soft, c0 + r_hard, idx))
+            ahead = np.maximum(nrm @ (vel[idx, :2] * sweep_s), 0.0)
+            rows.append((nrm, c0 + ahead + r_soft, c0 + r_hard, idx))
             continue
         dz = 0.0 if z is None else z - float(pos[idx, 2])
         rad = float(radius_m[idx])
@@ -131,21 +132,26 @@ def build_map(z: float | None, pos: Array, radius_m: Array,
         if soft2 <= 0.0:
             continue
         c0 = ring @ p2
+        ahead = np.maximum(ring @ (vel[idx, :2] * sweep_s), 0.0)
         hard = c0 + math.sqrt(hard2) if hard2 > 0.0 else np.full(k, -_FAR)
-        rows.append((ring, c0 + math.sqrt(soft2), hard, idx))
+        rows.append((ring, c0 + ahead + math.sqrt(soft2), hard, idx))
     width = max((r[0].shape[0] for r in rows), default=1)
     p = len(rows)
     normals, soft = np.zeros((p, width, 2)), np.full((p, width), _FAR)
     hard = np.full((p, width), _FAR)
+    centre, reach = np.zeros((p, 2)), np.zeros(p)
     verts, owner = [], []
     for i, (nrm, cs, ch, _) in enumerate(rows):
         normals[i, :nrm.shape[0]], soft[i, :nrm.shape[0]], hard[i, :nrm.shape[0]] = nrm, cs, ch
-        verts.append(_vertices(nrm, cs))
+        v = _vertices(nrm, cs)
+        centre[i] = v.mean(axis=0)
+        reach[i] = float(np.max(np.linalg.norm(v - centre[i], axis=1))) + 1e-6
+        verts.append(v)
         owner.append(np.full(nrm.shape[0], i, dtype=np.int64))
     return PlanarMap(normals, soft, hard,
                      np.concatenate(verts) if verts else np.zeros((0, 2)),
                      np.concatenate(owner) if owner else np.zeros(0, np.int64),
-                     np.asarray([r[3] for r in rows], dtype=np.int64))
+                     np.asarray([r[3] for r in rows], dtype=np.int64), centre, reach)
 
 
 def inside(points: Array, normals: Array, offsets: Array) -> NDArray[np.bool_]:
@@ -156,20 +162,56 @@ def inside(points: Array, normals: Array, offsets: Array) -> NDArray[np.bool_]:
 
 
 def blocked_by(a: Array, b: Array, normals: Array, offsets: Array) -> NDArray[np.bool_]:
-    """(S, P): segment ``a[s] -> b[s]`` enters polygon p's interior (``offsets`` (P, K),
-    or (S, P, K) per segment). The parametric interval of the segment inside every
-    half-plane (Cyrus & Beck 1978) is not empty."""
+    """(S, P): segment ``a[s] -> b[s]`` enters polygon p's interior (``offsets`` (P, K)).
+    The parametric interval of the segment inside every half-plane (Cyrus & Beck 1978) is
+    not empty. Every pair is tested: the reference for :func:`blocked`."""
     if normals.shape[0] == 0 or a.shape[0] == 0:
         return np.zeros((a.shape[0], normals.shape[0]), bool)
     na = np.einsum("sd,pkd->spk", a, normals)
     nd = np.einsum("sd,pkd->spk", b - a, normals)
-    num = (offsets if offsets.ndim == 3 else offsets[None]) - EPS_M - na
-    with np.errstate(divide="ignore", invalid="ignore"):
+    return _clipped(offsets[None] - EPS_M - na, nd)
+
+
+def _clipped(num: Array, nd: Array) -> NDArray[np.bool_]:
+    """The Cyrus-Beck test over the last axis (the half-planes): some ``t`` in [0, 1]
+    has ``t nd < num`` for every half-plane (``num = c - EPS - n . a``, ``nd = n . (b -
+    a)``). A half-plane parallel to the segment (``nd = 0``) is taken as ``nd = -0``: it
+    puts the lower bound at ``-inf`` when the segment is inside it (``num > 0``, so also
+    the padding rows) and at ``+inf`` when outside."""
+    nd = np.where(nd == 0.0, -1e-300, nd)
+    with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
         ratio = num / nd
-    lo = np.max(np.where(nd < 0.0, ratio, -np.inf), axis=2, initial=-np.inf)
-    hi = np.min(np.where(nd > 0.0, ratio, np.inf), axis=2, initial=np.inf)
-    never = np.any((nd == 0.0) & (num <= 0.0), axis=2)
-    return (np.maximum(lo, 0.0) < np.minimum(hi, 1.0) - 1e-12) & ~never
+    back = nd < 0.0
+    lo = np.max(ratio, axis=-1, where=back, initial=0.0)
+    hi = np.min(ratio, axis=-1, where=~back, initial=1.0)
+    return lo < hi - 1e-12
+
+
+def blocked(world: PlanarMap, a: Array, b: Array, offsets: Array | None = None
+            ) -> NDArray[np.bool_]:
+    """(S,): segment ``a[s] -> b[s]`` enters some polygon of ``world`` (soft offsets, or
+    ``offsets`` (P, K)). Only the pairs whose segment passes within a polygon's ``reach``
+    of its centre are clipped: the same answer as :func:`blocked_by`, far cheaper when
+    most obstacles are far from most segments."""
+    off = world.soft if offsets is None else offsets
+    if len(world) == 0 or a.shape[0] == 0:
+        return np.zeros(a.shape[0], bool)
+    d = b - a                                               # (S, 2)
+    w = world.centre[None] - a[:, None]                     # (S, P, 2)
+    dd = np.einsum("sd,sd->s", d, d)
+    t = np.clip(np.einsum("spd,sd->sp", w, d) / np.where(dd > 0.0, dd, 1.0)[:, None], 0.0, 1.0)
+    gap = w - t[:, :, None] * d[:, None]
+    near = np.einsum("spd,spd->sp", gap, gap) < world.reach[None] ** 2
+    si, pi = np.nonzero(near)
+    out = np.zeros(a.shape[0], bool)
+    if si.size == 0:
+        return out
+    nrm = world.normals[pi]                                 # (C, K, 2)
+    na = np.einsum("cd,ckd->ck", a[si], nrm)
+    nd = np.einsum("cd,ckd->ck", d[si], nrm)
+    hit = _clipped(off[pi] - EPS_M - na, nd)
+    out[si[hit]] = True
+    return out
 
 
 def offsets_from(point: Array, world: PlanarMap) -> Array:
@@ -181,53 +223,106 @@ def offsets_from(point: Array, world: PlanarMap) -> Array:
 
 @dataclass(frozen=True, slots=True)
 class SearchResult:
-    """A* over one map: the path's corners (start excluded, goal last), whether a path
-    was found, and the number of expansions."""
+    """A* over one map: the path's corners after the start (the goal last when
+    ``complete``; else the path to the expanded node nearest the goal, an anytime answer
+    when the expansions ran out), whether a path was found (False when none exists),
+    whether it reaches the goal, and the number of expansions."""
 
     corners: Array
     found: bool
+    complete: bool
     expansions: int
+
+
+class PathSearch:
+    """A* on the visibility graph of ``world`` from ``start`` to ``goal`` (2,), resumable:
+    :meth:`expand` runs at most a given number of expansions, so a search can be spread
+    over several planner ticks. The start and the goal may lie inside soft polygons
+    (their edges then see those polygons' hard growth)."""
+
+    def __init__(self, start: Array, goal: Array, world: PlanarMap) -> None:
+        self.world = world
+        keep = ~np.any(inside(world.vertices, world.normals, world.soft), axis=1)
+        self.nodes = nodes = np.vstack([start[None], goal[None], world.vertices[keep]])
+        n = nodes.shape[0]
+        self._off_start = offsets_from(start, world)
+        self._off_goal = offsets_from(goal, world)
+        # every node's projection on every half-plane normal, once: a segment u -> v then
+        # costs (P, K) subtractions, n . a = proj[u], n . (b - a) = proj[v] - proj[u]
+        self._proj = np.einsum("nd,pkd->npk", nodes, world.normals)
+        self._h = np.linalg.norm(nodes - goal, axis=1)
+        self._g = np.full(n, np.inf)
+        self._g[0] = 0.0
+        self._f = np.full(n, np.inf)      # g + h of the open nodes (inf: closed or unseen)
+        self._f[0] = self._h[0]
+        self._parent = np.full(n, -1, dtype=np.int64)
+        self._closed = np.zeros(n, bool)
+        self.expansions = 0
+        self._nearest = 0
+        self.done = False
+
+    def expand(self, budget: int) -> bool:
+        """Run at most ``budget`` expansions; True once the search is over (the goal
+        reached, or the open set empty)."""
+        world, nodes, proj, f, g = self.world, self.nodes, self._proj, self._f, self._g
+        for _ in range(budget):
+            if self.done:
+                break
+            u = int(np.argmin(f))
+            if not math.isfinite(f[u]) or u == 1:
+                self.done = True
+                break
+            self._closed[u] = True
+            f[u] = np.inf
+            self.expansions += 1
+            if self._h[u] < self._h[self._nearest]:
+                self._nearest = u
+            cand = np.flatnonzero(~self._closed)
+            free = np.ones(cand.size, bool)
+            if len(world):
+                # only the (segment, polygon) pairs within the polygon's reach are clipped
+                d = nodes[cand] - nodes[u]
+                w = world.centre - nodes[u]
+                dw = d @ w.T                                        # (S, P)
+                dd = np.einsum("sd,sd->s", d, d)[:, None]
+                t = np.clip(dw / np.where(dd > 0.0, dd, 1.0), 0.0, 1.0)
+                gap2 = np.einsum("pd,pd->p", w, w)[None] - 2.0 * t * dw + t * t * dd
+                si, pi = np.nonzero(gap2 < world.reach[None] ** 2)
+                if si.size:
+                    base = (self._off_start if u == 0 else world.soft) - EPS_M - proj[u]
+                    num = base[pi]
+                    at_goal = cand[si] == 1
+                    if np.any(at_goal):    # relaxed at the goal too (and at the start)
+                        relax = (np.minimum(self._off_start, self._off_goal) if u == 0
+                                 else self._off_goal)
+                        num[at_goal] = (relax - EPS_M - proj[u])[pi[at_goal]]
+                    hit = _clipped(num, proj[cand[si], pi] - proj[u, pi])
+                    free[si[hit]] = False
+            vis = cand[free]
+            new = g[u] + np.linalg.norm(nodes[vis] - nodes[u], axis=1)
+            better = new < g[vis]
+            vis, new = vis[better], new[better]
+            g[vis], self._parent[vis], f[vis] = new, u, new + self._h[vis]
+        return self.done
+
+    def result(self) -> SearchResult:
+        """The path so far: to the goal when reached; when the expansions ran out first,
+        (anytime) to the expanded node nearest the goal; none when the search proved that
+        no path exists (the open set ran empty)."""
+        complete = math.isfinite(self._g[1])
+        end = 1 if complete else self._nearest
+        if end == 0 or (self.done and not complete):
+            return SearchResult(np.zeros((0, 2)), False, False, self.expansions)
+        chain, u = [], end
+        while u > 0:
+            chain.append(self.nodes[u])
+            u = int(self._parent[u])
+        return SearchResult(np.asarray(chain[::-1]), True, complete, self.expansions)
 
 
 def shortest_path(start: Array, goal: Array, world: PlanarMap,
                   max_expansions: int) -> SearchResult:
-    """A* on the visibility graph of ``world`` from ``start`` to ``goal`` (2,)."""
-    keep = ~np.any(inside(world.vertices, world.normals, world.soft), axis=1)
-    nodes = np.vstack([start[None], goal[None], world.vertices[keep]])
-    n = nodes.shape[0]
-    off_start, off_goal = offsets_from(start, world), offsets_from(goal, world)
-    g = np.full(n, np.inf)
-    parent = np.full(n, -1, dtype=np.int64)
-    closed = np.zeros(n, bool)
-    g[0] = 0.0
-    heap = [(float(np.linalg.norm(goal - start)), 0)]
-    expansions = 0
-    while heap and expansions < max_expansions:
-        _, u = heapq.heappop(heap)
-        if closed[u]:
-            continue
-        if u == 1:
-            break
-        closed[u] = True
-        expansions += 1
-        cand = np.flatnonzero(~closed)
-        ends = nodes[cand]
-        free = ~np.any(blocked_by(np.broadcast_to(nodes[u], ends.shape), ends, world.normals,
-                                  off_start if u == 0 else world.soft), axis=1)
-        to_goal = cand == 1
-        if np.any(to_goal):            # relaxed at the goal too (and at the start)
-            off = np.minimum(off_start, off_goal) if u == 0 else off_goal
-            free[to_goal] = not np.any(blocked_by(nodes[u][None], goal[None],
-                                                  world.normals, off))
-        for v, step in zip(cand[free].tolist(),
-                           np.linalg.norm(ends[free] - nodes[u], axis=1).tolist(), strict=True):
-            if g[u] + step < g[v]:
-                g[v], parent[v] = g[u] + step, u
-                heapq.heappush(heap, (g[v] + float(np.linalg.norm(goal - nodes[v])), v))
-    if not math.isfinite(g[1]):
-        return SearchResult(np.zeros((0, 2)), False, expansions)
-    chain, u = [], 1
-    while u > 0:
-        chain.append(nodes[u])
-        u = int(parent[u])
-    return SearchResult(np.asarray(chain[::-1]), True, expansions)
+    """:class:`PathSearch` run to its end or ``max_expansions`` expansions."""
+    search = PathSearch(start, goal, world)
+    search.expand(max_expansions)
+    return search.result()
