@@ -12,6 +12,10 @@ loaded machine still finishes.
   with the safety filter, the engagement machine's step, the setpoint, and its MAVLink 2
   SET_POSITION_TARGET_LOCAL_NED encoded with pymavlink (velocity + acceleration, type
   mask 3079), packed to bytes.
+- **subgoal tick** (``subgoal_tick_us``): ``Planner.step`` alone, 2-D, 10 obstacles (a
+  cup and 7 circles), at 50 Hz with ``[planner.subgoal]`` on at its default rates, so
+  the map rebuilds and searches (``apf_mav.core.subgoal``) fall in the p99; no naive
+  counterpart.
 - **kf_update** (``kf_update_us``): one measurement folded into an existing confirmed
   track (``TrackTable.ingest``: the Kalman predict to the stamp, gate and update).
 - **decode** (``decode_us``): one v1 track message (sphere, velocity, acceleration,
@@ -132,6 +136,36 @@ def bench_tick(n_obstacles: int, budget: TimingBudget, ndim: int = 3) -> dict[st
     return percentiles(time_calls(FullTick(n_obstacles), budget))
 
 
+def bench_subgoal_tick(budget: TimingBudget) -> dict[str, float | None]:
+    """p50/p99 microseconds of ``Planner.step`` at 50 Hz with ``[planner.subgoal]`` on
+    (default rates: the map every 0.2 s, a search every 1 s, 2 expansions a tick), 2-D,
+    10 obstacles: a cup of 3 walls with the goal behind it and 7 circles around; the
+    replanning ticks are the p99."""
+    from apf_mav.core.params import PlannerConfig
+    from apf_mav.core.planner import Obstacles, Planner, RobotState, TargetState
+
+    cfg = PlannerConfig.from_mapping({
+        "preset": "bench_tuned_yin2009",
+        "vehicle": {"max_speed_m_s": 4.0, "max_accel_m_s2": 4.0, "robot_radius_m": 0.5},
+        "goal_scaling": {"enabled": True}, "subgoal": {"enabled": True}})
+    planner = Planner(cfg, 2)
+    walls = [((8.25, 0.0), (0.25, 2.5)), ((6.5, 2.25), (2.0, 0.25)), ((6.5, -2.25), (2.0, 0.25))]
+    circles = [(3.0, 4.0), (3.0, -4.0), (10.0, 5.0), (10.0, -5.0), (12.0, 3.5), (5.0, 7.0),
+               (5.0, -7.0)]
+    pos = np.array([c for c, _ in walls] + circles, dtype=float)
+    polys = tuple(np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]]) for _, (hx, hy) in walls)
+    zeros = np.zeros_like(pos)
+    obstacles = Obstacles(pos, zeros, zeros.copy(), np.array([0.0] * 3 + [0.6] * 7),
+                          polys + (None,) * 7)
+    robot = RobotState(pos_m=np.array([4.0, 0.0]), vel_m_s=np.zeros(2))
+    goal = TargetState(np.array([12.25, 0.0]), np.zeros(2), np.zeros(2))
+
+    def tick(k: int) -> None:
+        planner.step(robot, goal, obstacles, 0.02 * k, 0.02)
+
+    return percentiles(time_calls(tick, budget))
+
+
 def bench_kf_update(budget: TimingBudget, ndim: int = 3) -> dict[str, float | None]:
     """p50/p99 microseconds of one Kalman predict + update of an existing track."""
     from apf_mav.estimation import Measurement
@@ -207,6 +241,7 @@ def run_compute(quick: bool, notes: list[str]) -> dict[str, Any]:
                                partial(bench_tick, n, budget))
         naive_ticks[str(n)] = _guard(f"naive tick with {n} obstacles", notes, null,
                                      partial(bench_naive_tick, n, budget))
+    subgoal = _guard("subgoal tick", notes, null, lambda: bench_subgoal_tick(budget))
     kf = _guard("Kalman update", notes, null, lambda: bench_kf_update(budget))
     naive_kf = _guard("naive Kalman update", notes, null,
                       lambda: percentiles(time_calls(naive_kf_update(), budget)))
@@ -215,6 +250,7 @@ def run_compute(quick: bool, notes: list[str]) -> dict[str, Any]:
         time_calls(naive_decode(_naive_decode_payload()), budget)))
     return {
         "tick_us": ticks,
+        "subgoal_tick_us": subgoal,
         "kf_update_us": kf,
         "decode_us": decode,
         "naive": {"tick_us": naive_ticks, "kf_update_us": naive_kf, "decode_us": naive_dec},

@@ -85,6 +85,10 @@ def compute_table(compute: Mapping[str, Any]) -> str:
         r = ratio.get("tick", {}).get(size)
         lines.append(f"| full tick, {size} obstacle{'s' if size != '1' else ''} "
                      f"| {p50} | {p99} | {n50} | {n99} | {_fmt(r, '.2f')} |")
+    if compute.get("subgoal_tick_us") is not None:
+        p50, p99 = _pq(compute.get("subgoal_tick_us"))
+        lines.append(f"| planner step with the subgoal search, 10 obstacles (2-D) | {p50} | "
+                     f"{p99} | – | – | – |")
     for key, label in (("kf_update_us", "Kalman predict + update, one track"),
                        ("decode_us", "decode + validate, one track message")):
         p50, p99 = _pq(compute.get(key))

@@ -16,8 +16,10 @@ Each tick (:meth:`SubgoalPlanner.update`):
    radius plus ``clearance_m`` (:mod:`apf_mav.core.visibility`); then, if the segment to
    the goal enters a grown polygon, the shortest path on the visibility graph (A*, at most
    ``max_expansions`` expansions);
-2. between replans the path is kept and pulled tight: a corner is dropped once the next
-   one (or the goal) is in sight;
+2. the search runs ``expansions_per_tick`` expansions a tick (a search is spread over
+   ticks; the path found last is flown meanwhile); the path is kept while its legs stay
+   clear (searched again every ``1 / search_rate_hz``) and pulled tight with each map
+   and each new path: a corner is dropped once the next one (or the goal) is in sight;
 3. the carrot is the point ``lookahead_m`` along the path from the robot, or the nearest
    point back to the first corner that is in sight; its velocity and acceleration are
    zero. When no corner is left (the goal in sight), or no path exists in the map, the
@@ -61,6 +63,7 @@ module's. A moving goal moves the path's last point; the same stall bound applie
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -128,17 +131,19 @@ class SubgoalPlanner:
             if float(np.linalg.norm(g2 - self._gave_up_at)) <= c.lookahead_m:
                 return None
             self._gave_up_at, self._stalls = None, 0
-        if t - self._t_map >= 1.0 / c.rate_hz - 1e-9:
+        fresh = t - self._t_map >= 1.0 / c.rate_hz - 1e-9
+        if fresh:
             self._t_map = t
             self._map = self._build(q, obstacles, clearance_m)
             self._replan(t, q2, g2)
         if self._search is not None:
-            self._advance()
+            fresh = self._advance() or fresh
         world = self._map
         if world is None or self._corners.shape[0] == 0:
             return None
         off_q = offsets_from(q2, world)
-        self._pull_tight(q2, g2, world, off_q, offsets_from(g2, world))
+        if fresh:                           # pulled tight with each map and each path
+            self._pull_tight(q2, g2, world, off_q, offsets_from(g2, world))
         carrot = self._carrot(q2, g2, world, off_q) if self._corners.shape[0] else None
         if carrot is None:                  # out of sight, or a partial path's end
             if self._search is None:
@@ -184,15 +189,16 @@ class SubgoalPlanner:
         self.searches += 1
         self._search = PathSearch(q2, g2, world)
 
-    def _advance(self) -> None:
+    def _advance(self) -> bool:
         """This tick's share of the search; its path once it is over (or out of
-        expansions: the anytime path to the node nearest the goal)."""
+        expansions: the anytime path to the node nearest the goal). True when a new path
+        was taken."""
         c, search = self.config, self._search
         if search is None:
-            return
+            return False
         left = c.max_expansions - search.expansions
         if not search.expand(min(c.expansions_per_tick, left)) and left > c.expansions_per_tick:
-            return
+            return False
         found = search.result()
         self._search = None
         self._complete = found.complete
@@ -200,6 +206,7 @@ class SubgoalPlanner:
             self._corners = np.zeros((0, 2))
         else:
             self._corners = found.corners[:-1] if found.complete else found.corners
+        return True
 
     def _clear(self, q2: Array, g2: Array, world: PlanarMap) -> bool:
         """The kept path's legs are all still clear."""
@@ -247,26 +254,31 @@ class SubgoalPlanner:
             self._corners = np.zeros((0, 2))            # a partial path's end: search on
 
     def _carrot(self, q2: Array, g2: Array, world: PlanarMap, off_q: Array) -> Array | None:
-        """The point ``lookahead_m`` along the path, or the nearest in sight back to the
-        first corner; None when even the first corner is out of sight."""
-        pts = np.vstack([q2[None], self._corners] + ([g2[None]] if self._complete else []))
-        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-        cum = np.concatenate([[0.0], np.cumsum(seg)])
-        first = float(cum[1])
-        want = min(self.config.lookahead_m, float(cum[-1]))
-        tries = np.unique(np.clip([want, 0.5 * (want + first), first], 0.0, None))[::-1]
-        cand = np.array([_along(pts, cum, s) for s in tries])
-        hit = blocked(world, np.broadcast_to(q2, cand.shape), cand, off_q)
+        """The point ``lookahead_m`` along the path, or else the nearest in sight back to
+        the first corner; None when even the first corner is out of sight."""
+        pts = [(float(q2[0]), float(q2[1]))] + [(float(x), float(y)) for x, y in self._corners]
+        if self._complete:
+            pts.append((float(g2[0]), float(g2[1])))
+        first = math.dist(pts[0], pts[1])
+        cands = [_walk(pts, self.config.lookahead_m)]
+        if math.dist(cands[0], pts[1]) > 1e-9 and self.config.lookahead_m > first:
+            cands += [_walk(pts, 0.5 * (self.config.lookahead_m + first)), pts[1][:2]]
+        ends = np.asarray(cands)
+        hit = blocked(world, np.broadcast_to(q2, ends.shape), ends, off_q)
         ok = np.flatnonzero(~hit)
-        return cand[ok[0]] if ok.size else None
+        return ends[ok[0]].copy() if ok.size else None
+
+
+def _walk(pts: list[tuple[float, float]], s: float) -> tuple[float, float]:
+    """The point at arc length ``s`` along the polyline ``pts`` (its end if shorter)."""
+    for (ax, ay), (bx, by) in itertools.pairwise(pts):
+        leg = math.hypot(bx - ax, by - ay)
+        if s <= leg and leg > 0.0:
+            return ax + (bx - ax) * s / leg, ay + (by - ay) * s / leg
+        s -= leg
+    return pts[-1][0], pts[-1][1]
 
 
 def _length(q2: Array, corners: Array) -> float:
     pts = np.vstack([q2[None], corners])
     return float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
-
-
-def _along(pts: Array, cum: Array, s: float) -> Array:
-    i = int(min(np.searchsorted(cum, s, side="right") - 1, pts.shape[0] - 2))
-    frac = 0.0 if cum[i + 1] == cum[i] else (s - cum[i]) / (cum[i + 1] - cum[i])
-    return np.asarray(pts[i] + min(max(frac, 0.0), 1.0) * (pts[i + 1] - pts[i]))

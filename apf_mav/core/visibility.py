@@ -29,6 +29,7 @@ dense array: the graph has at most a few hundred nodes); the search stops after
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -70,9 +71,13 @@ class PlanarMap:
         return int(self.normals.shape[0])
 
 
-def _corner_normals(verts: Array) -> tuple[Array, Array]:
-    """Outward normals (k, 2) of a convex polygon's edges with its corners' tangent
-    normals between them, and the vertex (k, 2) each half-plane passes through."""
+@functools.lru_cache(maxsize=512)
+def _corner_rows(key: bytes, count: int) -> tuple[Array, Array]:
+    """Outward normals (k, 2) of a convex polygon's edges (vertices ``key``: ``count``
+    float64 (x, y) pairs relative to its origin) with its corners' tangent normals between
+    them, and each half-plane's offset ``n . vertex`` (k,) relative to the origin. Cached:
+    an obstacle's shape is the same array tick after tick."""
+    verts = np.frombuffer(key, dtype=np.float64).reshape(count, 2)
     area2 = float(np.sum(verts[:, 0] * np.roll(verts[:, 1], -1)
                          - np.roll(verts[:, 0], -1) * verts[:, 1]))
     if area2 < 0.0:
@@ -89,16 +94,26 @@ def _corner_normals(verts: Array) -> tuple[Array, Array]:
             normals.append(ang[i] + turn * j / steps)
             points.append(verts[(i + 1) % len(verts)])
     a = np.asarray(normals)
-    return np.stack([np.cos(a), np.sin(a)], axis=1), np.asarray(points)
+    nrm = np.stack([np.cos(a), np.sin(a)], axis=1)
+    nrm.setflags(write=False)
+    c0 = np.einsum("ij,ij->i", nrm, np.asarray(points))
+    c0.setflags(write=False)
+    return nrm, c0
 
 
-def _vertices(normals: Array, offsets: Array) -> Array:
-    """The vertices of ``n_k . x <= c_k`` (consecutive, non-parallel lines), (k, 2)."""
-    n2, c2 = np.roll(normals, -1, axis=0), np.roll(offsets, -1)
-    det = normals[:, 0] * n2[:, 1] - normals[:, 1] * n2[:, 0]
-    x = (offsets * n2[:, 1] - c2 * normals[:, 1]) / det
-    y = (normals[:, 0] * c2 - n2[:, 0] * offsets) / det
-    return np.stack([x, y], axis=1)
+def _vertices(normals: Array, offsets: Array, count: NDArray[np.int64]) -> Array:
+    """(P, W, 2): vertex j of polygon p, where half-planes j and j + 1 (mod its
+    ``count``) meet; rows past ``count`` are garbage (masked by the caller)."""
+    width = normals.shape[1]
+    j = np.arange(width)[None, :]
+    nxt = np.where(j + 1 < count[:, None], j + 1, 0)
+    rows = np.arange(normals.shape[0])[:, None]
+    n2, c2 = normals[rows, nxt], offsets[rows, nxt]
+    det = normals[..., 0] * n2[..., 1] - normals[..., 1] * n2[..., 0]
+    det = np.where(np.abs(det) > 1e-12, det, 1.0)
+    x = (offsets * n2[..., 1] - c2 * normals[..., 1]) / det
+    y = (normals[..., 0] * c2 - n2[..., 0] * offsets) / det
+    return np.stack([x, y], axis=-1)
 
 
 def build_map(z: float | None, pos: Array, vel: Array, radius_m: Array,
@@ -111,47 +126,55 @@ def build_map(z: float | None, pos: Array, vel: Array, radius_m: Array,
     ``vel sweep_s`` (the region it sweeps in the next ``sweep_s`` seconds at constant
     velocity: each half-plane's offset is the larger of the two positions'); ``radius_m``
     (m,) sphere radii; ``polygons`` as :class:`apf_mav.core.types.Obstacles`; growths
-    ``r_soft >= r_hard >= 0``.
+    ``r_soft >= r_hard >= 0``. Vectorised over the circles; the polygons' half-planes come
+    from a cache keyed by their vertices.
     """
-    rows: list[tuple[Array, Array, Array, int]] = []
+    is_poly = np.zeros(select.size, bool)
+    if polygons is not None:
+        is_poly = np.array([polygons[i] is not None for i in select.tolist()], dtype=bool)
+    circ, poly = select[~is_poly], select[is_poly]
+    # circles: the regular K-gon of each cross-section
     k = circle_sides
     ang = 2.0 * math.pi * np.arange(k) / k
     ring = np.stack([np.cos(ang), np.sin(ang)], axis=1)
-    for idx in select.tolist():
-        verts = None if polygons is None else polygons[idx]
-        p2 = pos[idx, :2]
-        if verts is not None:
-            nrm, pts = _corner_normals(np.asarray(verts, dtype=np.float64) + p2)
-            c0 = np.einsum("ij,ij->i", nrm, pts)
-            ahead = np.maximum(nrm @ (vel[idx, :2] * sweep_s), 0.0)
-            rows.append((nrm, c0 + ahead + r_soft, c0 + r_hard, idx))
-            continue
-        dz = 0.0 if z is None else z - float(pos[idx, 2])
-        rad = float(radius_m[idx])
-        soft2, hard2 = (rad + r_soft) ** 2 - dz * dz, (rad + r_hard) ** 2 - dz * dz
-        if soft2 <= 0.0:
-            continue
-        c0 = ring @ p2
-        ahead = np.maximum(ring @ (vel[idx, :2] * sweep_s), 0.0)
-        hard = c0 + math.sqrt(hard2) if hard2 > 0.0 else np.full(k, -_FAR)
-        rows.append((ring, c0 + ahead + math.sqrt(soft2), hard, idx))
-    width = max((r[0].shape[0] for r in rows), default=1)
-    p = len(rows)
-    normals, soft = np.zeros((p, width, 2)), np.full((p, width), _FAR)
-    hard = np.full((p, width), _FAR)
-    centre, reach = np.zeros((p, 2)), np.zeros(p)
-    verts, owner = [], []
-    for i, (nrm, cs, ch, _) in enumerate(rows):
-        normals[i, :nrm.shape[0]], soft[i, :nrm.shape[0]], hard[i, :nrm.shape[0]] = nrm, cs, ch
-        v = _vertices(nrm, cs)
-        centre[i] = v.mean(axis=0)
-        reach[i] = float(np.max(np.linalg.norm(v - centre[i], axis=1))) + 1e-6
-        verts.append(v)
-        owner.append(np.full(nrm.shape[0], i, dtype=np.int64))
-    return PlanarMap(normals, soft, hard,
-                     np.concatenate(verts) if verts else np.zeros((0, 2)),
-                     np.concatenate(owner) if owner else np.zeros(0, np.int64),
-                     np.asarray([r[3] for r in rows], dtype=np.int64), centre, reach)
+    dz = np.zeros(circ.size) if z is None else z - pos[circ, 2]
+    soft2 = (radius_m[circ] + r_soft) ** 2 - dz * dz
+    keep = soft2 > 0.0
+    circ, soft2, dz = circ[keep], soft2[keep], dz[keep]
+    hard2 = (radius_m[circ] + r_hard) ** 2 - dz * dz
+    shapes = [_corner_rows(np.ascontiguousarray(polygons[i], dtype=np.float64).tobytes(),
+                           int(np.shape(polygons[i])[0]))
+              for i in poly.tolist()] if polygons is not None else []
+    width = max([k if circ.size else 1, *(nrm.shape[0] for nrm, _ in shapes)])
+    nc, npoly = circ.size, len(shapes)
+    p = nc + npoly
+    normals = np.zeros((p, width, 2))
+    c0 = np.full((p, width), _FAR)
+    count = np.full(p, k, dtype=np.int64)
+    normals[:nc, :k] = ring
+    c0[:nc, :k] = pos[circ, :2] @ ring.T
+    for i, (nrm, rel) in enumerate(shapes):
+        row = nc + i
+        normals[row, :nrm.shape[0]] = nrm
+        c0[row, :nrm.shape[0]] = rel + nrm @ pos[poly[i], :2]
+        count[row] = nrm.shape[0]
+    valid = np.arange(width)[None, :] < count[:, None]
+    grow_soft = np.concatenate([np.sqrt(soft2), np.full(npoly, r_soft)])
+    grow_hard = np.concatenate([np.sqrt(np.maximum(hard2, 0.0)), np.full(npoly, r_hard)])
+    src = np.concatenate([circ, poly]).astype(np.int64)
+    ahead = np.maximum(np.einsum("pkd,pd->pk", normals, vel[src, :2] * sweep_s), 0.0)
+    soft = np.where(valid, c0 + ahead + grow_soft[:, None], _FAR)
+    hard = np.where(valid, c0 + grow_hard[:, None], _FAR)
+    if nc:
+        hard[:nc] = np.where((hard2 > 0.0)[:, None], hard[:nc], -_FAR)
+        hard[:nc, k:] = _FAR
+    verts = _vertices(normals, soft, count)
+    owner = np.broadcast_to(np.arange(p)[:, None], (p, width))
+    centre = np.where(valid[..., None], verts, 0.0).sum(axis=1) / count[:, None]
+    spread = np.linalg.norm(verts - centre[:, None], axis=2)
+    reach = np.max(np.where(valid, spread, 0.0), axis=1, initial=0.0) + 1e-6
+    return PlanarMap(normals, soft, hard, verts[valid], owner[valid].astype(np.int64), src,
+                     centre, reach)
 
 
 def inside(points: Array, normals: Array, offsets: Array) -> NDArray[np.bool_]:
@@ -196,6 +219,9 @@ def blocked(world: PlanarMap, a: Array, b: Array, offsets: Array | None = None
     off = world.soft if offsets is None else offsets
     if len(world) == 0 or a.shape[0] == 0:
         return np.zeros(a.shape[0], bool)
+    if a.shape[0] * len(world) <= 64:           # few pairs: clip them all
+        return np.any(_clipped(off[None] - EPS_M - np.einsum("sd,pkd->spk", a, world.normals),
+                               np.einsum("sd,pkd->spk", b - a, world.normals)), axis=1)
     d = b - a                                               # (S, 2)
     w = world.centre[None] - a[:, None]                     # (S, P, 2)
     dd = np.einsum("sd,sd->s", d, d)

@@ -123,5 +123,6 @@ def test_grown_polygons_contain_the_grown_shapes(w, ang: float, frac: float) -> 
                 else:
                     hi = mid
             p = pos[i] + lo * d
-        row = world_map.normals[i] @ p - world_map.soft[i]
+        r = int(np.flatnonzero(world_map.source == i)[0])
+        row = world_map.normals[r] @ p - world_map.soft[r]
         assert np.all(row <= 1e-6), (i, row)
