@@ -151,8 +151,9 @@ def build_map(z: float | None, pos: Array, vel: Array, radius_m: Array,
     normals = np.zeros((p, width, 2))
     c0 = np.full((p, width), _FAR)
     count = np.full(p, k, dtype=np.int64)
-    normals[:nc, :k] = ring
-    c0[:nc, :k] = pos[circ, :2] @ ring.T
+    if nc:
+        normals[:nc, :k] = ring
+        c0[:nc, :k] = pos[circ, :2] @ ring.T
     for i, (nrm, rel) in enumerate(shapes):
         row = nc + i
         normals[row, :nrm.shape[0]] = nrm

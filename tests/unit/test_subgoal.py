@@ -104,6 +104,8 @@ def test_a_3d_sphere_enters_the_map_only_where_it_cuts_the_robots_height() -> No
     w = build_map(-10.0, pos, np.zeros_like(pos), np.array([1.0, 1.0]), None,
                   np.arange(2), 0.5, 0.5, 8)
     assert w.source.tolist() == [0]          # the second is 3 m below: 1.5 m reach
+    assert len(build_map(-10.0, pos[1:], np.zeros((1, 3)), np.ones(1), None, np.arange(1),
+                         0.5, 0.5, 8)) == 0   # nothing at this height: an empty map
     # its cross-section at the robot's height: radius sqrt((1 + 0.5)^2 - 0) = 1.5
     assert np.max(w.soft[0] - w.normals[0] @ pos[0, :2]) == pytest.approx(1.5)
 
@@ -114,7 +116,8 @@ def test_a_3d_sphere_enters_the_map_only_where_it_cuts_the_robots_height() -> No
 def test_a_robot_that_makes_no_progress_gives_up_within_the_bound() -> None:
     """A robot that never moves (the field failing to track the carrot): a stall every
     stall_s, the map grown by clearance_m each time, and after max_stalls + 1 stalls no
-    subgoal for good: within (max_stalls + 1) stall_s plus one replanning period."""
+    subgoal for good: within (max_stalls + 1) stall_s of the first path, plus one map
+    period (stalls are counted when the map is rebuilt)."""
     cfg = SubgoalConfig(enabled=True, stall_s=2.0, max_stalls=2, rate_hz=5.0)
     sub = SubgoalPlanner(cfg, 0.5, 2)
     q = np.zeros(2)
@@ -126,8 +129,8 @@ def test_a_robot_that_makes_no_progress_gives_up_within_the_bound() -> None:
     given = [i for i, a in enumerate(answers) if a is not None]
     assert given and sub.gave_up
     assert sub.stalls == cfg.max_stalls + 1
-    last = 0.1 * given[-1]
-    assert last <= (cfg.max_stalls + 1) * cfg.stall_s + 1.0 / cfg.rate_hz + 1e-9
+    span = 0.1 * (given[-1] - given[0])
+    assert span <= (cfg.max_stalls + 1) * cfg.stall_s + 1.0 / cfg.rate_hz + 1e-9
     assert all(a is None for a in answers[given[-1] + 1:])
     # a goal that moves on by more than the lookahead is a new task: subgoals again
     moved = TargetState(WALL_GOAL + np.array([0.0, cfg.lookahead_m + 1.0]), np.zeros(2),
