@@ -47,6 +47,7 @@ class SubgoalConfig(Section):
     rate_hz: float = num(5.0, (0.1, 1000.0))
     search_rate_hz: float = num(1.0, (0.01, 1000.0))
     clearance_m: float = num(0.5, NONNEG)
+    moving_clearance_m: float = num(0.1, NONNEG)
     lookahead_m: float = num(3.0, POS)
     window_m: float = num(30.0, POS)
     max_obstacles: int = num(12, (1, 64))

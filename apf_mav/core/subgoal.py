@@ -13,7 +13,10 @@ Each tick (:meth:`SubgoalPlanner.update`):
 1. every ``1 / rate_hz`` seconds, the map: the obstacles slower than
    ``max_obstacle_speed_m_s`` within ``window_m`` (surface distance), the nearest
    ``max_obstacles`` of them, as convex polygons in the x-y plane grown by the robot's
-   radius plus ``clearance_m`` (:mod:`apf_mav.core.visibility`); then, if the segment to
+   radius plus ``clearance_m`` (moving ones, faster than 0.05 m/s, by
+   ``moving_clearance_m`` only, so that passing obstacles do not close the map's
+   corridors; with ``sweep_s > 0`` also over the region they sweep in that time)
+   (:mod:`apf_mav.core.visibility`); then, if the segment to
    the goal enters a grown polygon, the shortest path on the visibility graph (A*, at most
    ``max_expansions`` expansions);
 2. the search runs ``expansions_per_tick`` expansions a tick (a search is spread over
@@ -81,6 +84,8 @@ from apf_mav.core.visibility import (
 
 Array = NDArray[np.float64]
 SUBGOAL = "subgoal"
+#: Obstacles slower than this (m/s) count as still: grown by the full clearance.
+STILL_M_S = 0.05
 
 
 class SubgoalPlanner:
@@ -228,7 +233,11 @@ class SubgoalPlanner:
         if idx.size > c.max_obstacles:
             part = np.argpartition(clearance_m[idx], c.max_obstacles - 1)[:c.max_obstacles]
             idx = idx[part]
-        grow = self.robot_radius_m + c.clearance_m * (1 + self._stalls)
+        # still obstacles grown by the clearance (more after each stall); moving ones by
+        # moving_clearance_m only: they pass, and must not close the map's corridors
+        still = speed[idx] <= STILL_M_S
+        grow = self.robot_radius_m + np.where(still, c.clearance_m * (1 + self._stalls),
+                                              c.moving_clearance_m)
         world = build_map(None if self.ndim == 2 else float(q[2]), obs.pos_m, obs.vel_m_s,
                           obs.radius_m, obs.polygons, idx.astype(np.int64), grow,
                           self.robot_radius_m, c.circle_sides, c.sweep_s)

@@ -87,7 +87,8 @@ class PlanStep:
     implicit solution); ``repulsing``: obstacles whose repulsion is active;
     ``min_clearance_m``: smallest surface-to-surface distance robot-obstacle (``inf``
     without obstacles, negative when overlapping); ``mode``: 'field', 'waiting' or
-    'escape' (section 2.4); ``converged``: False when the implicit solve did not converge
+    'escape' (section 2.4), or 'subgoal' (``[planner.subgoal]``); ``converged``: False
+    when the implicit solve did not converge
     (the best iterate is used; explicit steps are always True); ``active`` (m,) bool:
     which obstacles repulse (same order as the input obstacles); ``safety``: the safety
     filter's report (None while no filter is configured); ``clearance_m`` (m,): each

@@ -118,7 +118,8 @@ def _vertices(normals: Array, offsets: Array, count: NDArray[np.int64]) -> Array
 
 def build_map(z: float | None, pos: Array, vel: Array, radius_m: Array,
               polygons: tuple[Array | None, ...] | None, select: NDArray[np.int64],
-              r_soft: float, r_hard: float, circle_sides: int, sweep_s: float = 0.0) -> PlanarMap:
+              r_soft: float | Array, r_hard: float, circle_sides: int,
+              sweep_s: float = 0.0) -> PlanarMap:
     """The planar map of the obstacles ``select`` (indices into ``pos``, (m, n)).
 
     ``z``: the robot's height in 3-D (None in 2-D); ``vel`` (m, n) the obstacles'
@@ -126,19 +127,22 @@ def build_map(z: float | None, pos: Array, vel: Array, radius_m: Array,
     ``vel sweep_s`` (the region it sweeps in the next ``sweep_s`` seconds at constant
     velocity: each half-plane's offset is the larger of the two positions'); ``radius_m``
     (m,) sphere radii; ``polygons`` as :class:`apf_mav.core.types.Obstacles`; growths
-    ``r_soft >= r_hard >= 0``. Vectorised over the circles; the polygons' half-planes come
+    ``r_soft >= r_hard >= 0`` (``r_soft`` one value, or one per entry of ``select``).
+    Vectorised over the circles; the polygons' half-planes come
     from a cache keyed by their vertices.
     """
     is_poly = np.zeros(select.size, bool)
     if polygons is not None:
         is_poly = np.array([polygons[i] is not None for i in select.tolist()], dtype=bool)
+    soft_r = np.broadcast_to(np.asarray(r_soft, dtype=np.float64), select.shape)
     circ, poly = select[~is_poly], select[is_poly]
+    soft_c, soft_p = soft_r[~is_poly], soft_r[is_poly]
     # circles: the regular K-gon of each cross-section
     k = circle_sides
     ang = 2.0 * math.pi * np.arange(k) / k
     ring = np.stack([np.cos(ang), np.sin(ang)], axis=1)
     dz = np.zeros(circ.size) if z is None else z - pos[circ, 2]
-    soft2 = (radius_m[circ] + r_soft) ** 2 - dz * dz
+    soft2 = (radius_m[circ] + soft_c) ** 2 - dz * dz
     keep = soft2 > 0.0
     circ, soft2, dz = circ[keep], soft2[keep], dz[keep]
     hard2 = (radius_m[circ] + r_hard) ** 2 - dz * dz
@@ -160,7 +164,7 @@ def build_map(z: float | None, pos: Array, vel: Array, radius_m: Array,
         c0[row, :nrm.shape[0]] = rel + nrm @ pos[poly[i], :2]
         count[row] = nrm.shape[0]
     valid = np.arange(width)[None, :] < count[:, None]
-    grow_soft = np.concatenate([np.sqrt(soft2), np.full(npoly, r_soft)])
+    grow_soft = np.concatenate([np.sqrt(soft2), soft_p])
     grow_hard = np.concatenate([np.sqrt(np.maximum(hard2, 0.0)), np.full(npoly, r_hard)])
     src = np.concatenate([circ, poly]).astype(np.int64)
     ahead = np.maximum(np.einsum("pkd,pd->pk", normals, vel[src, :2] * sweep_s), 0.0)
