@@ -11,6 +11,12 @@ once from its config section). The three:
 - :class:`GeCui2002` and :class:`Khatib1986`: the baselines (``apf_mav.core.baselines``),
   which do not depend on the robot acceleration.
 
+Every model adds, when configured, the goal's acceleration fed forward through the mass,
+``F_ff = m a_g`` (``[planner.scheme] goal_accel_feedforward``: the attraction then needs
+no position error to accelerate the robot with the goal), and scales its repulsion by the
+goal factor of :mod:`apf_mav.core.goal_scaling` (``[planner.goal_scaling]``, measured to
+``FieldInput.final_goal``).
+
 Inputs are trusted: the planner checked them (``apf_mav.core.types.checked_inputs``).
 """
 

@@ -19,6 +19,13 @@ adds the ``a``-dependent terms, (18) and (31) F_rep_q3, (33), which are cheap.
    Newton's method from the warm start, with a dogleg trust region
    (:func:`newton_balance`).
 
+With ``[planner.goal_scaling]`` the repulsion is ``f F_rep(a) - U(a) G``
+(:mod:`apf_mav.core.goal_scaling`); ``U`` is affine in ``a`` while the cases hold, so the
+affine form and the Jacobian carry over (``J' = f J - G w^T``, ``c' = f c - U0 G``). With
+``[planner.scheme] goal_accel_feedforward`` the constant ``m a_g`` joins ``f_qv``: for
+``k = 2`` without repulsion the closed form becomes ``a = a_g + (F_att_q + F_att_v) / (m +
+2 alpha_a)`` (no lag behind a goal at constant acceleration).
+
 A closed-form answer is accepted only if its residual ``|a - F(a)/m|`` is at most
 ``tol max(1, |a|)``: that one ``a``-dependent evaluation checks the cases it assumed and the
 magnitude caps. With the paper's exact switch a root need not exist (F jumps by
