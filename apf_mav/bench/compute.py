@@ -138,16 +138,18 @@ def bench_tick(n_obstacles: int, budget: TimingBudget, ndim: int = 3) -> dict[st
 
 def bench_subgoal_tick(budget: TimingBudget) -> dict[str, float | None]:
     """p50/p99 microseconds of ``Planner.step`` at 50 Hz with ``[planner.subgoal]`` on
-    (default rates: the map every 0.2 s, a search every 1 s, 2 expansions a tick), 2-D,
-    10 obstacles: a cup of 3 walls with the goal behind it and 7 circles around; the
-    replanning ticks are the p99."""
+    (default rates: the map every 0.2 s, a search every 1 s, 100 expansions a second: 2 a
+    tick), 2-D, 10 obstacles: a cup of 3 walls with the goal behind it and 7 circles
+    around, the robot held inside the cup; the replanning ticks are the p99."""
     from apf_mav.core.params import PlannerConfig
     from apf_mav.core.planner import Obstacles, Planner, RobotState, TargetState
 
     cfg = PlannerConfig.from_mapping({
         "preset": "bench_tuned_yin2009",
         "vehicle": {"max_speed_m_s": 4.0, "max_accel_m_s2": 4.0, "robot_radius_m": 0.5},
-        "goal_scaling": {"enabled": True}, "subgoal": {"enabled": True}})
+        # the robot is held still: no stall counted (it would give up after 3 stalls and
+        # the rest would time the given-up state)
+        "goal_scaling": {"enabled": True}, "subgoal": {"enabled": True, "stall_s": 1e9}})
     planner = Planner(cfg, 2)
     walls = [((8.25, 0.0), (0.25, 2.5)), ((6.5, 2.25), (2.0, 0.25)), ((6.5, -2.25), (2.0, 0.25))]
     circles = [(3.0, 4.0), (3.0, -4.0), (10.0, 5.0), (10.0, -5.0), (12.0, 3.5), (5.0, 7.0),

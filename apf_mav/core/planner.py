@@ -146,7 +146,7 @@ class Planner:
         view = ObstacleView(obstacles.pos_m, obstacles.vel_m_s, obstacles.acc_m_s2,
                             _bounding_radius(obstacles), bnd.clearance_m, obstacles.polygons)
         carrot = (None if self._subgoal is None else
-                  self._subgoal.update(t_s, q, goal, obstacles, bnd.clearance_m))
+                  self._subgoal.update(t_s, dt_s, q, goal, obstacles, bnd.clearance_m))
         if carrot is not None:          # the subgoal search leads; section 2.4 starts afresh
             self._monitor.reset()
             guidance = Guidance(SUBGOAL, carrot)

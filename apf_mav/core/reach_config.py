@@ -52,7 +52,7 @@ class SubgoalConfig(Section):
     window_m: float = num(30.0, POS)
     max_obstacles: int = num(12, (1, 64))
     max_expansions: int = num(64, (1, 100_000))
-    expansions_per_tick: int = num(2, (1, 100_000))
+    expansions_per_s: float = num(100.0, (1.0, 1e6))
     max_obstacle_speed_m_s: float = num(0.5, NONNEG)
     sweep_s: float = num(0.0, NONNEG)
     circle_sides: int = num(8, (4, 32))

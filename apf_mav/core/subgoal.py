@@ -19,8 +19,9 @@ Each tick (:meth:`SubgoalPlanner.update`):
    (:mod:`apf_mav.core.visibility`); then, if the segment to
    the goal enters a grown polygon, the shortest path on the visibility graph (A*, at most
    ``max_expansions`` expansions);
-2. the search runs ``expansions_per_tick`` expansions a tick (a search is spread over
-   ticks; the path found last is flown meanwhile); the path is kept while its legs stay
+2. the search runs ``expansions_per_s`` expansions a second, ``ceil(expansions_per_s
+   dt)`` a tick (a search is spread over ticks, on the ticks that do not rebuild the map;
+   the path found last is flown meanwhile); the path is kept while its legs stay
    clear (searched again every ``1 / search_rate_hz``) and pulled tight with each map
    and each new path: a corner is dropped once the next one (or the goal) is in sight;
 3. the carrot is the point ``lookahead_m`` along the path from the robot, or the nearest
@@ -32,8 +33,9 @@ Termination
 -----------
 *Each tick is bounded.* Selection is O(M) in the obstacle count (``argpartition``); the
 map has at most ``max_obstacles`` polygons of at most ``K = max(circle_sides, v + 3v)``
-half-planes (``v`` a polygon's vertex count: each corner adds at most 3 tangents); A*
-expands at most ``max_expansions`` nodes, each expansion one vectorised test of at most
+half-planes (``v`` a polygon's vertex count: each corner adds at most 3 tangents); a tick
+either rebuilds the map or runs at most ``ceil(expansions_per_s dt)`` A* expansions (and
+a search at most ``max_expansions``), each one vectorised test of at most
 ``N = 2 + max_obstacles K`` segments against the polygons. Nothing depends on M beyond the
 selection; the compute table (``apf-mav bench``) measures a replanning tick.
 
@@ -113,6 +115,7 @@ class SubgoalPlanner:
         self._complete = True
         self._t_map = self._t_search = -math.inf
         self._search: PathSearch | None = None
+        self._due = False                     # a search wanted (started on a map-free tick)
         self._best = (math.inf, 0.0)          # (path length, since when)
         self._stalls = 0
         self.searches = 0
@@ -127,22 +130,27 @@ class SubgoalPlanner:
     def gave_up(self) -> bool:
         return self._gave_up_at is not None
 
-    def update(self, t: float, q: Array, goal: TargetState, obstacles: Obstacles,
+    def update(self, t: float, dt: float, q: Array, goal: TargetState, obstacles: Obstacles,
                clearance_m: Array) -> TargetState | None:
-        """The carrot to track at time ``t`` (s), or None to track the goal itself."""
+        """The carrot to track at time ``t`` (s) for the interval ``dt`` (s), or None to
+        track the goal itself."""
         c = self.config
         g2, q2 = goal.pos_m[:2], q[:2]
         if self._gave_up_at is not None:
             if float(np.linalg.norm(g2 - self._gave_up_at)) <= c.lookahead_m:
                 return None
             self._gave_up_at, self._stalls = None, 0
+        # a tick does the map's work or the search's, never both (the cost of one tick)
         fresh = t - self._t_map >= 1.0 / c.rate_hz - 1e-9
         if fresh:
             self._t_map = t
             self._map = self._build(q, obstacles, clearance_m)
             self._replan(t, q2, g2)
-        if self._search is not None:
-            fresh = self._advance() or fresh
+        else:
+            if self._due and self._search is None and self._map is not None:
+                self._start(t, q2, g2, self._map)
+            if self._search is not None:
+                fresh = self._advance(max(1, math.ceil(c.expansions_per_s * dt - 1e-9)))
         world = self._map
         if world is None or self._corners.shape[0] == 0:
             return None
@@ -151,8 +159,7 @@ class SubgoalPlanner:
             self._pull_tight(q2, g2, world, off_q, offsets_from(g2, world))
         carrot = self._carrot(q2, g2, world, off_q) if self._corners.shape[0] else None
         if carrot is None:                  # out of sight, or a partial path's end
-            if self._search is None:
-                self._start(t, q2, g2, world)
+            self._due = self._search is None
             return None
         pos = goal.pos_m.copy()
         pos[:2] = carrot
@@ -168,12 +175,12 @@ class SubgoalPlanner:
         if world is None or not blocked(world, q2[None], g2[None], np.minimum(
                 offsets_from(q2, world), offsets_from(g2, world)))[0]:
             self._corners, self._complete, self._search = np.zeros((0, 2)), True, None
-            self._best = (math.inf, t)
+            self._best, self._due = (math.inf, t), False
             return
         if self._search is None and (
                 self._corners.shape[0] == 0 or t - self._t_search >= 1.0 / c.search_rate_hz - 1e-9
                 or not self._clear(q2, g2, world)):
-            self._start(t, q2, g2, world)
+            self._due = True                 # started on the next tick
         if self._corners.shape[0] == 0:
             return
         length = _length(q2, self._corners) + (
@@ -189,12 +196,12 @@ class SubgoalPlanner:
                 self._corners = np.zeros((0, 2))
 
     def _start(self, t: float, q2: Array, g2: Array, world: PlanarMap) -> None:
-        """A new search from here (run ``expansions_per_tick`` at a time)."""
-        self._t_search = t
+        """A new search from here (run a few expansions a tick by :meth:`_advance`)."""
+        self._t_search, self._due = t, False
         self.searches += 1
         self._search = PathSearch(q2, g2, world)
 
-    def _advance(self) -> bool:
+    def _advance(self, budget: int) -> bool:
         """This tick's share of the search; its path once it is over (or out of
         expansions: the anytime path to the node nearest the goal). True when a new path
         was taken."""
@@ -202,7 +209,7 @@ class SubgoalPlanner:
         if search is None:
             return False
         left = c.max_expansions - search.expansions
-        if not search.expand(min(c.expansions_per_tick, left)) and left > c.expansions_per_tick:
+        if not search.expand(min(budget, left)) and left > budget:
             return False
         found = search.result()
         self._search = None

@@ -125,7 +125,7 @@ def test_a_robot_that_makes_no_progress_gives_up_within_the_bound() -> None:
     clear = np.array([5.7])
     answers = []
     for k in range(200):
-        answers.append(sub.update(0.1 * k, q, goal, WALL, clear))
+        answers.append(sub.update(0.1 * k, 0.1, q, goal, WALL, clear))
     given = [i for i, a in enumerate(answers) if a is not None]
     assert given and sub.gave_up
     assert sub.stalls == cfg.max_stalls + 1
@@ -135,7 +135,7 @@ def test_a_robot_that_makes_no_progress_gives_up_within_the_bound() -> None:
     # a goal that moves on by more than the lookahead is a new task: subgoals again
     moved = TargetState(WALL_GOAL + np.array([0.0, cfg.lookahead_m + 1.0]), np.zeros(2),
                         np.zeros(2))
-    assert any(sub.update(20.0 + 0.1 * k, q, moved, WALL, clear) is not None
+    assert any(sub.update(20.0 + 0.1 * k, 0.1, q, moved, WALL, clear) is not None
                for k in range(5))
 
 
@@ -144,7 +144,7 @@ def test_an_enclosed_goal_gives_no_subgoal() -> None:
                     rect(12.0, 2.75, 2.25, 0.25), rect(12.0, -2.75, 2.25, 0.25)])
     sub = SubgoalPlanner(SubgoalConfig(enabled=True), 0.5, 2)
     goal = TargetState(np.array([12.0, 0.0]), np.zeros(2), np.zeros(2))
-    out = [sub.update(0.1 * k, np.zeros(2), goal, box, np.full(4, 9.0)) for k in range(40)]
+    out = [sub.update(0.1 * k, 0.1, np.zeros(2), goal, box, np.full(4, 9.0)) for k in range(40)]
     assert all(a is None for a in out) and sub.searches >= 1
 
 
@@ -153,13 +153,13 @@ def test_fast_obstacles_are_left_to_the_field() -> None:
                        WALL.polygons)
     sub = SubgoalPlanner(SubgoalConfig(enabled=True, max_obstacle_speed_m_s=1.0), 0.5, 2)
     goal = TargetState(WALL_GOAL, np.zeros(2), np.zeros(2))
-    assert all(sub.update(0.1 * k, np.zeros(2), goal, moving, np.array([5.7])) is None
+    assert all(sub.update(0.1 * k, 0.1, np.zeros(2), goal, moving, np.array([5.7])) is None
                for k in range(10))
 
 
 def test_subgoal_keys_are_range_checked_and_off_by_default() -> None:
     assert PlannerConfig().subgoal.enabled is False
     for key, bad in (("rate_hz", 0.0), ("lookahead_m", 0.0), ("max_obstacles", 0),
-                     ("expansions_per_tick", 0), ("circle_sides", 3), ("clearance_m", -1.0)):
+                     ("expansions_per_s", 0.0), ("circle_sides", 3), ("clearance_m", -1.0)):
         with pytest.raises(PlannerConfigError, match=f"planner.subgoal.{key}"):
             PlannerConfig.from_mapping({"subgoal": {key: bad}})
