@@ -19,7 +19,7 @@ from apf_mav.sim.runner import planner_config, run_scenario
 pytestmark = pytest.mark.unit
 
 #: scenario -> the [planner] keys that turn its solving option(s) off
-SOLVED_BY = {
+SOLVED_BY: dict[str, dict[str, dict[str, object]]] = {
     "reach_wall": {"goal_scaling": {"enabled": False}, "subgoal": {"enabled": False}},
     "reach_cup": {"subgoal": {"enabled": False}},
     "reach_goal_behind": {"goal_scaling": {"enabled": False}},

@@ -54,7 +54,8 @@ def fly(obstacles: Obstacles, goal: np.ndarray, subgoal: bool, seconds: float = 
         "goal_scaling": {"enabled": True, "distance_m": 4.0},
         "subgoal": {"enabled": subgoal, **sub}})
     planner, dt = Planner(cfg, 2), 0.1
-    q, v, clear, modes = np.zeros(2), np.zeros(2), math.inf, set()
+    q, v, clear = np.zeros(2), np.zeros(2), math.inf
+    modes: set[str] = set()
     still = TargetState(goal, np.zeros(2), np.zeros(2))
     for k in range(round(seconds / dt) + 1):
         s = planner.step(RobotState(q, v), still, obstacles, k * dt, dt)
