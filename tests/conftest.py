@@ -7,8 +7,10 @@ The TLS tests share one throw-away PKI per test (:func:`pki`).
 
 from __future__ import annotations
 
+import fcntl
 import os
 import socket
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -53,6 +55,39 @@ def _flight_logs_in_a_temporary_state_dir(tmp_path_factory: pytest.TempPathFacto
         mp.setenv("XDG_STATE_HOME", str(tmp_path_factory.mktemp("xdg-state")))
         mp.delenv("STATE_DIRECTORY", raising=False)
         yield
+
+
+@pytest.fixture(autouse=True)
+def _solo_runs_alone(request: pytest.FixtureRequest,
+                    tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """Under pytest-xdist, a test marked ``solo`` runs with no other test running on any
+    worker: it holds a file lock exclusively, every other test holds it shared (a reader-
+    writer lock across the workers' processes). A solo test announces itself first
+    (``solo-waiting-<worker>``), and no other test starts while one waits, so it is not
+    starved. Without xdist (``-n 0``) there is nothing beside it."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER")
+    if worker is None:
+        yield
+        return
+    root = tmp_path_factory.getbasetemp().parent  # shared by the run's workers
+    solo = request.node.get_closest_marker("solo") is not None
+    waiting = root / f"solo-waiting-{worker}"
+    with open(root / "solo.lock", "a+") as lock:
+        if solo:
+            waiting.touch()
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX)
+            finally:
+                waiting.unlink(missing_ok=True)
+        else:
+            pause = threading.Event()
+            while any(root.glob("solo-waiting-*")):  # a solo test is next: let it go first
+                pause.wait(0.05)
+            fcntl.flock(lock, fcntl.LOCK_SH)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 # name -> the certificate's host / common name

@@ -12,7 +12,7 @@ from apf_mav.io.ros2 import names
 from apf_mav.io.ros2.attachment import Attachment
 from apf_mav.io.ros2.config import ODOMETRY, POSE_STAMPED
 
-TS = names.TYPESTORE
+TS = names.typestore()
 # as `ros2 topic info -v` prints them on Jazzy (REP 2011 type description hashes)
 PUBLISHED = {
     "geometry_msgs/msg/PoseStamped":

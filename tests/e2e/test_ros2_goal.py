@@ -22,7 +22,7 @@ from waiting import Feed
 
 from apf_mav.companion.config import config_from_dict
 from apf_mav.companion.service import Companion
-from apf_mav.io.ros2.names import TYPESTORE
+from apf_mav.io.ros2.names import typestore
 from apf_mav.io.zenoh_io import loopback_settings, open_session
 from sitl.autopilot import MockAutopilot
 from sitl.autopilot_config import AutopilotConfig
@@ -62,10 +62,10 @@ def flight() -> Iterator[tuple[Feed[dict[str, Any]], Feed[Any], MockAutopilot]]:
         with open_session(loopback_settings(connect=f"tcp/127.0.0.1:{zport}")) as ros:
             subs = [
                 ros.declare_subscriber(KEY["std_msgs/msg/String"], lambda s: statuses.put(
-                    json.loads(TYPESTORE.deserialize_cdr(s.payload.to_bytes(),
+                    json.loads(typestore().deserialize_cdr(s.payload.to_bytes(),
                                                          "std_msgs/msg/String").data))),
                 ros.declare_subscriber(KEY["geometry_msgs/msg/TwistStamped"],
-                                       lambda s: setpoints.put(TYPESTORE.deserialize_cdr(
+                                       lambda s: setpoints.put(typestore().deserialize_cdr(
                                            s.payload.to_bytes(),
                                            "geometry_msgs/msg/TwistStamped")))]
             node = RosNodePublisher(ros, KEY["geometry_msgs/msg/PoseStamped"])

@@ -51,7 +51,7 @@ from apf_mav.io.zenoh_io import (
 from sitl.autopilot import MockAutopilot
 from sitl.autopilot_config import AutopilotConfig
 
-pytestmark = [pytest.mark.hostile, pytest.mark.e2e, pytest.mark.timeout(240)]
+pytestmark = [pytest.mark.hostile, pytest.mark.e2e, pytest.mark.solo, pytest.mark.timeout(240)]
 
 RATE_HZ = 50.0
 FLOOD_RATE = 21_700.0

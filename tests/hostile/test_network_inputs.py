@@ -25,7 +25,9 @@ from apf_mav.io.codec import encode_track
 from apf_mav.io.mavlink.protocol import PX4_MODES
 from apf_mav.io.zenoh_io import TrackPublisher, key_obstacle
 
-pytestmark = [pytest.mark.hostile, pytest.mark.e2e, pytest.mark.timeout(600)]
+# one daemon for the module (its last test checks it survived them all): one worker
+pytestmark = [pytest.mark.hostile, pytest.mark.e2e, pytest.mark.solo,
+              pytest.mark.xdist_group("hostile_network_inputs"), pytest.mark.timeout(600)]
 
 
 @pytest.fixture(scope="module")

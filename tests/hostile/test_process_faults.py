@@ -25,7 +25,7 @@ from apf_mav.scenario import Scenario
 from sitl.config import WorldConfig
 from sitl.world import World
 
-pytestmark = [pytest.mark.hostile, pytest.mark.e2e, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.hostile, pytest.mark.e2e, pytest.mark.solo, pytest.mark.timeout(300)]
 
 PERIOD_S = 1.0 / RATE_HZ
 

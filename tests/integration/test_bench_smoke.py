@@ -29,7 +29,8 @@ from apf_mav.cli import main
 from apf_mav.outcome import Trajectory, summarize
 from apf_mav.scenario import Scenario
 
-pytestmark = pytest.mark.integration
+# the module's fixture is built once: its tests on one xdist worker
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("test_bench_smoke")]
 
 ROOT = Path(__file__).resolve().parents[2]
 

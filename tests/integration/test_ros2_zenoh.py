@@ -21,7 +21,7 @@ from waiting import Feed, wait_until
 from apf_mav.io.codec import decode
 from apf_mav.io.ros2 import Ros2Settings, Ros2Subscription, RosBridge
 from apf_mav.io.ros2.attachment import Attachment, decode_attachment
-from apf_mav.io.ros2.names import TYPESTORE
+from apf_mav.io.ros2.names import typestore
 from apf_mav.io.zenoh_io import loopback_settings, open_session
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
@@ -107,10 +107,10 @@ def test_status_and_setpoints_out_as_ros_messages(sessions) -> None:  # type: ig
     first, second = status.items()[:2]
     assert str(s2.key_expr) == STATUS_KEY
     # byte for byte rosbags' encoding of std_msgs/String(data=<the status JSON>)
-    want = bytes(TYPESTORE.serialize_cdr(
-        TYPESTORE.types["std_msgs/msg/String"](data=body.decode()), "std_msgs/msg/String"))
+    want = bytes(typestore().serialize_cdr(
+        typestore().types["std_msgs/msg/String"](data=body.decode()), "std_msgs/msg/String"))
     assert first.payload.to_bytes() == want
-    assert TYPESTORE.deserialize_cdr(first.payload.to_bytes(), "std_msgs/msg/String").data \
+    assert typestore().deserialize_cdr(first.payload.to_bytes(), "std_msgs/msg/String").data \
         == body.decode()
     a1 = decode_attachment(first.attachment.to_bytes())
     a2 = decode_attachment(second.attachment.to_bytes())
@@ -118,7 +118,7 @@ def test_status_and_setpoints_out_as_ros_messages(sessions) -> None:  # type: ig
     assert (a1.sequence_number, a2.sequence_number) == (1, 2) and a1.gid == a2.gid
     assert abs(a1.source_timestamp_ns / 1e9 - t0) < 5.0
     assert len(first.attachment.to_bytes()) == 33
-    tw = TYPESTORE.deserialize_cdr(sp.payload.to_bytes(), "geometry_msgs/msg/TwistStamped")
+    tw = typestore().deserialize_cdr(sp.payload.to_bytes(), "geometry_msgs/msg/TwistStamped")
     assert (tw.twist.linear.x, tw.twist.linear.y, tw.twist.linear.z) == (2.0, 1.0, 0.5)
     assert (tw.header.stamp.sec, tw.header.stamp.nanosec, tw.header.frame_id) == \
         (1_765_713_600, 500_000_000, "map")

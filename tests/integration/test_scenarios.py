@@ -22,7 +22,8 @@ from apf_mav.paths import scenarios_dir
 from apf_mav.scenario import Scenario, load_scenario
 from apf_mav.sim.runner import run_scenario, trajectory_columns, write_outputs
 
-pytestmark = pytest.mark.integration
+# the module's fixture is built once: its tests on one xdist worker
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("test_scenarios")]
 
 DESIGN_SUMMARY_KEYS = {
     "scenario", "planner", "duration_s", "collisions", "min_clearance_m", "captured",

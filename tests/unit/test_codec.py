@@ -20,7 +20,8 @@ from apf_mav.io.codec import (
 )
 from apf_mav.paths import config_dir, schemas_dir
 
-pytestmark = pytest.mark.unit
+# the module's fixture is built once: its tests on one xdist worker
+pytestmark = [pytest.mark.unit, pytest.mark.xdist_group("test_codec")]
 
 NOW = 1_800_000_000.0
 SQUARE = [[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]

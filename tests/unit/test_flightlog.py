@@ -28,7 +28,8 @@ from apf_mav.log import files
 from apf_mav.log.replay import replay_log
 from apf_mav.log.writer import FlightLog
 
-pytestmark = pytest.mark.unit
+# the module's fixture is built once: its tests on one xdist worker
+pytestmark = [pytest.mark.unit, pytest.mark.xdist_group("test_flightlog")]
 
 OBSTACLE = {"id": "ball", "motion": "constant_acceleration", "position": [3.0, 3.0],
             "velocity": [0.0, -0.6], "acceleration": [0.0, 0.0],

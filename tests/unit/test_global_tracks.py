@@ -16,7 +16,8 @@ from apf_mav.estimation.geodetic import GeoFrame, GeoOrigin, origin_from_home
 from apf_mav.io.codec import decode, encode_global_track, encode_track, global_track_object
 from apf_mav.paths import schemas_dir
 
-pytestmark = pytest.mark.unit
+# the module's fixture is built once: its tests on one xdist worker
+pytestmark = [pytest.mark.unit, pytest.mark.xdist_group("test_global_tracks")]
 
 NOW = 1_765_713_600.0
 ZURICH = GeoOrigin(47.397742, 8.545594, 488.0)

@@ -26,7 +26,7 @@ from apf_mav.io.ros2.messages import (
 
 pytestmark = pytest.mark.unit
 
-TS = names.TYPESTORE
+TS = names.typestore()
 
 
 # ---------------------------------------------------------------- names

@@ -26,12 +26,12 @@ import numpy as np
 
 from apf_mav.io.encode import SCHEMA_V1
 from apf_mav.io.ros2.config import ODOMETRY, STRING, TWIST_STAMPED, Frame, Ros2Subscription
-from apf_mav.io.ros2.names import TYPESTORE
+from apf_mav.io.ros2.names import typestore
 
-_T = TYPESTORE.types
-Header, Time = _T["std_msgs/msg/Header"], _T["builtin_interfaces/msg/Time"]
-Vector3, Twist = _T["geometry_msgs/msg/Vector3"], _T["geometry_msgs/msg/Twist"]
-TwistStampedMsg, StringMsg = _T[TWIST_STAMPED], _T[STRING]
+
+def _type(name: str) -> Any:
+    """A message class of the (lazily built) Jazzy type store."""
+    return typestore().types[name]
 
 
 class RosMessageError(ValueError):
@@ -75,7 +75,8 @@ def stamp_s(header: Any) -> float | None:
 def ros_time(t_s: float) -> Any:
     """builtin_interfaces/Time of UNIX seconds."""
     sec = math.floor(t_s)
-    return Time(sec=int(sec), nanosec=min(round((t_s - sec) * 1e9), 999_999_999))
+    return _type("builtin_interfaces/msg/Time")(
+        sec=int(sec), nanosec=min(round((t_s - sec) * 1e9), 999_999_999))
 
 
 def _vec(v: Any) -> np.ndarray:
@@ -97,7 +98,7 @@ def track_object(cdr: bytes, sub: Ros2Subscription) -> dict[str, Any]:
         The bytes are not a ``sub.type`` message, or its orientation is unusable.
     """
     try:
-        msg: Any = TYPESTORE.deserialize_cdr(cdr, sub.type)
+        msg: Any = typestore().deserialize_cdr(cdr, sub.type)
     except Exception as exc:  # rosbags raises several types for truncated/garbled CDR
         raise RosMessageError(f"not a {sub.type} CDR message ({type(exc).__name__})") from None
     obj: dict[str, Any] = {"schema": SCHEMA_V1, "id": sub.id, "role": sub.role,
@@ -127,7 +128,7 @@ def track_object(cdr: bytes, sub: Ros2Subscription) -> dict[str, Any]:
 
 def status_cdr(status_json: bytes) -> bytes:
     """std_msgs/msg/String holding the status JSON, as CDR."""
-    return bytes(TYPESTORE.serialize_cdr(StringMsg(data=status_json.decode("utf-8")),
+    return bytes(typestore().serialize_cdr(_type(STRING)(data=status_json.decode("utf-8")),
                                          STRING))
 
 
@@ -137,8 +138,10 @@ def setpoint_cdr(vel_ned_m_s: np.ndarray, t_s: float, frame: Frame, frame_id: st
     ``frame`` axes, angular z the yaw rate (about up in ENU, down in NED)."""
     v = from_ned(frame, np.asarray(vel_ned_m_s, dtype=float))
     wz = -yaw_rate_rad_s if frame == "enu" else yaw_rate_rad_s
-    msg = TwistStampedMsg(
-        header=Header(stamp=ros_time(t_s), frame_id=frame_id),
-        twist=Twist(linear=Vector3(x=float(v[0]), y=float(v[1]), z=float(v[2])),
-                    angular=Vector3(x=0.0, y=0.0, z=float(wz))))
-    return bytes(TYPESTORE.serialize_cdr(msg, TWIST_STAMPED))
+    vector3 = _type("geometry_msgs/msg/Vector3")
+    msg = _type(TWIST_STAMPED)(
+        header=_type("std_msgs/msg/Header")(stamp=ros_time(t_s), frame_id=frame_id),
+        twist=_type("geometry_msgs/msg/Twist")(
+            linear=vector3(x=float(v[0]), y=float(v[1]), z=float(v[2])),
+            angular=vector3(x=0.0, y=0.0, z=float(wz))))
+    return bytes(typestore().serialize_cdr(msg, TWIST_STAMPED))

@@ -22,10 +22,16 @@ from __future__ import annotations
 
 import re
 from functools import cache
+from typing import Any
 
 from rosbags.typesys import Stores, get_typestore
 
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+@cache
+def typestore() -> Any:
+    """rosbags' Jazzy type store, built on first use (about 0.2 s: a daemon or a ``config
+    check`` without a ``[ros2]`` section never pays it)."""
+    return get_typestore(Stores.ROS2_JAZZY)
 ADMIN_SPACE = "@ros2_lv"
 #: RELIABLE (1), VOLATILE (2), KEEP_LAST (1), depth 10: rmw_qos_profile_default
 QOS_RELIABLE_VOLATILE_10 = "1:2:1,10:,:,:,,"
@@ -59,7 +65,7 @@ def dds_type(msgtype: str) -> str:
 @cache
 def type_hash(msgtype: str) -> str:
     """The RIHS01 hash of a message type (rosbags, Jazzy definitions)."""
-    return str(TYPESTORE.hash_rihs01(msgtype))
+    return str(typestore().hash_rihs01(msgtype))
 
 
 def topic_key(domain_id: int, topic: str, msgtype: str, hash_: str | None = None) -> str:
