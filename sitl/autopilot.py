@@ -280,14 +280,17 @@ class MockAutopilot(HandlersMixin):
 
     # ------------------------------------------------------------------ sending
     def _send(self, msg: mavlink.MAVLink_message, to: PeerKey | None = None) -> None:
+        hub = self._hub
         with self._tx_lock:
             buf = msg.pack(self._enc)
             self._enc.seq = (self._enc.seq + 1) % 256
-        hub = self._hub
+            if hub is not None and not self._fault_out.active:
+                # sent in the order packed: a signed packet's timestamp must be newer than
+                # the last one the receiver took (MAVLink 2 replay protection), so two
+                # threads may not swap theirs between the signing and the socket
+                hub.send(buf, to)
+                return
         if hub is None:
-            return
-        if not self._fault_out.active:
-            hub.send(buf, to)
             return
         now = self.now_s()
         for when in self._fault_out.deliveries(now):

@@ -55,11 +55,13 @@ def test_01_datagrams_from_many_udp_source_ports(daemon: Rig) -> None:
     try:
         before = daemon.counter("link", "foreign_address")
         with daemon.window() as w:
-            for _ in range(3):
+            for k in range(1, 4):
                 for s in socks:
                     s.sendto(heartbeat(PX4_MODES["OFFBOARD"]), ("127.0.0.1",
                                                                 daemon.companion_port))
-            daemon.wait_counter("link", "foreign_address", before + 300)
+                # a round at a time: 300 at once can overflow the socket's receive buffer
+                # while the daemon is descheduled, and the kernel's drops count nowhere
+                daemon.wait_counter("link", "foreign_address", before + 100 * k)
         daemon.assert_healthy(w)
         for s in socks:
             with pytest.raises(BlockingIOError):
