@@ -15,12 +15,7 @@
   one trajectory row per step.
 - **Status** (``status_rate_hz``, default 1 Hz): JSON on ``<prefix>/world/status``.
 
-Frames. The scenario's coordinates *are* the vehicle's local NED (metres, origin = the
-autopilot's home): each vehicle's autopilot is started at its scenario start position
-(``initial_position_ned``, :func:`initial_position_ned`), so world and vehicle share the
-origin. A 2-D scenario's (x, y) are (north, east); its tracks get z = ``plane_z_ned_m``
-and the monitor compares horizontal positions and velocities only, whatever altitude a
-multicopter flies at. A vehicle starts on the ground: z = 0 in 2-D, the scenario's z in 3-D.
+Frames: the scenario's coordinates are the vehicles' local NED (:mod:`sitl.world_plan`).
 
 Start. The scenario clock's t = 0 comes per ``start_on``: ``immediate`` (at
 :meth:`World.start`), ``armed`` (every vehicle armed and in OFFBOARD/GUIDED) or ``key``
@@ -40,131 +35,43 @@ makes them, so a long run keeps no trajectory in memory) into ``out_dir``.
 
 from __future__ import annotations
 
-import csv
 import heapq
 import json
 import logging
 import math
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
-from pathlib import Path
-from typing import Any, Protocol
+from collections.abc import Mapping
+from typing import Any
 
-import numpy as np
-
-from apf_mav.io.codec import encode_track
-from apf_mav.io.zenoh_io import TrackPublisher, key_goal, key_obstacle
-from apf_mav.scenario import Kinematics, Motion, PolygonShape, Scenario
+from apf_mav.io.zenoh_io import TrackPublisher
+from apf_mav.scenario import Scenario
 from sitl.autopilot_config import HomeConfig
-from sitl.config import MonitorConfig, ScenarioSitlExtras, WorldConfig
-from sitl.geo import global_track, home_frame
-from sitl.monitor import Monitor, TruthSample, VehiclePlan
-from sitl.sensor import SensorSettings, TrackSample, TrackSensor
+from sitl.config import MonitorConfig, WorldConfig
+from sitl.geo import home_frame
+from sitl.sensor import TrackSample
+from sitl.world_plan import (
+    TruthSource,
+    VehicleTruth,
+    WorldTrack,
+    initial_position_ned,
+    is_engaged,
+    make_sensor,
+    make_tracks,
+    plan_vehicles,
+    track_payload,
+    true_kinematics,
+    truth_sample,
+)
+from sitl.world_record import WorldRecord
+
+__all__ = ["TruthSource", "VehicleTruth", "World", "initial_position_ned", "is_engaged",
+           "plan_vehicles", "truth_sample"]
 
 log = logging.getLogger(__name__)
 
-_ENGAGED_MODES = ("OFFBOARD", "GUIDED")
 _MAX_CATCH_UP_S = 1.0  # a sensor falling further behind skips ahead instead of bursting
 _WALL_TOLERANCE_S = 1e-3  # the stamps' epoch follows the wall clock within this
-
-
-class VehicleTruth(Protocol):
-    """What the world reads from a mock autopilot's ``truth()`` (local NED, SI)."""
-
-    @property
-    def pos_ned_m(self) -> Any: ...
-    @property
-    def vel_ned_m_s(self) -> Any: ...
-    @property
-    def acc_ned_m_s2(self) -> Any: ...
-    @property
-    def armed(self) -> bool: ...
-    @property
-    def mode(self) -> Any: ...
-
-
-TruthSource = Callable[[], VehicleTruth]
-
-
-def plan_vehicles(scenario: Scenario, names: Sequence[str],
-                  robot_radius_m: float | None = None) -> list[VehiclePlan]:
-    """Each named vehicle's start, goal and radius, from the scenario.
-
-    A scenario with ``[[sitl.vehicles]]`` gives each vehicle (by name) its own start and,
-    optionally, goal motion and radius (defaults: the scenario's goal and robot radius).
-    Otherwise the scenario has one robot, and exactly one vehicle may fly it.
-
-    Raises
-    ------
-    ValueError
-        A name the scenario does not know, or several vehicles for a one-robot scenario.
-    """
-    spec = scenario.spec
-    extras = ScenarioSitlExtras.model_validate(spec.sitl)
-    default_r = spec.robot.radius_m if robot_radius_m is None else robot_radius_m
-    if not extras.vehicles:
-        if len(names) != 1:
-            raise ValueError(
-                f"scenario {scenario.name!r} describes one robot but {len(names)} vehicles "
-                f"were configured ({list(names)}); describe each in [[sitl.vehicles]] of "
-                "the scenario file (name, start, goal)")
-        return [VehiclePlan(names[0], np.asarray(spec.robot.position, float), scenario.goal,
-                            default_r)]
-    by_name = {v.name: v for v in extras.vehicles}
-    plans = []
-    for name in names:
-        v = by_name.get(name)
-        if v is None:
-            raise ValueError(f"vehicle {name!r} is not in scenario {scenario.name!r}'s "
-                             f"[[sitl.vehicles]]; known: {sorted(by_name)}")
-        if len(v.start) != spec.ndim:
-            raise ValueError(f"scenario {scenario.name!r}: sitl.vehicles {name!r}.start has "
-                             f"{len(v.start)} components, ndim = {spec.ndim}")
-        goal = Motion(v.goal, spec.ndim) if v.goal is not None else scenario.goal
-        radius = v.radius_m if (v.radius_m is not None and robot_radius_m is None) else default_r
-        plans.append(VehiclePlan(name, np.asarray(v.start, float), goal, radius))
-    return plans
-
-
-def initial_position_ned(plan: VehiclePlan) -> tuple[float, float, float]:
-    """Where the vehicle's autopilot starts, local NED m (2-D: on the ground, z = 0)."""
-    p = [0.0, 0.0, 0.0]
-    for i, x in enumerate(plan.start_pos[:3]):
-        p[i] = float(x)
-    return (p[0], p[1], p[2])
-
-
-def truth_sample(truth: VehicleTruth) -> TruthSample:
-    """A mock autopilot's truth as the monitor's (3,) NED arrays."""
-    return TruthSample(np.asarray(truth.pos_ned_m, float).reshape(3),
-                       np.asarray(truth.vel_ned_m_s, float).reshape(3),
-                       np.asarray(truth.acc_ned_m_s2, float).reshape(3))
-
-
-def is_engaged(truth: VehicleTruth) -> bool:
-    """Armed and in OFFBOARD (PX4) or GUIDED (ArduPilot)."""
-    mode = str(getattr(truth.mode, "name", truth.mode)).upper()
-    return bool(truth.armed) and any(m in mode for m in _ENGAGED_MODES)
-
-
-def _shape_field(obstacle_shape: Any) -> dict[str, Any] | None:
-    if isinstance(obstacle_shape, PolygonShape):
-        return {"type": "polygon", "vertices": [list(v) for v in obstacle_shape.vertices]}
-    if obstacle_shape.radius > 0.0:
-        return {"type": "sphere", "radius": float(obstacle_shape.radius)}
-    return None
-
-
-class _Track:
-    """One published track: its key, id, role, motion and message shape."""
-
-    __slots__ = ("key", "motion", "role", "shape", "track_id")
-
-    def __init__(self, key: str, track_id: str, role: str, motion: Motion,
-                 shape: dict[str, Any] | None) -> None:
-        self.key, self.track_id, self.role, self.motion, self.shape = (
-            key, track_id, role, motion, shape)
 
 
 class World:
@@ -203,18 +110,11 @@ class World:
         self.seed = settings.seed if seed is None else int(seed)
         self.duration_s = settings.duration_s or scenario.spec.duration_s
         self.prefix = settings.zenoh.prefix
-        self.sensor = TrackSensor(
-            SensorSettings(rate_hz=settings.track_rate_hz,
-                           position_std_m=settings.position_std_m,
-                           velocity_std_m_s=settings.velocity_std_m_s,
-                           dropout_probability=settings.dropout_probability,
-                           latency_s=settings.latency_ms / 1000.0,
-                           publish_velocity=settings.publish_velocity),
-            scenario.ndim, self.seed, settings.plane_z_ned_m)
-        self.monitor = Monitor(scenario, self.plans,
-                               vehicle_clearance=self.monitor_settings.vehicle_clearance,
-                               record_rows=self.monitor_settings.trajectory)
-        self.tracks = self._make_tracks()
+        self.sensor = make_sensor(settings, scenario.ndim, self.seed)
+        self.record = WorldRecord(scenario, self.plans, self.monitor_settings,
+                                  settings.out_dir)
+        self.monitor = self.record.monitor
+        self.tracks: list[WorldTrack] = make_tracks(self.prefix, self.plans, scenario)
         self._shapes = {tr.key: tr.shape for tr in self.tracks}
         self.status_key = f"{self.prefix}/world/status"
         self.start_key = f"{self.prefix}/world/start"
@@ -223,7 +123,6 @@ class World:
         self.ended = threading.Event()  # the world's thread has finished
         self._keep_publishing = (settings.duration_s is None
                                  and settings.after_end in ("hold", "loop"))
-        self._trajectory_files: dict[str, Any] = {}
         self.started = threading.Event()
         self._stop = threading.Event()
         self._trigger = threading.Event()
@@ -245,13 +144,6 @@ class World:
         self._finished = False
 
     # ---------------------------------------------------------------- lifecycle
-
-    def _make_tracks(self) -> list[_Track]:
-        tracks = [_Track(key_goal(self.prefix, p.name), "goal", "goal", p.goal, None)
-                  for p in self.plans]
-        tracks += [_Track(key_obstacle(self.prefix, o.id), o.id, "obstacle", o.motion,
-                          _shape_field(o.shape)) for o in self.scenario.obstacles]
-        return tracks
 
     def start(self) -> World:
         """Declare the publishers and start the world's thread (idempotent)."""
@@ -297,7 +189,7 @@ class World:
             self._start_sub = None
         if self._summary is None:
             self._summary = self.summary()
-            self._write_outputs(self._summary)
+            self.record.write_outputs(self._summary)
         return self._summary
 
     def __enter__(self) -> World:
@@ -401,19 +293,11 @@ class World:
         while self._grid_mono(self._k) <= now:
             k = self._k
             self._k += 1
-            if self._k0 is None:
-                if not self.settings.publish_before_start:
-                    continue
-                kin = [_held(tr.motion.at(0.0)) for tr in self.tracks]
-            elif k >= self._k0:
-                t_s = (k - self._k0) / rate
-                if t_s > self.duration_s:
-                    if not self._keep_publishing:
-                        continue
-                    kin = self._after_end(t_s)
-                else:
-                    kin = [tr.motion.at(t_s) for tr in self.tracks]
-            else:
+            kin = true_kinematics(
+                self.tracks, k, self._k0, rate, self.duration_s,
+                before_start=self.settings.publish_before_start,
+                after_end=self.settings.after_end if self._keep_publishing else None)
+            if kin is None:
                 continue
             stamp = self._epoch0 + k / rate
             for tr, kn in zip(self.tracks, kin, strict=True):
@@ -422,11 +306,6 @@ class World:
                     due = self._grid_mono(k) + self.sensor.settings.latency_s
                     heapq.heappush(self._pending, (due, self._seq, ms))
                     self._seq += 1
-
-    def _after_end(self, t_s: float) -> list[Kinematics]:
-        if self.settings.after_end == "loop":
-            return [tr.motion.at(t_s % self.duration_s) for tr in self.tracks]
-        return [_held(tr.motion.at(self.duration_s)) for tr in self.tracks]
 
     def _follow_wall_clock(self) -> None:
         """The wall clock read at the sample: when it has moved from the grid's epoch by
@@ -445,18 +324,8 @@ class World:
     def _publish_due(self, now: float) -> None:
         while self._pending and self._pending[0][0] <= now:
             _, _, ms = heapq.heappop(self._pending)
-            tr_shape = self._shapes[ms.key]
-            if self._geo is not None:  # WGS84 around the autopilot's home (message v2)
-                obj = global_track(ms, tr_shape, self._geo, self.settings.altitude_ref)
-                self._publishers[ms.key].put(json.dumps(obj, separators=(",", ":")).encode())
-                self.published += 1
-                continue
-            payload = encode_track(
-                ms.track_id, ms.role, [float(x) for x in ms.pos_ned_m],
-                velocity=None if ms.vel_ned_m_s is None else [float(x) for x in ms.vel_ned_m_s],
-                stamp=ms.stamp_s, position_std=ms.position_std_m,
-                velocity_std=ms.velocity_std_m_s, shape=tr_shape)
-            self._publishers[ms.key].put(payload)
+            self._publishers[ms.key].put(track_payload(
+                ms, self._shapes[ms.key], self._geo, self.settings.altitude_ref))
             self.published += 1
 
     def _monitor_due(self, now: float) -> None:
@@ -465,33 +334,17 @@ class World:
         t0 = self._grid_mono(self._k0)
         t_s = now - t0
         truths = {name: truth_sample(f()) for name, f in self._truths.items()}
-        steps = self.monitor.step(t_s, truths)
-        self._flush_trajectory()
+        steps = self.record.step(t_s, truths)
         self._last_t_s = t_s
         period = 1.0 / self.settings.rate_hz
         self._next_monitor = max(self._next_monitor + period, now + 0.2 * period)
         with self._lock:
-            self._status = self._status_dict("running", t_s, steps)
+            self._status = self.record.status(t_s, steps, self.duration_s, self.published,
+                                              self.sensor.dropped)
         if t_s >= self.duration_s:
             log.info("world: scenario time %.2f s reached, run complete", t_s)
             self._finished = True
             self._next_monitor = math.inf
-
-    def _status_dict(self, state: str, t_s: float, steps: Mapping[str, Any]) -> dict[str, Any]:
-        vehicles = {}
-        for name, st in steps.items():
-            vehicles[name] = {
-                "position_error_m": round(st.position_error_m, 4),
-                "velocity_error_m_s": round(st.velocity_error_m_s, 4),
-                "min_clearance_m": _json_float(st.min_clearance_m),
-                "captured_now": st.captured_now,
-            }
-        summary = self.monitor.summary(self.planner_label, t_s)
-        return {"state": state, "scenario": self.scenario.name, "t_s": round(t_s, 3),
-                "duration_s": self.duration_s, "collisions": summary["collisions"],
-                "min_clearance_m": summary["min_clearance_m"],
-                "captured": summary["captured"], "vehicles": vehicles,
-                "published": self.published, "dropped": self.sensor.dropped}
 
     def _status_due(self, now: float) -> None:
         if now < self._next_status:
@@ -504,9 +357,7 @@ class World:
         pub = self._publishers.get(self.status_key)
         with self._lock:
             if self._k0 is None:
-                self._status = {"state": "waiting", "scenario": self.scenario.name,
-                                "start_on": self.settings.start_on,
-                                "published": self.published}
+                self._status = self.record.waiting(self.settings.start_on, self.published)
             elif self._finished:
                 self._status = {**self._status, "state": "done"}
             msg = json.dumps(self._status)
@@ -520,61 +371,11 @@ class World:
 
     @property
     def planner_label(self) -> str:
-        if self.monitor_settings.planner:
-            return self.monitor_settings.planner
-        name = self.scenario.spec.planner.get("model")
-        return str(name) if name else "external"
+        return self.record.planner_label
 
     def summary(self) -> dict[str, Any]:
         """The run's summary so far (``shared/DESIGN.md`` fields)."""
-        duration = self._last_t_s if self.monitor.steps else 0.0
-        return self.monitor.summary(self.planner_label, duration)
-
-    def _flush_trajectory(self) -> None:
-        """Append the monitor's new trajectory rows to the CSV files and drop them from
-        memory (a SITL that runs for hours must not keep its trajectory in RAM)."""
-        if not self.monitor_settings.trajectory:
-            return
-        if self.settings.out_dir is None:
-            for plan in self.plans:  # nowhere to write: keep nothing
-                del self.monitor.trajectory_rows(plan.name)[:]
-            return
-        if not self._trajectory_files:
-            out = Path(self.settings.out_dir)
-            out.mkdir(parents=True, exist_ok=True)
-            single = len(self.plans) == 1
-            for plan in self.plans:
-                name = "trajectory.csv" if single else f"trajectory_{plan.name}.csv"
-                fh = (out / name).open("w", newline="", encoding="utf-8")
-                writer = csv.writer(fh)
-                writer.writerow(self.monitor.trajectory_header())
-                self._trajectory_files[plan.name] = (fh, writer)
-        for plan in self.plans:
-            rows = self.monitor.trajectory_rows(plan.name)
-            self._trajectory_files[plan.name][1].writerows(rows)
-            del rows[:]
-
-    def _write_outputs(self, summary: dict[str, Any]) -> None:
-        if self.settings.out_dir is None:
-            return
-        out = Path(self.settings.out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n",
-                                          encoding="utf-8")
-        self._flush_trajectory()
-        for fh, _ in self._trajectory_files.values():
-            fh.close()
-        self._trajectory_files.clear()
-        log.info("world: wrote %s", out / "summary.json")
-
-
-def _held(k: Kinematics) -> Kinematics:
-    z = np.zeros_like(k.pos)
-    return Kinematics(k.pos, z, z.copy())
-
-
-def _json_float(x: float) -> float | None:
-    return round(float(x), 4) if math.isfinite(x) else None
+        return self.record.summary(self._last_t_s if self.monitor.steps else 0.0)
 
 
 def _undeclare(obj: Any) -> None:
