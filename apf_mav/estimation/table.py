@@ -38,10 +38,17 @@ from apf_mav.estimation import kalman
 from apf_mav.estimation.chi2 import quantile
 from apf_mav.estimation.config import EstimationConfig
 from apf_mav.estimation.evict import choose_victim
+from apf_mav.estimation.measured import (
+    measured_arrays,
+    measured_floats,
+    measured_pattern,
+    one_per_track,
+    precheck,
+    track_key,
+)
 from apf_mav.estimation.snapshots import build_estimates, build_snapshot
 from apf_mav.estimation.store import GOAL, TrackKey, TrackStore
 from apf_mav.estimation.types import FloatArray, Measurement, TrackEstimate, TrackSnapshot
-from apf_mav.estimation.validate import invalid_reason
 
 log = logging.getLogger(__name__)
 
@@ -54,15 +61,6 @@ OUTCOME_COUNTERS = ("accepted", "rejected_gate", "dropped_old", "dropped_duplica
 
 Result = tuple[bool, str | None]
 _SCALAR_MAX = 4  # groups up to this size take the plain-float path
-
-
-def _key(m: Measurement) -> TrackKey:
-    return (m.source_key, m.role, m.track_id)
-
-
-def _pattern(m: Measurement) -> tuple[int, ...]:
-    return (0,) + ((1,) if m.vel_ned_m_s is not None else ()) + \
-        ((2,) if m.acc_ned_m_s2 is not None else ())
 
 
 class TrackTable:
@@ -186,40 +184,19 @@ class TrackTable:
         results: list[Result | None] = [None] * len(ms)
         pending = []
         for i, m in enumerate(ms):
-            early = self._precheck(m, nows[i])
-            if early is None:
+            refused = precheck(m, nows[i], self.config)
+            if refused is None:
                 pending.append(i)
             else:
-                results[i] = early
+                results[i] = self._reject(*refused)
         while pending:
-            this_round, later, seen = [], [], set()
-            for i in pending:
-                key = _key(ms[i])
-                if key in seen:
-                    later.append(i)
-                else:
-                    seen.add(key)
-                    this_round.append(i)
+            this_round, later = one_per_track(ms, pending)
             pending = self._round(ms, this_round, results) + later
         return [r if r is not None else (False, "internal: not processed") for r in results]
 
     def _reject(self, counter: str, reason: str) -> Result:
         self.counters[counter] += 1
         return False, reason
-
-    def _precheck(self, m: Measurement, now_s: float) -> Result | None:
-        invalid = invalid_reason(m)
-        if invalid is not None:
-            return self._reject("rejected_invalid", invalid)
-        cfg = self.config
-        skew = m.stamp_s - now_s
-        if skew > cfg.skew_budget_s:
-            return self._reject("rejected_skew", f"stamp {skew:.3f} s in the future "
-                                f"(skew budget {cfg.skew_budget_s} s)")
-        if -skew > cfg.effective_max_age_s:
-            return self._reject("rejected_skew", f"stamp {-skew:.3f} s old "
-                                f"(max age {cfg.effective_max_age_s} s)")
-        return None
 
     def _round(self, ms: list[Measurement], idx: list[int],
                results: list[Result | None]) -> list[int]:
@@ -228,15 +205,15 @@ class TrackTable:
         evicted by a creation in this round)."""
         st = self._store
         for i in idx:
-            if _key(ms[i]) not in st.row:
-                results[i] = self._create(_key(ms[i]), ms[i])
+            if track_key(ms[i]) not in st.row:
+                results[i] = self._create(track_key(ms[i]), ms[i])
         groups: dict[tuple[int, ...], list[tuple[int, int]]] = {}
         retry = []
         for i in idx:
             if results[i] is not None:
                 continue
             m = ms[i]
-            row = st.row.get(_key(m))
+            row = st.row.get(track_key(m))
             if row is None:
                 retry.append(i)
                 continue
@@ -248,7 +225,7 @@ class TrackTable:
                 results[i] = self._reject("dropped_old", f"stamp {last - m.stamp_s:.3f} s "
                                           "older than the track's last update")
             else:
-                groups.setdefault(_pattern(m), []).append((i, row))
+                groups.setdefault(measured_pattern(m), []).append((i, row))
         doomed: list[int] = []
         for pattern, group in groups.items():
             if len(group) <= _SCALAR_MAX:
@@ -261,20 +238,6 @@ class TrackTable:
             self.counters["deleted"] += len(doomed)
         return retry
 
-    def _measured(self, ms: list[Measurement], pattern: tuple[int, ...],
-                  idx: list[int]) -> tuple[FloatArray, FloatArray]:
-        """z (m, ndim, k) and the variances r (m, k) of a group with one pattern."""
-        cfg, n = self.config, self.config.ndim
-        cols = [np.stack([ms[i].pos_ned_m[:n] for i in idx])]
-        var = [[(ms[i].pos_std_m or cfg.default_pos_std_m) ** 2 for i in idx]]
-        if 1 in pattern:
-            cols.append(np.stack([ms[i].vel_ned_m_s[:n] for i in idx]))  # type: ignore[index]
-            var.append([(ms[i].vel_std_m_s or cfg.default_vel_std_m_s) ** 2 for i in idx])
-        if 2 in pattern:
-            cols.append(np.stack([ms[i].acc_ned_m_s2[:n] for i in idx]))  # type: ignore[index]
-            var.append([cfg.default_acc_std_m_s2 ** 2] * len(idx))
-        return np.stack(cols, axis=2), np.array(var).T
-
     def _update_group(self, ms: list[Measurement], pattern: tuple[int, ...],
                       group: list[tuple[int, int]], results: list[Result | None],
                       doomed: list[int]) -> None:
@@ -284,7 +247,7 @@ class TrackTable:
         stamps = np.array([ms[i].stamp_s for i in idx])
         x, p = kalman.predict(st.x[rows], st.p[rows], stamps - st.stamp[rows],
                               cfg.jerk_psd_m2_s5)
-        z, r_var = self._measured(ms, pattern, idx)
+        z, r_var = measured_arrays(ms, pattern, idx, cfg)
         x_new, p_new, d2 = kalman.update(x, p, z, r_var, pattern)
         threshold = quantile(cfg.gate_probability, cfg.ndim * len(pattern))
         accept = d2 <= threshold
@@ -334,7 +297,7 @@ class TrackTable:
         tentative = not st.confirmed[row]
         if tentative:
             st.trials[row] += 1
-        z, r = _measured_floats(m, pattern, cfg)
+        z, r = measured_floats(m, pattern, cfg)
         x, p, d2 = kalman.predict_update(st.x[row].tolist(), st.p[row].tolist(),
                                          m.stamp_s - float(st.stamp[row]), z, r, pattern,
                                          cfg.jerk_psd_m2_s5)
@@ -393,7 +356,7 @@ class TrackTable:
         evicted = self.counters["evicted"]
         level = logging.WARNING if evicted == 1 or evicted % 1000 == 0 else logging.DEBUG
         log.log(level, "track table full: evicted %s for %s (%s; %d evictions so far)",
-                st.keys[victim], _key(m), reason, evicted)
+                st.keys[victim], track_key(m), reason, evicted)
         st.swap_remove(victim)
         return None
 
@@ -435,17 +398,3 @@ class TrackTable:
             return None
         return kalman.to_full(self._store.x[row], self._store.p[row])
 
-
-def _measured_floats(m: Measurement, pattern: tuple[int, ...],
-                     cfg: EstimationConfig) -> tuple[list[list[float]], list[float]]:
-    """z per axis (one value per measured derivative) and the variances, as floats."""
-    n = cfg.ndim
-    cols = [m.pos_ned_m[:n].tolist()]
-    r = [(m.pos_std_m or cfg.default_pos_std_m) ** 2]
-    if 1 in pattern and m.vel_ned_m_s is not None:
-        cols.append(m.vel_ned_m_s[:n].tolist())
-        r.append((m.vel_std_m_s or cfg.default_vel_std_m_s) ** 2)
-    if 2 in pattern and m.acc_ned_m_s2 is not None:
-        cols.append(m.acc_ned_m_s2[:n].tolist())
-        r.append(cfg.default_acc_std_m_s2 ** 2)
-    return [list(axis) for axis in zip(*cols, strict=True)], r
