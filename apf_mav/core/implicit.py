@@ -51,13 +51,8 @@ from apf_mav.core.goal_scaling import (
 )
 from apf_mav.core.numerics import power_force, relative
 from apf_mav.core.params import SchemeConfig
-from apf_mav.core.repulsion import (
-    RepulsionPrep,
-    closing_acc,
-    repulsion_affine,
-    repulsion_jacobian,
-    repulsion_total,
-)
+from apf_mav.core.repulsion import RepulsionPrep, closing_acc, repulsion_total
+from apf_mav.core.repulsion_linear import repulsion_affine, repulsion_jacobian
 
 Array = NDArray[np.float64]
 
@@ -177,7 +172,7 @@ def affine_balance(field: YinField, on: NDArray[np.bool_],
     1 and the other active ones in case 2, or None if that system is singular.
 
     (18) with k = 2 is ``2 alpha_a (a_g - a)``; with ``F_rep = c + J a``
-    (:func:`apf_mav.core.repulsion.repulsion_affine`) the balance is
+    (:func:`apf_mav.core.repulsion_linear.repulsion_affine`) the balance is
     ``((m + 2 alpha_a) I - J) a = F_att_q + F_att_v + 2 alpha_a a_g + c``.
     """
     if field.rep is None:
