@@ -45,12 +45,10 @@ from apf_mav.io.mavlink.protocol import (
 from apf_mav.io.mavlink.settings import LinkSettings
 from apf_mav.io.mavlink.types import (
     CommandResult,
-    GeoOrigin,
     LinkStats,
     Telemetry,
     YawTarget,
     check_vector,
-    origin_fields,
     resolved_future,
 )
 from sitl import commands as cmd
@@ -226,41 +224,13 @@ class SimulatedVehicleLink(VehicleLink):
             if isinstance(item, Ack):
                 self._commands.on_ack(item, self._now)
             else:
-                self._hear(item.name, item.snap)
-
-    def _hear(self, name: str, s: Snapshot) -> None:
-        h = self._heard
-        if name == "HEARTBEAT":
-            h.hb_s, h.custom_mode, h.mode, h.armed = self._now, s.custom_mode, s.mode, s.armed
-            h.autopilot = s.autopilot_id
-        elif name == "LOCAL_POSITION_NED":  # time_s: when the autopilot took the sample
-            offset = np.zeros(3) if s.offset_ned_m is None else s.offset_ned_m
-            h.pos_s, h.boot_s, h.pos, h.vel = (min(self._t0 + s.time_s, self._now), s.time_s,
-                                               s.pos_ned_m + offset, s.vel_ned_m_s)
-        elif name == "EXTENDED_SYS_STATE":
-            h.landed = modes.landed_of(s.landed_state)
-        elif name == "HOME_POSITION":
-            h.home_alt_m = s.home[2]
-        elif name == "GPS_GLOBAL_ORIGIN":
-            h.origin = GeoOrigin(*s.origin)
-        elif name == "ATTITUDE":
-            h.yaw_rad = s.yaw_rad
+                self._heard.hear(item.name, item.snap, self._now, self._t0)
 
     # ------------------------------------------------------------------ telemetry
     def telemetry(self) -> Telemetry | None:
-        h = self._heard
-        if h.hb_s is None or h.pos_s is None or h.pos is None or h.vel is None:
-            return None
-        return Telemetry(
-            time_s=h.pos_s, pos_ned_m=h.pos.copy(), vel_ned_m_s=h.vel.copy(), armed=h.armed,
-            mode=h.mode, custom_mode=h.custom_mode, landed=h.landed,
-            dialect=self._rules.dialect,  # type: ignore[arg-type]
-            vehicle=self._rules.vehicle,  # type: ignore[arg-type]
-            mav_type=_MAV_TYPE[self._rules.vehicle], sysid=self.settings.target_sysid,
-            compid=self.settings.target_compid, heartbeat_age_s=self._now - h.hb_s,
-            position_age_s=self._now - h.pos_s, home_alt_amsl_m=h.home_alt_m,
-            autopilot_time_s=h.boot_s, yaw_rad=h.yaw_rad,
-            **origin_fields(h.origin))  # type: ignore[arg-type]
+        r = self._rules
+        return self._heard.telemetry(self._now, r.dialect, r.vehicle, _MAV_TYPE[r.vehicle],
+                                     self.settings.target_sysid, self.settings.target_compid)
 
     def wait_autopilot(self, timeout_s: float) -> bool:
         """Advance the clock until a heartbeat and a position are heard (or timeout_s)."""

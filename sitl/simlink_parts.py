@@ -1,4 +1,5 @@
-"""The simulated link's messages, the link side's memory and its clocks (``sitl/simlink.py``)."""
+"""The simulated link's messages, the link side's memory (what it heard, and the telemetry
+made from it) and its clocks (``sitl/simlink.py``)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,10 @@ from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
-from apf_mav.io.mavlink.types import CommandResult, GeoOrigin
+import numpy as np
+
+from apf_mav.io.mavlink import protocol as modes
+from apf_mav.io.mavlink.types import CommandResult, GeoOrigin, Telemetry, origin_fields
 from sitl.dynamics import Vec
 from sitl.telemetry import Snapshot
 
@@ -111,6 +115,43 @@ class Heard:
     home_alt_m: float | None = None
     origin: GeoOrigin | None = None
     yaw_rad: float | None = None
+
+    def hear(self, name: str, s: Snapshot, now_s: float, t0_s: float) -> None:
+        """Take in the stream message ``name`` of the snapshot ``s``, heard at ``now_s``
+        (the link's clock; the autopilot's time 0 is ``t0_s`` on it)."""
+        if name == "HEARTBEAT":
+            self.hb_s, self.custom_mode, self.mode, self.armed = (now_s, s.custom_mode, s.mode,
+                                                                  s.armed)
+            self.autopilot = s.autopilot_id
+        elif name == "LOCAL_POSITION_NED":  # time_s: when the autopilot took the sample
+            offset = np.zeros(3) if s.offset_ned_m is None else s.offset_ned_m
+            self.pos_s, self.boot_s, self.pos, self.vel = (min(t0_s + s.time_s, now_s),
+                                                           s.time_s, s.pos_ned_m + offset,
+                                                           s.vel_ned_m_s)
+        elif name == "EXTENDED_SYS_STATE":
+            self.landed = modes.landed_of(s.landed_state)
+        elif name == "HOME_POSITION":
+            self.home_alt_m = s.home[2]
+        elif name == "GPS_GLOBAL_ORIGIN":
+            self.origin = GeoOrigin(*s.origin)
+        elif name == "ATTITUDE":
+            self.yaw_rad = s.yaw_rad
+
+    def telemetry(self, now_s: float, dialect: str, vehicle: str, mav_type: int, sysid: int,
+                  compid: int) -> Telemetry | None:
+        """The link's telemetry at ``now_s`` from what it heard (None before a heartbeat
+        and a position)."""
+        if self.hb_s is None or self.pos_s is None or self.pos is None or self.vel is None:
+            return None
+        return Telemetry(
+            time_s=self.pos_s, pos_ned_m=self.pos.copy(), vel_ned_m_s=self.vel.copy(),
+            armed=self.armed, mode=self.mode, custom_mode=self.custom_mode,
+            landed=self.landed, dialect=dialect,  # type: ignore[arg-type]
+            vehicle=vehicle,  # type: ignore[arg-type]
+            mav_type=mav_type, sysid=sysid, compid=compid,
+            heartbeat_age_s=now_s - self.hb_s, position_age_s=now_s - self.pos_s,
+            home_alt_amsl_m=self.home_alt_m, autopilot_time_s=self.boot_s,
+            yaw_rad=self.yaw_rad, **origin_fields(self.origin))  # type: ignore[arg-type]
 
 
 class MonotonicClock(Protocol):
