@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import select
 import signal
 import socket
@@ -49,6 +50,7 @@ from apf_mav.io.zenoh_io import (
     key_status,
     open_session,
 )
+from apf_mav.paths import shipped_config
 from sitl.autopilot import MockAutopilot
 from sitl.autopilot_config import AutopilotConfig
 
@@ -278,6 +280,7 @@ def rig(tmp: Path, command: Sequence[str] | None = None,
                 str(config)]
         proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT)
         stack.callback(_stop, proc)
+        as_deployed(proc)
         statuses.wait_for(lambda s: True, 60.0, "a first status")
         operator = stack.enter_context(open_session(ZenohSettings(
             connect=[listen], auth={"user": "operator", "password": OPERATOR_PASSWORD})))
@@ -286,6 +289,22 @@ def rig(tmp: Path, command: Sequence[str] | None = None,
         r.wait_status(lambda s: (s["distance_to_goal_m"] or 99.0) < 1.0, 60.0,
                       "the vehicle at its goal")
         yield r
+
+
+# the shipped systemd unit's Nice= (apf_mav/data/config/apf-mav.service)
+DEPLOYED_NICE = next(int(line.split("=", 1)[1]) for line in
+                     shipped_config("apf-mav.service").read_text().splitlines()
+                     if line.startswith("Nice="))
+
+
+def as_deployed(proc: subprocess.Popen[bytes]) -> None:
+    """Give the daemon the scheduling priority the shipped unit gives it, where this
+    process may (root, or CAP_SYS_NICE; otherwise it keeps the default and says so): the
+    rates measured here are those of the daemon as deployed, beside other work."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, proc.pid, DEPLOYED_NICE)
+    except PermissionError:
+        print(f"could not set the daemon's nice to {DEPLOYED_NICE} (not permitted)")
 
 
 def _stop(proc: subprocess.Popen[bytes]) -> None:

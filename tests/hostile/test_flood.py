@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 import pytest
 from conftest import free_port, free_udp_port
+from harness import as_deployed
 from pymavlink.dialects.v20 import common as mavlink
 from waiting import Feed
 
@@ -184,6 +185,7 @@ def rig(tmp_path: Path) -> Iterator[Rig]:
         log = open(tmp_path / "companion.log", "wb")
         proc = subprocess.Popen([sys.executable, "-m", "apf_mav", "run", "--config", str(path)],
                                 stdout=log, stderr=subprocess.STDOUT)
+        as_deployed(proc)
         r = Rig(proc, tap, goal, statuses, lport)
         try:
             r.wait_status(lambda s: s["state"] == "ENGAGED", 60.0, "ENGAGED")
