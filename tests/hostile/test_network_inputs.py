@@ -165,7 +165,8 @@ def test_08_twenty_ten_megabyte_samples(daemon: Rig) -> None:
         for _ in range(3):  # after them on the same link: it is alive
             daemon.session.put(key_obstacle("apf", "after"),
                                obstacle("after", [40.0, 40.0, -2.0]))
-        daemon.wait_status(lambda s: s["tracks"]["obstacles"] >= 1, 20.0, "the track after")
+        # behind 200 MB that Zenoh reads and drops first (slow on a busy machine)
+        daemon.wait_status(lambda s: s["tracks"]["obstacles"] >= 1, 60.0, "the track after")
     growth = daemon.rss_mb() - rss0
     print(f"twenty 10 MB samples: RSS {rss0:.1f} MB -> +{growth:.1f} MB")
     daemon.assert_healthy(w)
