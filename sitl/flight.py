@@ -34,8 +34,9 @@ from sitl.rules import (
     UNSUPPORTED,
     AutopilotRules,
     Behaviour,
-    rules_for,
 )
+from sitl.rules_ardupilot import ArduPilotRules
+from sitl.rules_px4 import Px4Rules
 from sitl.setpoints import Setpoint, accel_used, check_frame_and_force, parse_target
 from sitl.vehicle_loops import FirstOrderLoop, VelocityLoop
 
@@ -58,6 +59,22 @@ class Truth:
     armed: bool
     mode: str
     landed: bool
+
+
+
+def rules_for(dialect: str, vehicle: str, params: ParamStore) -> AutopilotRules:
+    """The rules of ``dialect`` (px4 | ardupilot) for ``vehicle`` (multicopter | rover).
+
+    Raises
+    ------
+    ValueError
+        An unknown dialect.
+    """
+    if dialect == "px4":
+        return Px4Rules(vehicle, params)
+    if dialect == "ardupilot":
+        return ArduPilotRules(vehicle, params)
+    raise ValueError(f"unknown dialect {dialect!r}: expected 'px4' or 'ardupilot'")
 
 
 class FlightLogic:

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import pymap3d
 
-from apf_mav.io.codec import global_track_object
+from apf_mav.io.encode import global_track_object
 from apf_mav.io.globaltrack import GeoFrame, GeoOrigin
 from sitl.autopilot_config import HomeConfig
 from sitl.dynamics import Vec

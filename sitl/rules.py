@@ -179,21 +179,3 @@ class AutopilotRules(ABC):
     def velocity_loop(self) -> VelocityLoop:
         """A fresh model of this autopilot's velocity controller and vehicle response."""
 
-
-def rules_for(dialect: str, vehicle: str, params: ParamStore) -> AutopilotRules:
-    """The rules of ``dialect`` (px4 | ardupilot) for ``vehicle`` (multicopter | rover).
-
-    Raises
-    ------
-    ValueError
-        An unknown dialect.
-    """
-    if dialect == "px4":
-        from sitl.rules_px4 import Px4Rules
-
-        return Px4Rules(vehicle, params)
-    if dialect == "ardupilot":
-        from sitl.rules_ardupilot import ArduPilotRules
-
-        return ArduPilotRules(vehicle, params)
-    raise ValueError(f"unknown dialect {dialect!r}: expected 'px4' or 'ardupilot'")

@@ -4,7 +4,7 @@
 
 - **Sensor** (``[world] track_rate_hz``): every track (each vehicle's goal, every
   obstacle) is sampled on a fixed grid, with noise, dropout and latency
-  (:mod:`sitl.sensor`), encoded as track message v1 (``apf_mav.io.codec.encode_track``)
+  (:mod:`sitl.sensor`), encoded as track message v1 (``apf_mav.io.encode.encode_track``)
   and put on its key (``shared/DESIGN.md``): goal on ``<prefix>/<vehicle>/goal`` (id
   ``goal``), obstacle ``<id>`` on ``<prefix>/world/obstacles/<id>`` (its shape in the
   message). ``stamp`` is the true measurement time (UNIX epoch s, the wall clock read at

@@ -23,7 +23,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from apf_mav.io.codec import encode_track
+from apf_mav.io.encode import encode_track
 from apf_mav.io.zenoh_io import key_goal, key_obstacle
 from apf_mav.scenario import Kinematics, Motion, PolygonShape, Scenario
 from sitl.config import ScenarioSitlExtras, WorldConfig

@@ -193,7 +193,8 @@ def bench_kf_update(budget: TimingBudget, ndim: int = 3) -> dict[str, float | No
 
 def bench_decode(budget: TimingBudget) -> dict[str, float | None]:
     """p50/p99 microseconds of decoding and validating one v1 track message."""
-    from apf_mav.io.codec import decode, encode_track
+    from apf_mav.io.codec import decode
+    from apf_mav.io.encode import encode_track
 
     payload = encode_track(id="obstacle-17", role="obstacle", stamp=_T0_S,
                            position=[12.5, -3.25, -10.0], velocity=[1.5, 0.25, 0.0],
@@ -216,7 +217,7 @@ def bench_naive_tick(n_obstacles: int, budget: TimingBudget) -> dict[str, float 
 
 
 def _naive_decode_payload() -> bytes:
-    from apf_mav.io.codec import encode_track
+    from apf_mav.io.encode import encode_track
 
     return encode_track(id="obstacle-17", role="obstacle", stamp=_T0_S,
                         position=[12.5, -3.25, -10.0], velocity=[1.5, 0.25, 0.0],

@@ -222,7 +222,7 @@ class _Goal:
         self._pub.close()
 
     def put(self) -> float:
-        from apf_mav.io.codec import encode_track
+        from apf_mav.io.encode import encode_track
 
         payload = encode_track(id=f"mark{self.ident}", role="goal",
                                position=[self.side * _GOAL_OFFSET_M, 0.0, -5.0],

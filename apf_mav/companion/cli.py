@@ -67,7 +67,8 @@ def _closing_log(flightlog: FlightLog | None) -> Iterator[None]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from apf_mav.companion.config import ConfigError, load_config
+    from apf_mav.companion.config import ConfigError
+    from apf_mav.companion.preflight import load_config
     from apf_mav.companion.service import Companion
     from apf_mav.io.mavlink import LinkError
     from apf_mav.log.writer import FlightLog

@@ -1,10 +1,10 @@
 """The companion's configuration: ``config/companion.toml``, typed, frozen and validated.
 
 Every table refuses unknown keys by name (pydantic ``extra='forbid'``) and every number is
-range checked; :func:`load_config` reports *all* problems at once, each with its dotted key
-path and the allowed range (``planner.vehicle.mass: planner.vehicle.mass = -1.0 is out of
-range: allowed 0 < value (finite)``). The file is documented field by field in
-``config/companion.toml``.
+range checked; :func:`apf_mav.companion.preflight.load_config` reports *all* problems at
+once, each with its dotted key path and the allowed range (``planner.vehicle.mass:
+planner.vehicle.mass = -1.0 is out of range: allowed 0 < value (finite)``). The file is
+documented field by field in ``config/companion.toml``.
 
 Secrets never need to sit in the file. Any string value may reference the environment:
 ``"${NAME}"`` is replaced by ``$NAME`` (an error naming the key if it is unset) and
@@ -53,7 +53,7 @@ from apf_mav.io.zenoh_settings import ZenohSettings
 
 __all__ = ["CommandsSection", "CompanionConfig", "ConfigError", "EngageSection",
            "FailsafeSection", "GoalSection", "LogSection", "LoopSection", "StatusSection",
-           "VehicleSection", "config_from_dict", "load_config", "read_toml"]
+           "VehicleSection", "config_from_dict", "read_toml"]
 
 
 class CompanionConfig(Strict):
@@ -265,26 +265,6 @@ def read_toml(path: str | Path, kind: str = "config") -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(str(p), [("(file)", f"not valid TOML: {exc}")]) from None
-
-
-def load_config(path: str | Path, env: dict[str, str] | None = None, *,
-                resources: bool = True) -> CompanionConfig:
-    """Read and validate a companion TOML file, exactly as ``apf-mav run`` does.
-
-    The keys and values (:func:`config_from_dict`), then, with ``resources``, everything
-    the daemon would otherwise stumble on at start-up
-    (:func:`apf_mav.companion.preflight.companion_problems`): the files, devices and
-    environment variables it names, and Zenoh's own checks. ``apf-mav config check``
-    calls this very function, so a file that passes the check runs.
-    """
-    from apf_mav.companion.preflight import companion_problems
-
-    cfg = config_from_dict(read_toml(path), str(path), env)
-    if resources:
-        problems = companion_problems(cfg)
-        if problems:
-            raise ConfigError(str(path), problems)
-    return cfg
 
 
 def _number_kinds(annotation: Any) -> tuple[bool, bool, type[BaseModel] | None]:

@@ -2,7 +2,7 @@
 
 A companion config (``apf-mav run``), or a router config (``apf-mav router``: a file with
 a ``[router]`` table). The check is the very validation the daemon runs before it starts
-(:func:`apf_mav.companion.config.load_config`, :func:`apf_mav.ops.router
+(:func:`apf_mav.companion.preflight.load_config`, :func:`apf_mav.ops.router
 .load_router_config`): the keys and values, then the files, devices and environment
 variables the config names and Zenoh's own checks. So a file that passes the check runs
 (what only the run can show stays a runtime failure: a port in use, a router that is
@@ -30,7 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from apf_mav.companion.config import ConfigError, load_config, read_toml, summary_lines
+    from apf_mav.companion.config import ConfigError, read_toml, summary_lines
+    from apf_mav.companion.preflight import load_config
     from apf_mav.ops import router
 
     resources = not args.no_resources

@@ -2,7 +2,7 @@
 on at start-up, found before anything is opened (issue 12 item 5: ``config check``
 passed files that ``run`` then crashed on).
 
-:func:`companion_problems` is called by :func:`apf_mav.companion.config.load_config`,
+:func:`companion_problems` is called by :func:`load_config` (here),
 which both ``apf-mav run`` and ``apf-mav config check`` use: one code path. It checks
 
 - ``[mavlink]``: the signing key (file: exists, a regular file, mode 0600, 32 raw bytes
@@ -25,7 +25,7 @@ from pathlib import Path
 
 import zenoh
 
-from apf_mav.companion.config import CompanionConfig
+from apf_mav.companion.config import CompanionConfig, ConfigError, config_from_dict, read_toml
 from apf_mav.io.mavlink import LinkSettings
 from apf_mav.io.mavlink.signing import SigningKeyError, load_key_env, load_key_file
 from apf_mav.io.zenoh_preflight import zenoh_problems
@@ -76,3 +76,21 @@ def companion_problems(cfg: CompanionConfig) -> list[Problem]:
                     "operators' access control would replace: move its rules into "
                     "[zenoh.access_control] instead of naming operators"))
     return out
+
+
+def load_config(path: str | Path, env: dict[str, str] | None = None, *,
+                resources: bool = True) -> CompanionConfig:
+    """Read and validate a companion TOML file, exactly as ``apf-mav run`` does.
+
+    The keys and values (:func:`config_from_dict`), then, with ``resources``, everything
+    the daemon would otherwise stumble on at start-up
+    (:func:`apf_mav.companion.preflight.companion_problems`): the files, devices and
+    environment variables it names, and Zenoh's own checks. ``apf-mav config check``
+    calls this very function, so a file that passes the check runs.
+    """
+    cfg = config_from_dict(read_toml(path), str(path), env)
+    if resources:
+        problems = companion_problems(cfg)
+        if problems:
+            raise ConfigError(str(path), problems)
+    return cfg

@@ -17,7 +17,7 @@ from apf_mav.companion.config import CompanionConfig
 from apf_mav.companion.loop import Every
 from apf_mav.companion.status import StatusInputs, status_message
 from apf_mav.companion.tick import Tick, TickInputs, TickOutputs
-from apf_mav.io.codec import encode_track
+from apf_mav.io.encode import encode_track
 from apf_mav.io.mavlink import LinkStats
 
 

@@ -52,9 +52,9 @@ from apf_mav.io.shapes import is_convex, polygon_problem
 from apf_mav.io.strictjson import StrictJsonError, loads_strict
 
 log = logging.getLogger(__name__)
-__all__ = ["CodecLimits", "Decoded", "decode", "decode_object", "encode_batch",
-           "encode_global_track", "encode_track", "global_track_object", "is_convex",
-           "measurement_to_json", "polygon_problem", "track_object"]
+# the encoders are in apf_mav.io.encode (which checks what it builds with check_track)
+__all__ = ["CodecLimits", "Decoded", "check_track", "decode", "decode_object", "is_convex",
+           "polygon_problem"]
 
 SCHEMA_V1 = "apf-mav/track/1"
 SCHEMA_V2 = "apf-mav/track/2"
@@ -384,17 +384,6 @@ def _decode(payload: bytes, now_s: float, limits: CodecLimits,
                         f"{limits.max_batch}", None)]
     return [_one(t, now_s, limits, source_key, f"tracks[{i}]: ", geo)
             for i, t in enumerate(tracks)]
-
-
-# the encoders live in apf_mav.io.encode (imported here so both paths work)
-from apf_mav.io.encode import (  # noqa: E402
-    encode_batch,
-    encode_global_track,
-    encode_track,
-    global_track_object,
-    measurement_to_json,
-    track_object,
-)
 
 
 def check_track(obj: dict[str, Any]) -> str | None:

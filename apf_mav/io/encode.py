@@ -16,14 +16,10 @@ from typing import Any
 import numpy as np
 
 from apf_mav.estimation.types import FloatArray, Measurement
-
-SCHEMA_V1 = "apf-mav/track/1"
-SCHEMA_V2 = "apf-mav/track/2"
+from apf_mav.io.codec import SCHEMA_V1, SCHEMA_V2, check_track
 
 
 def _raise_problem(obj: dict[str, Any]) -> None:
-    from apf_mav.io.codec import check_track  # the decoder imports this module
-
     problem = check_track(obj)
     if problem is not None:
         raise ValueError(problem)

@@ -19,7 +19,8 @@ from typing import Any, Literal
 import numpy as np
 
 from apf_mav.estimation import EstimationConfig, Measurement, TrackTable
-from apf_mav.io.codec import CodecLimits, decode, encode_track
+from apf_mav.io.codec import CodecLimits, decode
+from apf_mav.io.encode import encode_track
 
 T0 = 1_800_000_000.0
 

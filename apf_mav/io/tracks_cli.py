@@ -156,7 +156,7 @@ class _StopFlag:
 def _echo_line(key: str, d: Decoded, as_json: bool) -> str:
     import json
 
-    from apf_mav.io.codec import measurement_to_json
+    from apf_mav.io.encode import measurement_to_json
 
     track = measurement_to_json(d.measurement) if d.measurement is not None else d.raw
     if as_json:
@@ -263,7 +263,7 @@ def _truth(args: argparse.Namespace, t: float) -> tuple[Any, Any]:
 def _encoder(args: argparse.Namespace) -> Any:
     """``encode_track`` for local tracks; with ``--global``, the same call signature
     turning the local-NED sample into a v2 global track around the ``--global`` point."""
-    from apf_mav.io.codec import encode_global_track, encode_track
+    from apf_mav.io.encode import encode_global_track, encode_track
     from apf_mav.io.globaltrack import GeoFrame, GeoOrigin
 
     if args.global_ref is None:

@@ -30,7 +30,7 @@ from typing import Any
 
 from apf_mav.companion.clock import Clock
 from apf_mav.companion.sources import Drained, Received
-from apf_mav.io.codec import track_object
+from apf_mav.io.encode import track_object
 from apf_mav.io.zenoh_io import key_command, key_goal, key_obstacle
 from apf_mav.scenario import Motion, PolygonShape, Scenario
 from sitl.autopilot_config import HomeConfig

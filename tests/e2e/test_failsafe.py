@@ -40,7 +40,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from waiting import Feed
 
 from apf_mav.demo.configs import to_toml
-from apf_mav.io.codec import encode_track
+from apf_mav.io.encode import encode_track
 from apf_mav.io.mavlink.protocol import PX4_MODES
 from apf_mav.io.zenoh_io import (
     TrackPublisher,

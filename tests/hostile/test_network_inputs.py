@@ -21,7 +21,7 @@ from typing import Any
 import pytest
 from harness import GOAL_NED, Rig, heartbeat, local_position, rig, udp_sockets
 
-from apf_mav.io.codec import encode_track
+from apf_mav.io.encode import encode_track
 from apf_mav.io.mavlink.protocol import PX4_MODES
 from apf_mav.io.zenoh_io import TrackPublisher, key_obstacle
 

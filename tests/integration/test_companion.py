@@ -19,7 +19,8 @@ from waiting import Feed
 
 from apf_mav.companion.config import config_from_dict
 from apf_mav.companion.service import Companion
-from apf_mav.io.codec import decode, encode_track
+from apf_mav.io.codec import decode
+from apf_mav.io.encode import encode_track
 from apf_mav.io.zenoh_io import (
     TrackPublisher,
     key_command,

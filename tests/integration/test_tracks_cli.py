@@ -10,7 +10,7 @@ import time
 import pytest
 
 from apf_mav.cli import main
-from apf_mav.io.codec import encode_batch, encode_track, track_object
+from apf_mav.io.encode import encode_batch, encode_track, track_object
 from apf_mav.io.zenoh_io import (
     TrackPublisher,
     key_goal,

@@ -23,7 +23,7 @@ from conftest import free_udp_port
 from apf_mav.companion.config import config_from_dict
 from apf_mav.companion.service import Companion, Parts
 from apf_mav.companion.sources import Drained
-from apf_mav.io.codec import encode_track
+from apf_mav.io.encode import encode_track
 from apf_mav.io.mavlink import connect_link
 from sitl.autopilot import MockAutopilot
 from sitl.autopilot_config import AutopilotConfig

@@ -12,7 +12,8 @@ from collections.abc import Callable, Iterator
 import pytest
 
 from apf_mav.estimation import COUNTER_NAMES, EstimationConfig, TrackTable
-from apf_mav.io.codec import decode, encode_track
+from apf_mav.io.codec import decode
+from apf_mav.io.encode import encode_track
 from apf_mav.io.zenoh_io import (
     TrackPublisher,
     TrackSubscriber,

@@ -11,7 +11,8 @@ import pytest
 import zenoh
 from pydantic import ValidationError
 
-from apf_mav.io.codec import decode, encode_track
+from apf_mav.io.codec import decode
+from apf_mav.io.encode import encode_track
 from apf_mav.io.zenoh_io import (
     AuthSettings,
     TlsSettings,

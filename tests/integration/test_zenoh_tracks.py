@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from apf_mav.estimation import EstimationConfig, TrackTable
-from apf_mav.io.codec import CodecLimits, decode, encode_track
+from apf_mav.io.codec import CodecLimits, decode
+from apf_mav.io.encode import encode_track
 from apf_mav.io.zenoh_io import (
     TrackPublisher,
     TrackSubscriber,

@@ -19,7 +19,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from apf_mav.io import codec, strictjson
+from apf_mav.io import codec, encode, strictjson
 from apf_mav.io.codec import CodecLimits
 from apf_mav.io.fields import Reject
 
@@ -154,7 +154,7 @@ def test_common_track_fast_path_agrees_with_the_field_checks(obj: dict[str, Any]
 
 def test_common_well_formed_tracks_take_the_fast_path() -> None:
     """The usual message (as every publisher here writes it) is the fast path's case."""
-    payload = codec.encode_track(id="o1", role="obstacle", position=[1.0, 2.0, 3.0],
+    payload = encode.encode_track(id="o1", role="obstacle", position=[1.0, 2.0, 3.0],
                                  velocity=[0.5, 0.0, 0.0], stamp=NOW - 0.01,
                                  position_std=0.1, shape={"type": "sphere", "radius": 0.5})
     obj = strictjson._fast(payload, LIMITS.max_depth)

@@ -10,7 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from apf_mav.io.codec import decode, encode_track
+from apf_mav.io.codec import decode
+from apf_mav.io.encode import encode_track
 from apf_mav.paths import schemas_dir
 
 pytestmark = pytest.mark.property

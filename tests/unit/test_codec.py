@@ -9,15 +9,8 @@ import jsonschema
 import numpy as np
 import pytest
 
-from apf_mav.io.codec import (
-    CodecLimits,
-    decode,
-    encode_batch,
-    encode_track,
-    is_convex,
-    measurement_to_json,
-    track_object,
-)
+from apf_mav.io.codec import CodecLimits, decode, is_convex
+from apf_mav.io.encode import encode_batch, encode_track, measurement_to_json, track_object
 from apf_mav.paths import config_dir, schemas_dir
 
 # the module's fixture is built once: its tests on one xdist worker

@@ -11,7 +11,8 @@ from typing import Any
 import pytest
 
 from apf_mav.cli import main
-from apf_mav.companion.config import ConfigError, config_from_dict, load_config
+from apf_mav.companion.config import ConfigError, config_from_dict
+from apf_mav.companion.preflight import load_config
 from apf_mav.paths import config_dir
 
 pytestmark = pytest.mark.unit

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from apf_mav.companion.config import load_config
+from apf_mav.companion.preflight import load_config
 from apf_mav.demo.configs import DemoOptions, to_toml, write_configs
 from apf_mav.ops.router import load_router_config
 from apf_mav.scenario import load_scenario

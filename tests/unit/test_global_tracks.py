@@ -13,7 +13,8 @@ from hypothesis import strategies as st
 
 from apf_mav.estimation import EstimationConfig, TrackTable
 from apf_mav.estimation.geodetic import GeoFrame, GeoOrigin, origin_from_home
-from apf_mav.io.codec import decode, encode_global_track, encode_track, global_track_object
+from apf_mav.io.codec import decode
+from apf_mav.io.encode import encode_global_track, encode_track, global_track_object
 from apf_mav.paths import schemas_dir
 
 # the module's fixture is built once: its tests on one xdist worker

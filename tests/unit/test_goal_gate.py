@@ -17,7 +17,7 @@ from apf_mav.companion.goal_gate import GoalGate, GoalSection
 from apf_mav.companion.intake import TrackIntake
 from apf_mav.estimation import Measurement, TrackTable
 from apf_mav.estimation.config import EstimationConfig
-from apf_mav.io.codec import encode_track
+from apf_mav.io.encode import encode_track
 
 pytestmark = pytest.mark.unit
 

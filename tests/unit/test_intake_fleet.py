@@ -10,7 +10,7 @@ import pytest
 
 from apf_mav.companion.intake import TrackIntake
 from apf_mav.estimation import TrackTable
-from apf_mav.io.codec import track_object
+from apf_mav.io.encode import track_object
 
 pytestmark = pytest.mark.unit
 

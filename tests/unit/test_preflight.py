@@ -12,8 +12,8 @@ from typing import Any
 import pytest
 import trustme
 
-from apf_mav.companion.config import ConfigError, config_from_dict, load_config, read_toml
-from apf_mav.companion.preflight import companion_problems
+from apf_mav.companion.config import ConfigError, config_from_dict, read_toml
+from apf_mav.companion.preflight import companion_problems, load_config
 from apf_mav.demo.configs import to_toml
 from apf_mav.io.zenoh_preflight import zenoh_problems
 from apf_mav.io.zenoh_settings import ZenohSettings, endpoint_problem

@@ -23,7 +23,8 @@ from apf_mav.estimation import (
     to_obstacles,
 )
 from apf_mav.estimation.evict import threat_distance
-from apf_mav.io.codec import CodecLimits, decode, encode_track
+from apf_mav.io.codec import CodecLimits, decode
+from apf_mav.io.encode import encode_track
 
 pytestmark = pytest.mark.unit
 

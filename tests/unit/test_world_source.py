@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from apf_mav.companion.clock import ManualClock
-from apf_mav.io.codec import decode, encode_track
+from apf_mav.io.codec import decode
+from apf_mav.io.encode import encode_track
 from apf_mav.scenario import load_scenario
 from apf_mav.sim.world_source import SimulatedWorldSource
 from sitl.sensor import SensorSettings
