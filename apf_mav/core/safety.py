@@ -48,9 +48,10 @@ ball decide, else DAQP with tangent cuts of the balls), by stages, strictest fir
    cooperative obstacle (a fleet vehicle running this filter) has no worst case: its row
    is half the pair's reciprocal row (``A = 0``, the pair's limits twice the robot's);
 2. ``true_velocity``: the true-velocity rows alone, decay, then invariance;
-3. ``fallback`` (reported ``infeasible``, counted): the invariance rows with slack
-   (weight ``slack_weight``), nearest full acceleration ``a_max n`` away from the most
-   threatening row (lowest ``H``).
+3. ``fallback`` (reported ``infeasible``, counted): the invariance rows, nearest first:
+   the longest run of the nearest rows that can be kept together kept exactly, the
+   farther ones with slack (weight ``slack_weight``), nearest full acceleration
+   ``a_max n`` away from the most threatening row (lowest ``H``).
 
 Rows no admissible ``u`` can violate (``mu* <= -a_max``) never enter a QP, so a thousand
 far obstacles cost vector arithmetic only. Output: always finite, ``|u| <= a_max``,
@@ -68,7 +69,7 @@ import numpy as np
 from apf_mav.core.geometry import Boundary, obstacle_boundary
 from apf_mav.core.safety_build import RowBuilder
 from apf_mav.core.safety_config import SafetyConfig, SafetyConfigError
-from apf_mav.core.safety_qp import LimitBalls, max_margin, solve_rows
+from apf_mav.core.safety_qp import LimitBalls, max_margin, nearest_first, solve_rows
 from apf_mav.core.safety_rows import STAGE_NAMES, BarrierRows
 
 __all__ = ["BarrierRows", "Boundary", "SafetyConfig", "SafetyConfigError", "SafetyFilter",
@@ -368,7 +369,9 @@ class SafetyFilter:
         mu = rows.invariant_true()
         idx = np.flatnonzero(mu > -a_max)
         u_brake = balls.into(a_max * normals[int(np.argmin(rows.h))])
-        u = solve_rows(u_brake, normals[idx], mu[idx], balls, self.config.slack_weight)
+        order = rows.h if rows.gap is None else rows.gap
+        u = nearest_first(u_brake, normals[idx], mu[idx], order[idx], balls,
+                          self.config.slack_weight)
         self.infeasible_ticks += 1
         return self._done(u if u is not None else u_brake, u_nominal, rows, mu, idx,
                           min_barrier, "fallback")

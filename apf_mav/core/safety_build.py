@@ -131,7 +131,7 @@ class RowBuilder:
                 share = np.concatenate([share, np.ones(nb)])
         both = thresholds(gap, np.array(rates), dist, acc, curv, brake, lim,
                           c.latency_s, dt, lam)
-        return BarrierRows.of(normals, both, nrm.shape[0], self.names, index, share)
+        return BarrierRows.of(normals, both, nrm.shape[0], self.names, index, share, gap)
 
     def _screen(self, v: Array, dt: float, d: Array, vo: Array, ao: Array | None,
                 sig: Array | None, lam: float, coop: bool = False) -> list[int]:
@@ -200,5 +200,5 @@ class RowBuilder:
         h, stages = scalar_rows(gap, r_t, r_w, dist, acc, curv, self.brake, a_max,
                                 c.latency_s, dt, lam, pairs if coop is not None else None)
         return BarrierRows(normals, np.array(h), np.array(stages).reshape(4, len(gap)),
-                           nrm.shape[0], self.names, index)
+                           nrm.shape[0], self.names, index, gap=np.array(gap))
 

@@ -109,12 +109,13 @@ def one_row(u_nom: Array, normal: Array, mu: float, a_max: float) -> Array:
 
 
 def solve_rows(u_nom: Array, normals: Array, mu: Array, balls: LimitBalls,
-               slack_weight: float | None) -> Array | None:
+               slack_weight: float | None, hard: int = 0) -> Array | None:
     """``argmin |u - u_nom|^2`` s.t. ``normals @ u >= mu`` and the balls; None if none.
 
-    With ``slack_weight`` the rows may be violated at cost ``slack_weight * s^2`` each
-    (always feasible: the balls meet). The answer is inside both balls; rows hold to
-    ~1e-9 (DAQP's primal tolerance).
+    With ``slack_weight`` the rows may be violated at cost ``slack_weight * s^2`` each,
+    except the first ``hard`` rows, kept exactly (feasible when those alone are: the
+    balls meet). The answer is inside both balls; rows hold to ~1e-9 (DAQP's primal
+    tolerance).
     """
     n, k = u_nom.shape[0], normals.shape[0]
     if slack_weight is None and k:
@@ -157,6 +158,7 @@ def solve_rows(u_nom: Array, normals: Array, mu: Array, balls: LimitBalls,
         hess[n:, n:] *= slack_weight
         a[:k, n:] = -np.eye(k)
         bu[n:nx], bl[n:nx] = _INF, 0.0
+        bu[n:n + hard] = 0.0                  # the first ``hard`` rows take no slack
     f = np.zeros(nx)
     f[:n] = -u_nom
     sense = np.zeros(len(bu), dtype=np.int32)
@@ -183,6 +185,25 @@ def solve_rows(u_nom: Array, normals: Array, mu: Array, balls: LimitBalls,
     if slack_weight is None and np.any(normals @ u < mu - 1e-6 * max(1.0, a_max)):
         return None
     return u
+
+
+def nearest_first(u_nom: Array, normals: Array, mu: Array, gap: Array, balls: LimitBalls,
+                  slack_weight: float) -> Array | None:
+    """The fallback's program: the rows in order of their gap (nearest first), the longest
+    run of nearest rows that can be kept together kept exactly, the farther ones with slack
+    (``slack_weight``), nearest ``u_nom``; None only if the solver fails.
+
+    When no command keeps every row, an equal-weight slack compromise can give up the
+    nearest obstacle's row for a far one's, and a far obstacle leaves more ticks to
+    recover: nearest first keeps the least time-to-contact rows.
+    """
+    order = np.argsort(gap, kind="stable")
+    normals, mu = normals[order], mu[order]
+    keep = 0
+    while keep < len(order) and solve_rows(u_nom, normals[:keep + 1], mu[:keep + 1], balls,
+                                           None) is not None:
+        keep += 1
+    return solve_rows(u_nom, normals, mu, balls, slack_weight, keep)
 
 
 def max_margin(normals: Array, mu: Array, balls: LimitBalls, u_ref: Array) -> tuple[Array, float]:

@@ -253,7 +253,9 @@ class BarrierRows:
     ``both``: the vectorised :class:`Thresholds` they came from (layer 0 with the
     estimated obstacle velocities, "true"; layer 1 with each obstacle turned straight at
     the robot at its current speed, ``rate = n.v - |v_o|``, "worst case"), or None when
-    they were computed row by row (:func:`scalar_rows`).
+    they were computed row by row (:func:`scalar_rows`); ``gap`` (k,) each row's gap
+    ``d`` (m; the fallback keeps the nearest rows first), None when not given (then the
+    fallback orders them by ``h``).
     """
 
     normals: Array
@@ -263,16 +265,19 @@ class BarrierRows:
     names: tuple[str, ...]
     index: Array | None = None
     both: Thresholds | None = None
+    gap: Array | None = None
 
     @classmethod
     def of(cls, normals: Array, both: Thresholds, obstacles: int, names: tuple[str, ...],
-           index: Array | None = None, share: Array | float = 1.0) -> BarrierRows:
+           index: Array | None = None, share: Array | float = 1.0,
+           gap: Array | None = None) -> BarrierRows:
         """From vectorised thresholds (rates of shape (2, k)); ``share`` (k,) scales each
         row (1/2 for a cooperative pair's, :func:`pair_limits`)."""
         dec, inv = share * both.decay(), share * both.invariant()
         stages = np.stack([np.maximum(dec[0], dec[1]), np.maximum(inv[0], inv[1]),
                            dec[0], inv[0]])
-        return cls(normals, np.asarray(both.h[0]), stages, obstacles, names, index, both)
+        return cls(normals, np.asarray(both.h[0]), stages, obstacles, names, index, both,
+                   None if gap is None else np.asarray(gap, dtype=np.float64))
 
     def obstacle_index(self, row: int) -> int:
         """The input index of obstacle row ``row``."""
