@@ -48,11 +48,17 @@ def test_10_sigstop_brakes_once_and_sends_no_catch_up_burst(tmp_path: Path) -> N
         assert brake["failsafe_reason"] == "loop_stall" and brake["loop"]["stalls"] == 1
         hold = r.wait_status(lambda s: s["state"] == "HOLD", 10.0, "HOLD")
         assert hold["mode"] == "LOITER"
-        after = [(t, m) for t, m in r.tap.from_companion.items()
-                 if t > t_stop and m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+        # what the daemon sent after it resumed: past the 0.8 s hole in its own send stamps
+        # (time_boot_ms, taken at the send; the tap may receive a setpoint sent just
+        # before the stop after t_stop, and its receive times bunch whenever the test
+        # process itself is descheduled)
+        around = [(t, m) for t, m in r.tap.from_companion.items()
+                  if t > t_stop - 0.5 and m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+        holes = [i for i in range(1, len(around))
+                 if around[i][1].time_boot_ms - around[i - 1][1].time_boot_ms >= 500]
+        assert holes, "no 0.8 s hole in the daemon's send stamps: was it stopped?"
+        after = around[holes[0]:]
         times = [t for t, _ in after]
-        # the gaps as the daemon sent them (its time_boot_ms stamp, taken at the send): the
-        # tap's receive times bunch whenever the test process itself is descheduled
         sent_ms = [m.time_boot_ms for _, m in after]
         gaps = [(b - a) / 1000.0 for a, b in itertools.pairwise(sent_ms)]
         # a catch-up burst would send the missed 40 ticks' setpoints at once; the pacing
