@@ -127,6 +127,9 @@ def companion_config(scenario: Scenario) -> Any:
         "estimation": shipped_estimation(),
         "engage": {"mode": "auto", "takeoff_altitude_m": max(height, 0.5)},
         "loop": {"rate_hz": LOOP_RATE_HZ, "planner_dt_s": spec.dt_s},
+        # as the shipped companion.toml: operators on loopback (no session here; without
+        # them every run would log that operator commands will be refused)
+        "commands": {"operators": [{"interfaces": ["lo"]}]},
     }, env={})
 
 
