@@ -168,6 +168,40 @@ def bench_subgoal_tick(budget: TimingBudget) -> dict[str, float | None]:
     return percentiles(time_calls(tick, budget))
 
 
+FILTER_SIZES = (10, 1000)
+
+
+def bench_filter(n_obstacles: int, budget: TimingBudget) -> dict[str, float | None]:
+    """p50/p99 microseconds of the safety filter alone (``SafetyFilter.filter_trusted``,
+    the planner's call, default ``[planner.safety]``), 3-D: the robot at 1 m/s along x
+    asking for 3 m/s^2 along x, two spheres 4-4.5 m ahead either side of its path closing
+    at 0.5 m/s (the command is modified at the worst-case stage) and the rest 10-60 m
+    away in random directions (screened out); the gaps and normals given, as the planner
+    computes them once for the field and the filter."""
+    from apf_mav.core.safety import SafetyConfig, SafetyFilter
+
+    rng = np.random.default_rng(n_obstacles)
+    flt = SafetyFilter(SafetyConfig(), 3, 4.0, 4.0, 0.5)
+    pos, vel, u0 = np.zeros(3), np.array([1.0, 0.0, 0.0]), np.array([3.0, 0.0, 0.0])
+    dirs = rng.normal(size=(n_obstacles, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    centre = dirs * rng.uniform(10.0, 60.0, (n_obstacles, 1))
+    centre[:2] = [[4.0, 0.8, 0.0], [4.5, -0.9, 0.0]]
+    radius = np.full(n_obstacles, 0.5)
+    off = pos - centre
+    dist = np.linalg.norm(off, axis=1)
+    gap = dist - radius - 0.5  # surface to surface (the robot's radius too)
+    normal = off / dist[:, None]
+    obs_vel = rng.normal(0.0, 0.5, (n_obstacles, 3))
+    obs_vel[:2] = [[-0.5, 0.0, 0.0], [-0.5, 0.0, 0.0]]
+    obs_acc, sigma = np.zeros((n_obstacles, 3)), np.full(n_obstacles, 0.05)
+
+    def one(_k: int) -> None:
+        flt.filter_trusted(pos, vel, u0, 0.02, gap, normal, obs_vel, obs_acc, sigma)
+
+    return percentiles(time_calls(one, budget))
+
+
 def bench_kf_update(budget: TimingBudget, ndim: int = 3) -> dict[str, float | None]:
     """p50/p99 microseconds of one Kalman predict + update of an existing track."""
     from apf_mav.estimation import Measurement
@@ -245,6 +279,8 @@ def run_compute(quick: bool, notes: list[str]) -> dict[str, Any]:
         naive_ticks[str(n)] = _guard(f"naive tick with {n} obstacles", notes, null,
                                      partial(bench_naive_tick, n, budget))
     subgoal = _guard("subgoal tick", notes, null, lambda: bench_subgoal_tick(budget))
+    safety = {str(n): _guard(f"safety filter with {n} obstacles", notes, null,
+                             partial(bench_filter, n, budget)) for n in FILTER_SIZES}
     kf = _guard("Kalman update", notes, null, lambda: bench_kf_update(budget))
     naive_kf = _guard("naive Kalman update", notes, null,
                       lambda: percentiles(time_calls(naive_kf_update(), budget)))
@@ -254,6 +290,7 @@ def run_compute(quick: bool, notes: list[str]) -> dict[str, Any]:
     return {
         "tick_us": ticks,
         "subgoal_tick_us": subgoal,
+        "safety_filter_us": safety,
         "kf_update_us": kf,
         "decode_us": decode,
         "naive": {"tick_us": naive_ticks, "kf_update_us": naive_kf, "decode_us": naive_dec},

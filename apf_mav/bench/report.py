@@ -18,6 +18,7 @@ not be measured, with a line in ``notes`` saying why)::
      "compute": {"tick_us": {"1": {"p50", "p99"}, "10": ..., "100": ..., "1000": ...},
                  "kf_update_us": {"p50", "p99"}, "decode_us": {"p50", "p99"},
                  "subgoal_tick_us": {"p50", "p99"},   # Planner.step with the subgoal search
+                 "safety_filter_us": {"10": {"p50", "p99"}, "1000": ...},  # the filter alone
                  "naive": {"tick_us": {...same sizes...}, "kf_update_us", "decode_us"},
                  "ratio_p50": {"tick": {"1": float, ...}, "kf_update", "decode"}},
      "latency_ms": {"p50", "p99"}, "jitter_ms": {"p50", "p99"}, "rss_mb": float,

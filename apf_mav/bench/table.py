@@ -89,6 +89,10 @@ def compute_table(compute: Mapping[str, Any]) -> str:
         p50, p99 = _pq(compute.get("subgoal_tick_us"))
         lines.append(f"| planner step with the subgoal search, 10 obstacles (2-D) | {p50} | "
                      f"{p99} | – | – | – |")
+    for size, block in (compute.get("safety_filter_us") or {}).items():
+        p50, p99 = _pq(block)
+        lines.append(f"| safety filter alone, {size} obstacles (2 near, modified) | {p50} | {p99} "
+                     "| – | – | – |")
     for key, label in (("kf_update_us", "Kalman predict + update, one track"),
                        ("decode_us", "decode + validate, one track message")):
         p50, p99 = _pq(compute.get(key))

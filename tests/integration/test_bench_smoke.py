@@ -111,6 +111,10 @@ def test_compute_blocks_and_daemon_fields(bench: dict[str, Any]) -> None:
         assert ratio["tick"][size] == pytest.approx(mine / naive)
     assert ratio["kf_update"] == pytest.approx(compute["kf_update_us"]["p50"]
                                                / compute["naive"]["kf_update_us"]["p50"])
+    # the safety filter alone (issue 9's cost row), at 10 and 1000 obstacles
+    assert sorted(compute["safety_filter_us"], key=int) == ["10", "1000"]
+    assert all(b["p50"] is not None and 0.0 < b["p50"] <= b["p99"]
+               for b in compute["safety_filter_us"].values())
     # --no-latency: the daemon fields are null and a note says why
     assert bench["latency_ms"] == {"p50": None, "p99": None}
     assert bench["jitter_ms"] == {"p50": None, "p99": None}
@@ -149,7 +153,8 @@ def test_table_tool_renders_the_file(bench_dir: Path, capsys: pytest.CaptureFixt
     out = capsys.readouterr().out
     assert out.count("\n") == 2 + len(data["suite"]["families"])
     assert bench_table.main([str(bench_dir / "bench.json"), "--section", "compute"]) == 0
-    assert "ratio p50" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "ratio p50" in out and "safety filter alone, 1000 obstacles" in out
 
 
 def _exact(d: dict[str, Any]) -> dict[str, Any]:

@@ -13,13 +13,11 @@ Tolerance: central differences with step ``h = 1e-6 max(1, |x_i|)``;
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 import pytest
+from gradcheck import assert_is_neg_grad, perpendicular, unit, vec
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from hypothesis.extra import numpy as hnp
 
 from apf_mav.core.baselines import (
     GeCuiParams,
@@ -44,51 +42,11 @@ from apf_mav.core.field import (
 
 pytestmark = pytest.mark.property
 
-RTOL, ATOL = 1e-5, 1e-7
 SETTINGS = settings(max_examples=150, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow])
 NDIMS = pytest.mark.parametrize("ndim", [2, 3])
 
 Array = np.ndarray
-
-
-def fd_grad(f: Callable[[Array], float], x: Array) -> Array:
-    """Central finite-difference gradient of the scalar ``f`` at ``x``."""
-    g = np.zeros_like(x)
-    for i in range(x.size):
-        h = 1e-6 * max(1.0, abs(x[i]))
-        xp, xm = x.copy(), x.copy()
-        xp[i] += h
-        xm[i] -= h
-        g[i] = (f(xp) - f(xm)) / (xp[i] - xm[i])
-    return g
-
-
-def assert_is_neg_grad(force: Array, f: Callable[[Array], float], x: Array) -> None:
-    neg = -fd_grad(f, x)
-    tol = RTOL * np.abs(neg) + ATOL * (1.0 + float(np.max(np.abs(neg))))
-    err = np.abs(np.asarray(force) - neg)
-    assert np.all(err <= tol), f"force {force} vs -grad {neg} (err {err}, tol {tol})"
-
-
-def vec(ndim: int, bound: float = 10.0) -> st.SearchStrategy[Array]:
-    return hnp.arrays(np.float64, ndim, elements=st.floats(-bound, bound))
-
-
-@st.composite
-def unit(draw: st.DrawFn, ndim: int) -> Array:
-    w = draw(hnp.arrays(np.float64, ndim, elements=st.floats(-1.0, 1.0)))
-    n = float(np.linalg.norm(w))
-    if n < 0.1:
-        w = np.eye(ndim)[0]
-        n = 1.0
-    return w / n
-
-
-@st.composite
-def perpendicular(draw: st.DrawFn, e: Array, bound: float) -> Array:
-    w = draw(vec(e.size, bound))
-    return w - float(w @ e) * e
 
 
 def far_from_zero(x: Array, r: float = 0.05) -> Array:

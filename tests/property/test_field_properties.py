@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from gradcheck import unit, vec
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
@@ -44,17 +45,6 @@ pytestmark = pytest.mark.property
 SETTINGS = settings(max_examples=150, deadline=None, derandomize=True)
 NDIMS = pytest.mark.parametrize("ndim", [2, 3])
 Array = np.ndarray
-
-
-def vec(ndim: int, bound: float = 10.0) -> st.SearchStrategy[Array]:
-    return hnp.arrays(np.float64, ndim, elements=st.floats(-bound, bound))
-
-
-@st.composite
-def unit(draw: st.DrawFn, ndim: int) -> Array:
-    w = draw(hnp.arrays(np.float64, ndim, elements=st.floats(-1.0, 1.0)))
-    n = float(np.linalg.norm(w))
-    return np.eye(ndim)[0] if n < 0.1 else w / n
 
 
 @st.composite

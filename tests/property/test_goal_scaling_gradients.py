@@ -10,13 +10,11 @@ Same tolerances as ``test_field_gradients.py``.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 import pytest
+from gradcheck import assert_close, fd_grad, perpendicular, unit, vec
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from hypothesis.extra import numpy as hnp
 
 from apf_mav.core.baselines import (
     GeCuiParams,
@@ -38,45 +36,10 @@ from apf_mav.core.repulsion import RepulsionParams
 
 pytestmark = pytest.mark.property
 
-RTOL, ATOL = 1e-5, 1e-7
 SETTINGS = settings(max_examples=120, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow])
 NDIMS = pytest.mark.parametrize("ndim", [2, 3])
 Array = np.ndarray
-
-
-def fd_grad(f: Callable[[Array], float], x: Array) -> Array:
-    g = np.zeros_like(x)
-    for i in range(x.size):
-        h = 1e-6 * max(1.0, abs(x[i]))
-        xp, xm = x.copy(), x.copy()
-        xp[i] += h
-        xm[i] -= h
-        g[i] = (f(xp) - f(xm)) / (xp[i] - xm[i])
-    return g
-
-
-def assert_close(force: Array, neg: Array) -> None:
-    tol = RTOL * np.abs(neg) + ATOL * (1.0 + float(np.max(np.abs(neg))))
-    err = np.abs(np.asarray(force) - neg)
-    assert np.all(err <= tol), f"force {force} vs -grad {neg} (err {err}, tol {tol})"
-
-
-def vec(ndim: int, bound: float = 10.0) -> st.SearchStrategy[Array]:
-    return hnp.arrays(np.float64, ndim, elements=st.floats(-bound, bound))
-
-
-@st.composite
-def unit(draw: st.DrawFn, ndim: int) -> Array:
-    w = draw(hnp.arrays(np.float64, ndim, elements=st.floats(-1.0, 1.0)))
-    n = float(np.linalg.norm(w))
-    return np.eye(ndim)[0] if n < 0.1 else w / n
-
-
-@st.composite
-def perpendicular(draw: st.DrawFn, e: Array, bound: float) -> Array:
-    w = draw(vec(e.size, bound))
-    return w - float(w @ e) * e
 
 
 @st.composite
