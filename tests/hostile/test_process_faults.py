@@ -58,19 +58,24 @@ def test_10_sigstop_brakes_once_and_sends_no_catch_up_burst(tmp_path: Path) -> N
                  if around[i][1].time_boot_ms - around[i - 1][1].time_boot_ms >= 500]
         assert holes, "no 0.8 s hole in the daemon's send stamps: was it stopped?"
         after = around[holes[0]:]
+        # the tick the stop interrupted may finish first (its field setpoint, stamped after
+        # the hole); everything after it brakes
+        if _speed(after[0][1]) != 0.0 and len(after) > 1:
+            after = after[1:]
         times = [t for t, _ in after]
         sent_ms = [m.time_boot_ms for _, m in after]
         gaps = [(b - a) / 1000.0 for a, b in itertools.pairwise(sent_ms)]
         # a catch-up burst would send the missed 40 ticks' setpoints at once; the pacing
-        # sends none within half a period (by the tick's clock) of the last, so by the
-        # send stamps (whole ms, a few ms of send jitter) no two are closer than a quarter
-        # period, and no five periods hold more than six
+        # sends no setpoint of the same kind within half a period (by the tick's clock) of
+        # the last, deadline or early tick, so by the send stamps (whole ms, a few ms of
+        # send jitter) no two are closer than a quarter period, and no five periods hold
+        # more than ten (one every half period) plus one
         most = max(sum(1 for b in sent_ms if a <= b < a + 5000 * PERIOD_S) for a in sent_ms)
         print(f"after the stop: first setpoint {times[0] - t_stop:.3f} s after it, "
               f"closest two {1000 * min(gaps):.1f} ms apart (sender's clock), at most "
               f"{most} in five periods, {len(times)} zero setpoints")
         assert min(gaps) >= 0.25 * PERIOD_S, gaps[:5]  # no burst
-        assert most <= 6, sent_ms[:12]
+        assert most <= 11, sent_ms[:12]
         assert all(_speed(m) == 0.0 for _, m in after)  # braking, then nothing
         # the operator takes it back: engaged again, at the full rate
         r.command_as_operator(b"engage")
