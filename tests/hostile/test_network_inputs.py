@@ -162,11 +162,20 @@ def test_08_twenty_ten_megabyte_samples(daemon: Rig) -> None:
     with daemon.window() as w:
         for _ in range(20):
             daemon.session.put(key_obstacle("apf", "big"), big)
-        for _ in range(3):  # after them on the same link: it is alive
+        # then a normal track on the same session, published as a perception source does
+        # (every 0.5 s until it is seen): Zenoh may close the link an oversized message
+        # came on, and what is put before the session has reconnected is lost
+        deadline = time.monotonic() + 60.0
+        while True:
             daemon.session.put(key_obstacle("apf", "after"),
                                obstacle("after", [40.0, 40.0, -2.0]))
-        # behind 200 MB that Zenoh reads and drops first (slow on a busy machine)
-        daemon.wait_status(lambda s: s["tracks"]["obstacles"] >= 1, 60.0, "the track after")
+            try:
+                daemon.wait_status(lambda s: s["tracks"]["obstacles"] >= 1, 0.5,
+                                   "the track after")
+                break
+            except AssertionError:
+                if time.monotonic() > deadline:
+                    raise
     growth = daemon.rss_mb() - rss0
     print(f"twenty 10 MB samples: RSS {rss0:.1f} MB -> +{growth:.1f} MB")
     daemon.assert_healthy(w)
