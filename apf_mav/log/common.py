@@ -40,3 +40,21 @@ def time_of(wall_s: float) -> dict[str, int]:
     """UNIX seconds as Foxglove's ``{sec, nsec}`` (clamped at 0)."""
     ns = log_time_ns(wall_s)
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+#: a tick's log records at most this many obstacles (the nearest to the vehicle): a full
+#: table of 1,000 tracks written at 50 Hz cost the loop its rate (issue 12's test 06)
+LOGGED_OBSTACLES = 64
+
+
+def logged_obstacles(pos_m: np.ndarray, vehicle_m: np.ndarray | None) -> np.ndarray:
+    """The indices (in the view's order) of the obstacles a tick's log records: all of
+    them up to :data:`LOGGED_OBSTACLES`, else the nearest to ``vehicle_m`` (the first
+    ones when the vehicle's position is not known)."""
+    n = len(pos_m)
+    if n <= LOGGED_OBSTACLES:
+        return np.arange(n)
+    if vehicle_m is None:
+        return np.arange(LOGGED_OBSTACLES)
+    d = np.linalg.norm(pos_m - np.asarray(vehicle_m)[: pos_m.shape[1]], axis=1)
+    return np.sort(np.argpartition(d, LOGGED_OBSTACLES)[:LOGGED_OBSTACLES])

@@ -23,7 +23,15 @@ from apf_mav.companion.sources import Received
 from apf_mav.companion.tick import TickInputs, TickOutputs
 from apf_mav.io.mavlink import Telemetry
 from apf_mav.log import schemas as S
-from apf_mav.log.common import exact, obstacle_ids, shown, time_of, vec3
+from apf_mav.log.common import (
+    LOGGED_OBSTACLES,
+    exact,
+    logged_obstacles,
+    obstacle_ids,
+    shown,
+    time_of,
+    vec3,
+)
 from apf_mav.log.scene import Scene
 
 Message = tuple[str, dict[str, Any]]
@@ -137,7 +145,8 @@ class Encoder:
                 "speed_m_s": float(np.linalg.norm(sp.vel_ned_m_s))}))
         if actions:
             msgs.append((S.TOPIC_COMMANDS_OUT, {"tick": k, "actions": actions}))
-        msgs.append((S.TOPIC_ESTIMATES, self._estimates(k, out)))
+        vehicle = None if inp.telemetry is None else inp.telemetry.pos_ned_m
+        msgs.append((S.TOPIC_ESTIMATES, self._estimates(k, out, vehicle)))
         if out.plan is not None:
             msgs.append((S.TOPIC_FIELD, self._field(k, out)))
             if out.plan.safety is not None:
@@ -161,7 +170,7 @@ class Encoder:
                 "commands_in": len(inp.drained.commands)}
 
     @staticmethod
-    def _estimates(k: int, out: TickOutputs) -> dict[str, Any]:
+    def _estimates(k: int, out: TickOutputs, vehicle_m: np.ndarray | None) -> dict[str, Any]:
         v = out.view
         goal = None if v.goal is None else {"pos_m": v.goal.pos_m.tolist(),
                                             "vel_m_s": v.goal.vel_m_s.tolist(),
@@ -169,12 +178,18 @@ class Encoder:
         o = v.obstacles
         ids = obstacle_ids(o.ids, len(o))
         polys = o.polygons or (None,) * len(o)
+        pos, vel, acc, rad = o.pos_m, o.vel_m_s, o.acc_m_s2, o.radius_m
+        if len(o) > LOGGED_OBSTACLES:  # the nearest only (the common case stays as cheap)
+            keep = logged_obstacles(o.pos_m, vehicle_m)
+            pos, vel, acc, rad = pos[keep], vel[keep], acc[keep], rad[keep]
+            ids = [ids[j] for j in keep.tolist()]
+            polys = tuple(polys[j] for j in keep.tolist())
         obstacles = [{"id": i, "pos_m": p, "vel_m_s": vv, "acc_m_s2": a, "radius_m": r,
                       "polygon": [] if poly is None else
                       [{"x": x, "y": y} for x, y in np.asarray(poly).tolist()]}
-                     for i, p, vv, a, r, poly in zip(ids, o.pos_m.tolist(), o.vel_m_s.tolist(),
-                                                     o.acc_m_s2.tolist(), o.radius_m.tolist(),
-                                                     polys, strict=True)]
+                     for i, p, vv, a, r, poly in zip(ids, pos.tolist(), vel.tolist(),
+                                                     acc.tolist(), rad.tolist(), polys,
+                                                     strict=True)]
         return {"tick": k, "t_s": exact(v.t_s), "goal": goal,
                 "goal_pos_ned_m": None if v.goal_pos_ned_m is None else vec3(v.goal_pos_ned_m),
                 "obstacles": obstacles, "goal_tracks": v.goal_tracks,

@@ -21,7 +21,7 @@ import numpy as np
 from apf_mav.companion.config import CompanionConfig
 from apf_mav.companion.tick import TickInputs, TickOutputs
 from apf_mav.log import schemas as S
-from apf_mav.log.common import obstacle_ids, time_of
+from apf_mav.log.common import logged_obstacles, obstacle_ids, time_of
 
 Message = tuple[str, dict[str, Any]]
 
@@ -117,9 +117,10 @@ class Scene:
         active = (np.asarray(out.plan.active, dtype=bool).tolist() if out.plan is not None
                   else [])
         polys = obs.polygons or (None,) * len(obs)
-        for j, (ident, pos, r, poly) in enumerate(zip(obstacle_ids(obs.ids, len(obs)),
-                                                      obs.pos_m.tolist(), obs.radius_m.tolist(),
-                                                      polys, strict=True)):
+        ids = obstacle_ids(obs.ids, len(obs))
+        vehicle = None if inp.telemetry is None else inp.telemetry.pos_ned_m
+        for j in logged_obstacles(obs.pos_m, vehicle).tolist():  # the nearest, when many
+            ident, pos, r, poly = ids[j], obs.pos_m[j].tolist(), float(obs.radius_m[j]), polys[j]
             colour = _REPULSING if j < len(active) and active[j] else _OBSTACLE
             centre = (pos[0], pos[1], z if self.ndim == 2 else pos[2])
             if poly is None:
