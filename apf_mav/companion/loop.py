@@ -81,6 +81,14 @@ class Doorbell:
     def urgent(self) -> bool:
         return self._urgent
 
+    def take_urgent(self) -> bool:
+        """Whether a stop request rang since the last call (and forget it): the scheduler
+        runs one tick at once for it, then keeps its deadlines (a flag left set made every
+        wait return at once: the loop spun through BRAKE and HANDOVER at ~1 kHz)."""
+        with self._cond:
+            rang, self._urgent = self._urgent, False
+            return rang
+
     def take_sample(self) -> bool:
         """Whether a sample rang since the last call (and forget it)."""
         with self._cond:
@@ -201,7 +209,7 @@ class DeadlineScheduler:
         until = self._next_s
         while True:
             now = self._clock()
-            if now >= self._next_s or bell.urgent:
+            if now >= self._next_s or bell.take_urgent():
                 return None
             if bell.take_sample() and listen and self._early is not None:
                 at = self._early_at(now, self._early)

@@ -40,6 +40,7 @@ class ScriptedBell(Doorbell):
         self.clock = clock
         self.rings = sorted(rings)
         self.stop_at = stop_at
+        self.stopped = False  # the scheduler took the stop request
         self._seen = 0
 
     def _deliver(self, until: float) -> None:
@@ -59,6 +60,14 @@ class ScriptedBell(Doorbell):
         self._deliver(self.clock.t)
         return self._urgent
 
+    def take_urgent(self) -> bool:
+        self._deliver(self.clock.t)
+        rang = super().take_urgent()
+        if rang:
+            self.stop_at = None  # one stop request, rung once
+            self.stopped = True
+        return rang
+
     def wait(self, timeout_s: float, samples: bool) -> None:
         end = self.clock.t + max(0.0, timeout_s)
         events = []
@@ -71,17 +80,24 @@ class ScriptedBell(Doorbell):
 
 
 def run(rings: list[float], until: float, early: EarlyTicks | None,
-        stop_at: float | None = None) -> list[TickInfo]:
+        stop_at: float | None = None, after_stop: int = 0) -> list[TickInfo]:
+    """The ticks until ``until``; with ``stop_at``, until the stop request's tick and then
+    ``after_stop`` more."""
     clock = FakeClock()
     bell = ScriptedBell(clock, rings, stop_at)
     s = DeadlineScheduler(1.0 / PERIOD, clock=clock, bell=bell, early=early)
     out = []
+    left = None
     while True:
         info = s.wait()
         if info.started_s >= until:
             return out
         out.append(info)
-        if stop_at is not None and bell.urgent:
+        if left is not None:
+            left -= 1
+        elif stop_at is not None and bell.stopped:
+            left = after_stop
+        if left == 0:
             return out
 
 
@@ -135,6 +151,13 @@ def test_a_stop_request_ticks_at_once() -> None:
     ticks = run([], 1.0, EARLY, stop_at=0.031)
     assert starts(ticks)[:2] == pytest.approx([0.0, 0.02])
     assert starts(ticks)[-1] == pytest.approx(0.031)
+
+
+def test_after_a_stop_request_the_deadlines_hold() -> None:
+    """The stop request's tick runs at once, once; the ticks after it (the brake, the
+    handover) keep the grid, they do not run back to back."""
+    ticks = run([], 1.0, EARLY, stop_at=0.031, after_stop=4)
+    assert starts(ticks) == pytest.approx([0.0, 0.02, 0.031, 0.06, 0.08, 0.10, 0.12])
 
 
 # ---------------------------------------------------------------------- the inbox
