@@ -21,9 +21,7 @@ Every wait is on a condition (a status, a process's exit), never a fixed sleep.
 from __future__ import annotations
 
 import json
-import select
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -36,8 +34,7 @@ from typing import Any
 import numpy as np
 import pytest
 from conftest import free_port, free_udp_port
-from harness import as_deployed
-from pymavlink.dialects.v20 import common as mavlink
+from harness import MavlinkTap, as_deployed
 from waiting import Feed
 
 from apf_mav.demo.configs import to_toml
@@ -58,50 +55,6 @@ RATE_HZ = 50.0
 FLOOD_RATE = 21_700.0
 FLOOD_S = 8.0
 FLOOD_IDS = 500
-
-
-class SetpointTap:
-    """UDP relay companion <-> autopilot; records when each setpoint passes (monotonic)."""
-
-    def __init__(self, companion_port: int) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.port = int(self.sock.getsockname()[1])
-        self.companion = ("127.0.0.1", companion_port)
-        self.autopilot: tuple[str, int] | None = None
-        self.setpoints: list[float] = []
-        self._parser = mavlink.MAVLink(None)
-        self._parser.robust_parsing = True
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            if not select.select([self.sock], [], [], 0.05)[0]:
-                continue
-            data, addr = self.sock.recvfrom(4096)
-            now = time.monotonic()
-            if addr == self.companion:
-                if self.autopilot is not None:
-                    self.sock.sendto(data, self.autopilot)
-                msgs = self._parser.parse_buffer(data) or []
-                if any(m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" for m in msgs):
-                    with self._lock:
-                        self.setpoints.append(now)
-            else:
-                self.autopilot = addr
-                self.sock.sendto(data, self.companion)
-
-    def between(self, t0: float, t1: float) -> np.ndarray:
-        with self._lock:
-            return np.array([t for t in self.setpoints if t0 <= t <= t1])
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(2.0)
-        self.sock.close()
 
 
 class Goal:
@@ -140,7 +93,7 @@ def rss_mb(pid: int) -> float:
 @dataclass
 class Rig:
     proc: subprocess.Popen[bytes]
-    tap: SetpointTap
+    tap: MavlinkTap
     goal: Goal
     statuses: Feed[tuple[float, dict[str, Any]]]
     listen_port: int
@@ -175,7 +128,7 @@ def rig(tmp_path: Path) -> Iterator[Rig]:
     path = tmp_path / "companion.toml"
     path.write_text(to_toml(cfg) + "\n")
     with open_session(loopback_settings(listen=str(zport))) as session:
-        tap = SetpointTap(cport)
+        tap = MavlinkTap(cport)
         ap = MockAutopilot(AutopilotConfig(dialect="px4", vehicle="multicopter",
                                            links=[f"udpout://127.0.0.1:{tap.port}"])).start()
         statuses: Feed[tuple[float, dict[str, Any]]] = Feed()
@@ -244,7 +197,7 @@ def test_flood_of_valid_tracks_keeps_the_rate_and_counts_every_drop(rig: Rig) ->
     # last status of the flood (one status's windowed figure dips on a busy machine)
     assert loop_hz >= 45.0, (loop_hz, rates)
     assert {s["state"] for s in during} == {"ENGAGED"}
-    times = rig.tap.between(t0, t1)
+    times = np.array(rig.tap.setpoint_times(t0, t1))
     gaps = np.diff(times)
     rate = len(gaps) / float(times[-1] - times[0])
     print(f"setpoints at the autopilot: {rate:.1f}/s, largest gap {1e3 * gaps.max():.1f} ms")
