@@ -49,6 +49,7 @@ from pathlib import Path
 from typing import Any
 
 from apf_mav.bench.report import percentiles
+from apf_mav.bench.startup import rss_mb, run_startup
 
 log = logging.getLogger(__name__)
 
@@ -196,14 +197,6 @@ def _process(argv: list[str], log_path: Path, stop_timeout_s: float) -> Iterator
                     proc.wait(timeout=5.0)
 
 
-def rss_mb(pid: int) -> float | None:
-    """Resident memory of ``pid`` in MB (VmRSS), None if unreadable."""
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text(encoding="utf-8").splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    except (OSError, ValueError, IndexError):
-        return None
     return None
 
 
@@ -302,8 +295,6 @@ def marker_latencies(markers: list[tuple[float, float]],
 
 def run_latency(quick: bool, notes: list[str]) -> dict[str, Any]:
     """The daemon's latency, jitter and RSS; nulls with a note if it cannot be measured."""
-    from apf_mav.bench.startup import run_startup
-
     null = {"p50": None, "p99": None}
     result: dict[str, Any] = {"latency_ms": dict(null), "jitter_ms": dict(null),
                               "rss_mb": None, "detail": {}}

@@ -54,7 +54,8 @@ def child_env() -> dict[str, str]:
     return env
 
 
-def _rss_mb(pid: int) -> float | None:
+def rss_mb(pid: int) -> float | None:
+    """Resident memory of ``pid`` in MB (VmRSS), None if unreadable."""
     try:
         for line in Path(f"/proc/{pid}/status").read_text(encoding="utf-8").splitlines():
             if line.startswith("VmRSS:"):
@@ -117,7 +118,7 @@ fleet_subscribe = false
             deadline = time.perf_counter() + 2.0
             while time.perf_counter() < deadline and proc.poll() is None:
                 time.sleep(0.05)
-            return first, _rss_mb(proc.pid)
+            return first, rss_mb(proc.pid)
         finally:
             proc.send_signal(signal.SIGTERM)
             try:
