@@ -41,6 +41,7 @@ from conftest import free_port, free_udp_port
 from pymavlink.dialects.v20 import common as mavlink
 from waiting import Feed
 
+from apf_mav.bench.startup import rss_mb as startup_rss_mb
 from apf_mav.demo.configs import to_toml
 from apf_mav.io.encode import encode_track
 from apf_mav.io.zenoh_io import (
@@ -217,10 +218,7 @@ class Rig:
         return figures
 
     def rss_mb(self) -> float:
-        for line in Path(f"/proc/{self.proc.pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-        raise AssertionError("no VmRSS")
+        return rss_mb(self.proc.pid)
 
     def command_as_operator(self, payload: bytes) -> None:
         self.operator.put("apf/uav1/command", payload)
@@ -305,6 +303,13 @@ def as_deployed(proc: subprocess.Popen[bytes]) -> None:
         os.setpriority(os.PRIO_PROCESS, proc.pid, DEPLOYED_NICE)
     except PermissionError:
         print(f"could not set the daemon's nice to {DEPLOYED_NICE} (not permitted)")
+
+
+def rss_mb(pid: int) -> float:
+    """Resident memory of ``pid`` in MB (its VmRSS)."""
+    mb = startup_rss_mb(pid)
+    assert mb is not None, f"no VmRSS for {pid}"
+    return mb
 
 
 def _stop(proc: subprocess.Popen[bytes]) -> None:

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 import pytest
 from conftest import free_port, free_udp_port
-from harness import MavlinkTap, as_deployed
+from harness import MavlinkTap, as_deployed, rss_mb
 from waiting import Feed
 
 from apf_mav.demo.configs import to_toml
@@ -83,11 +83,6 @@ class Goal:
         self.pub.close()
 
 
-def rss_mb(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024.0
-    raise AssertionError(f"no VmRSS for {pid}")
 
 
 @dataclass
