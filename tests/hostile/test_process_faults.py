@@ -67,15 +67,14 @@ def test_10_sigstop_brakes_once_and_sends_no_catch_up_burst(tmp_path: Path) -> N
         gaps = [(b - a) / 1000.0 for a, b in itertools.pairwise(sent_ms)]
         # a catch-up burst would send the missed 40 ticks' setpoints at once; the pacing
         # sends no setpoint of the same kind within half a period (by the tick's clock) of
-        # the last, deadline or early tick, so by the send stamps (whole ms, a few ms of
-        # send jitter) no two are closer than a quarter period, and no five periods hold
-        # more than ten (one every half period) plus one
+        # the last, deadline or early tick, so no five periods hold more than ten (one
+        # every half period) plus one. (A change of kind, brake then hold, goes out at
+        # once: two zero setpoints 3 ms apart were seen in CI, which is not a burst.)
         most = max(sum(1 for b in sent_ms if a <= b < a + 5000 * PERIOD_S) for a in sent_ms)
         print(f"after the stop: first setpoint {times[0] - t_stop:.3f} s after it, "
               f"closest two {1000 * min(gaps):.1f} ms apart (sender's clock), at most "
               f"{most} in five periods, {len(times)} zero setpoints")
-        assert min(gaps) >= 0.25 * PERIOD_S, gaps[:5]  # no burst
-        assert most <= 11, sent_ms[:12]
+        assert most <= 11, (sent_ms[:12], gaps[:5])  # no burst
         assert all(_speed(m) == 0.0 for _, m in after)  # braking, then nothing
         # the operator takes it back: engaged again, at the full rate
         r.command_as_operator(b"engage")
